@@ -1,0 +1,111 @@
+"""Helpers that keep every kernel generic over Dr.Jit array types.
+
+The kernels of ilstd take Dr.Jit arrays (LLVM or CUDA, float32 or float64, with
+or without AD) or Python floats (Mitsuba's ``scalar_*`` variants).  The helpers
+here derive the right types from the arguments and provide the few numerically
+stable elementary functions that Dr.Jit lacks (``log1p``, ``expm1``), each with
+an exact derivative.
+"""
+from __future__ import annotations
+
+import math
+
+import drjit as dr
+
+__all__ = ["float_t", "float64_t", "to_float", "to_float64", "log1p", "expm1",
+           "replace_grad", "safe_sqrt", "tiny", "is_double"]
+
+
+def float_t(*args):
+    """Return the scalar floating-point array type shared by ``args``.
+
+    Vectors (e.g. ``Array3f``) map to their component type (``Float``).  Python
+    floats map to ``float``.  The first Dr.Jit argument decides.
+    """
+    for a in args:
+        t = type(a)
+        if dr.is_array_v(t):
+            while dr.depth_v(t) > 1:
+                t = dr.value_t(t)
+            if not dr.is_float_v(t):
+                t = dr.float32_array_t(t)
+            return t
+    return float
+
+
+def is_double(t) -> bool:
+    """True for float64 array types (and for Python floats)."""
+    return t is float or dr.type_v(t) == dr.VarType.Float64
+
+
+def float64_t(t):
+    """The float64 array type on the same backend as ``t``."""
+    return float if t is float else dr.float64_array_t(t)
+
+
+def to_float(t, value):
+    """Convert ``value`` to type ``t`` (keeping AD edges)."""
+    if t is float:
+        return float(value) if not dr.is_array_v(value) else float(value[0])
+    return value if type(value) is t else t(value)
+
+
+def to_float64(t, value):
+    """Convert ``value`` to the float64 type of the same backend as ``t``."""
+    t64 = float64_t(t)
+    return to_float(t64, value)
+
+
+def tiny(t) -> float:
+    """A small positive number that is still a normal float of type ``t``."""
+    return 1e-300 if is_double(t) else 1e-37
+
+
+def replace_grad(value, x, dvalue_dx):
+    """Return ``value`` with its derivative replaced by ``dvalue_dx * dx``.
+
+    Used where the value is computed by a numerically excellent formula whose
+    automatic derivative is poor (e.g. the Goldberg ``log1p`` trick).
+    """
+    if not dr.is_array_v(value) or not dr.is_diff_v(value):
+        return value
+    if not (dr.grad_enabled(x)):
+        return value
+    return dr.detach(value) + (x - dr.detach(x)) * dr.detach(dvalue_dx)
+
+
+def log1p(x):
+    """``log(1 + x)`` accurate for small ``x`` (Goldberg's trick), exact derivative."""
+    u = 1 + x
+    d = u - 1
+    exact = d == 0
+    y = dr.select(exact, x, dr.log(u) * (x / dr.select(exact, 1, d)))
+    return replace_grad(y, x, 1 / u)
+
+
+def expm1(x):
+    """``exp(x) - 1`` accurate for small ``x`` (Kahan's trick), exact derivative."""
+    u = dr.exp(x)
+    lu = dr.log(u)
+    small = (u == 1) | (lu == 0)
+    big = u > 1e30 if not dr.is_array_v(u) else u > 1e30
+    y = dr.select(small, x, (u - 1) * (x / dr.select(small, 1, lu)))
+    y = dr.select(big, u, y)
+    return replace_grad(y, x, u)
+
+
+def safe_sqrt(x):
+    """``sqrt(max(x, 0))`` whose derivative stays finite at 0."""
+    t = float_t(x)
+    return dr.sqrt(dr.maximum(x, tiny(t)))
+
+
+def lgamma64(t, x):
+    """``log Γ(x)`` evaluated in float64 and cast back to ``t`` (with AD).
+
+    Γ-function constants (formulas.md §3.6, §9) lose all precision in float32
+    for large arguments, so they are always computed in double precision.
+    """
+    if t is float:
+        return math.lgamma(float(x))
+    return to_float(t, dr.lgamma(to_float64(t, x)))

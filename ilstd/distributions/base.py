@@ -1,0 +1,275 @@
+"""The shared machinery of every slope distribution (formulas.md §0–§5).
+
+A distribution is defined by a handful of one-dimensional pieces at *unit
+roughness*: the log slope density ``log P22(r²)``, the projected-area excess
+``A = cos θ · Λ`` and the radial inverse CDF for ``D(m) cos θm`` sampling, plus,
+for visible-normal sampling, either the marginal slope CDF pieces ``F2``, ``J``,
+``P2`` and the conditional slope quantile, or a closed-form sampler.  Roughness
+and anisotropy enter once, here, by the linear slope stretch
+``(x̃, ỹ) → (σu x̃, σv ỹ)`` (the design of Mitsuba's ``MicrofacetDistribution``
+and of dj_brdf).
+
+Conventions (formulas.md §0): local frame with the macro normal ``(0, 0, 1)``;
+``wi``/``wo`` point away from the surface; slopes ``x̃ = −m_x/m_z``.
+"""
+from __future__ import annotations
+
+import math
+
+import drjit as dr
+
+from .._array import float_t, is_double, tiny
+from .._validate import check_range, check_sigma_pair, check_width
+
+__all__ = ["MicrofacetDistribution"]
+
+_NEWTON_STEPS = 14
+
+
+class MicrofacetDistribution:
+    """Abstract isotropic or anisotropic microfacet distribution.
+
+    Concrete subclasses (:class:`~ilstd.distributions.GGX`,
+    :class:`~ilstd.distributions.Beckmann`, :class:`~ilstd.distributions.STD`)
+    are final; they only provide the unit-roughness pieces named ``_log_p22``,
+    ``_excess``, ``_sample_r2`` and the visible-slope pieces.
+
+    **Arguments:**
+
+    - ``sigma``: roughness σ > 0, a Python float or a Dr.Jit array, or a pair
+      ``(sigma_u, sigma_v)`` for anisotropy.
+    - ``validate``: check the parameters (disable only for per-lane values inside
+      a symbolic Mitsuba call, which were checked when the scene was loaded).
+    """
+
+    name = "abstract"
+
+    def __init__(self, sigma=0.3, *, validate=True):
+        su, sv = check_sigma_pair(sigma)
+        if validate:
+            check_range("sigma_u" if su is not sv else "sigma", su, gt=0)
+            if sv is not su:
+                check_range("sigma_v", sv, gt=0)
+            check_width(sigma_u=su, sigma_v=sv)
+        self.sigma_u = su
+        self.sigma_v = sv
+
+    # ------------------------------------------------------------------ repr
+    def _params_repr(self):
+        if self.sigma_u is self.sigma_v:
+            return f"sigma={_short(self.sigma_u)}"
+        return f"sigma_u={_short(self.sigma_u)}, sigma_v={_short(self.sigma_v)}"
+
+    def __repr__(self):
+        return f"{type(self).__name__}({self._params_repr()})"
+
+    def is_anisotropic(self) -> bool:
+        return self.sigma_u is not self.sigma_v
+
+    # ------------------------------------------------- unit-roughness pieces
+    def _log_p22(self, r2):
+        """log of the unit-roughness slope density at squared slope radius r²."""
+        raise NotImplementedError
+
+    def _excess(self, c, s):
+        """Projected-area excess ``A = cos θ · Λ`` at ``c = cos θ ≥ 0`` and stretched
+        ``s = sqrt(σu² ωx² + σv² ωy²) ≥ 0`` (homogeneous of degree one)."""
+        raise NotImplementedError
+
+    def _sample_r2(self, u):
+        """Squared unit-roughness slope radius with CDF ``u`` (radial inverse CDF)."""
+        raise NotImplementedError
+
+    def _marginal(self, x):
+        """``(F2, J, P2)``: CDF, first moment and density of one slope coordinate."""
+        raise NotImplementedError
+
+    def _conditional_slope(self, x, u):
+        """Second slope coordinate given the first, by inverse CDF of ``u``."""
+        raise NotImplementedError
+
+    # ------------------------------------------------------------ evaluation
+    def _stretched_sin(self, v):
+        return dr.sqrt(dr.square(self.sigma_u * v.x) + dr.square(self.sigma_v * v.y))
+
+    def eval(self, m):
+        """The microfacet distribution ``D(m)`` (formulas.md §2.1; seed Eq. 5 for STD).
+
+        ``D(m) = P22(−m_x/(σu m_z), −m_y/(σv m_z)) / (σu σv m_z⁴)`` for ``m_z > 0``.
+        """
+        t = float_t(m)
+        cz2 = dr.maximum(dr.square(m.z), 1e-150 if is_double(t) else 1e-18)
+        r2 = (dr.square(m.x / self.sigma_u) + dr.square(m.y / self.sigma_v)) / cz2
+        d = dr.exp(self._log_p22(r2)) / (self.sigma_u * self.sigma_v * dr.square(cz2))
+        return dr.select(m.z > 0, d, 0)
+
+    def projected_area(self, v):
+        """Cross section ``σ_t(ω) = ∫ ⟨ω, m⟩⁺ D(m) dω_m`` for either hemisphere (§3.1)."""
+        c = dr.abs(v.z)
+        a = self._excess(c, self._stretched_sin(v))
+        return dr.select(v.z > 0, c + a, a)
+
+    def smith_lambda(self, v):
+        """Smith's ``Λ(ω)`` (formulas.md §3), with ``Λ(−ω) = −1 − Λ(ω)`` below the horizon."""
+        t = float_t(v)
+        c = dr.abs(v.z)
+        lam = self._excess(c, self._stretched_sin(v)) / dr.maximum(c, tiny(t))
+        return dr.select(v.z >= 0, lam, -1 - lam)
+
+    def smith_g1(self, v, m):
+        """Smith masking ``G1(ω, m) = χ⁺(ω·m) / (1 + Λ(ω))`` (formulas.md §4).
+
+        As in Mitsuba, ``|cos θ|`` is used, and 0 is returned where ``ω·m`` and
+        ``ω·n`` disagree in sign (the back of a facet is never visible).
+        """
+        t = float_t(v)
+        c = dr.abs(v.z)
+        g = c / dr.maximum(c + self._excess(c, self._stretched_sin(v)), tiny(t))
+        return dr.select(dr.dot(v, m) * v.z > 0, g, 0)
+
+    def G(self, wi, wo, m, correlated=True):
+        """Smith masking-shadowing ``G2(wi, wo, m)`` (formulas.md §4).
+
+        Height-correlated by default, ``1 / (1 + Λ(wi) + Λ(wo))``; separable
+        ``G1(wi) G1(wo)`` with ``correlated=False`` (Mitsuba's ``G``).
+        """
+        t = float_t(wi)
+        ci, co = dr.abs(wi.z), dr.abs(wo.z)
+        ai = self._excess(ci, self._stretched_sin(wi))
+        ao = self._excess(co, self._stretched_sin(wo))
+        if correlated:
+            g = ci * co / dr.maximum(ci * co + ai * co + ao * ci, tiny(t))
+        else:
+            g = (ci / dr.maximum(ci + ai, tiny(t))) * (co / dr.maximum(co + ao, tiny(t)))
+        vis = (dr.dot(wi, m) * wi.z > 0) & (dr.dot(wo, m) * wo.z > 0)
+        return dr.select(vis, g, 0)
+
+    def pdf(self, wi, m, visible=True):
+        """Density of :meth:`sample` in solid angle of ``m``.
+
+        ``visible=True``: ``D_wi(m) = ⟨wi, m⟩⁺ D(m) / σ_t(wi)`` (formulas.md §4), valid
+        for ``wi`` in either hemisphere.  ``visible=False``: ``D(m) cos θm`` (§5.1).
+        """
+        t = float_t(m)
+        d = self.eval(m)
+        if not visible:
+            return d * dr.maximum(m.z, 0)
+        area = self.projected_area(wi)
+        res = d * dr.maximum(dr.dot(wi, m), 0) / dr.maximum(area, tiny(t))
+        return dr.select(area > 0, res, 0)
+
+    # -------------------------------------------------------------- sampling
+    def sample(self, wi, sample2, visible=True):
+        """Sample a microfacet normal; returns ``(m, pdf)`` with ``pdf = pdf(wi, m)``.
+
+        ``visible=False`` inverts the radial CDF of ``D(m) cos θm`` in closed form
+        (formulas.md §5.1).  ``visible=True`` draws the visible normals of ``wi``
+        deterministically from ``sample2`` (§5.2): stretch ``wi`` to unit
+        roughness, draw the two slopes by inverse CDF, rotate and unstretch.
+        Derivatives with respect to σ and γ flow through the sample position
+        (reparameterisation by the implicit function theorem).
+        """
+        t = float_t(wi, sample2)
+        eps = 1e-300 if is_double(t) else 1e-30
+        u1 = dr.clip(sample2.x, eps, 1)
+        u2 = sample2.y
+        if not visible:
+            r = dr.sqrt(self._sample_r2(u1))
+            s, c = dr.sincos(2 * math.pi * u2)
+            sx, sy = r * c * self.sigma_u, r * s * self.sigma_v
+        else:
+            wx, wy = self.sigma_u * wi.x, self.sigma_v * wi.y
+            lxy = dr.sqrt(dr.square(wx) + dr.square(wy))
+            norm = dr.sqrt(dr.square(lxy) + dr.square(wi.z))
+            norm = dr.maximum(norm, tiny(t))
+            cos_s, sin_s = wi.z / norm, lxy / norm
+            has_phi = lxy > 0
+            inv = 1 / dr.select(has_phi, lxy, 1)
+            cos_p = dr.select(has_phi, wx * inv, 1)
+            sin_p = dr.select(has_phi, wy * inv, 0)
+            xs, ys = self._sample_visible_slopes(cos_s, sin_s, u1, u2)
+            sx = (cos_p * xs - sin_p * ys) * self.sigma_u
+            sy = (sin_p * xs + cos_p * ys) * self.sigma_v
+        vec_t = type(wi)
+        m = dr.normalize(vec_t(-sx, -sy, 1))
+        return m, self.pdf(wi, m, visible)
+
+    def _sample_visible_slopes(self, cos_s, sin_s, u1, u2):
+        """Unit-roughness visible slopes for a direction in the xz-plane (§5.2).
+
+        Default: invert ``C(x) = (μ F2(x) − J(x)) / Φ(μ)`` for the first slope by a
+        safeguarded Newton iteration in ``atan(x)``, then draw the second slope
+        from its conditional distribution.
+        """
+        t = float_t(cos_s, u1)
+        big = 1e150 if is_double(t) else 1e7
+        mu = dr.clip(cos_s / dr.maximum(sin_s, 1 / big), -big, big)
+        c = dr.abs(cos_s)
+        area = self._excess(c, sin_s)
+        area = dr.select(cos_s > 0, c + area, area)
+        phi = dr.maximum(area / dr.maximum(sin_s, 1 / big), tiny(t))
+
+        log_u = dr.log(u1)
+
+        def residual(x):
+            # Newton on log C(x) − log u: the lower tail of C is a power law
+            # (STD) or Gaussian (Beckmann), on which plain Newton stalls.
+            f2, j, p2 = self._marginal(x)
+            cdf = dr.maximum((mu * f2 - j) / phi, tiny(t))
+            return dr.log(cdf) - log_u, dr.maximum(mu - x, 0) * p2 / (phi * cdf)
+
+        with dr.suspend_grad():
+            lo = -0.5 * math.pi
+            hi = dr.atan(mu)
+            s0 = dr.atan(self._visible_guess(_ggx_visible_slope_x(mu, u1)))
+            s = dr.clip(s0, lo + 0.02 * (hi - lo), hi - 0.02 * (hi - lo))
+            for _ in range(_NEWTON_STEPS):
+                x = dr.tan(s)
+                f, df = residual(x)
+                lo = dr.select(f < 0, s, lo)
+                hi = dr.select(f >= 0, s, hi)
+                s_new = s - f / dr.maximum(df * (1 + x * x), tiny(t))
+                inside = (s_new > lo) & (s_new < hi)
+                s = dr.select(inside, s_new, 0.5 * (lo + hi))
+            x0 = dr.tan(s)
+        x = x0
+        if self._needs_grad():
+            f, df = residual(x0)
+            x = x0 - f / dr.maximum(dr.detach(df), tiny(t)) * dr.select(df > 0, 1, 0)
+        return x, self._conditional_slope(x, u2)
+
+    def _visible_guess(self, x_ggx):
+        """Newton's starting point, from the GGX visible slope ``x_ggx`` of the same sample."""
+        return x_ggx
+
+    def _needs_grad(self):
+        return any(dr.is_array_v(p) and dr.grad_enabled(p) for p in self._parameters())
+
+    def _parameters(self):
+        return (self.sigma_u, self.sigma_v)
+
+
+def _ggx_visible_slope_x(mu, u):
+    """Heitz & d'Eon (2014) closed-form GGX visible slope (unit α): the Newton guess."""
+    t = float_t(mu, u)
+    tan_t = 1 / dr.maximum(mu, 1e-30 if not is_double(t) else 1e-300)
+    g1 = 2 / (1 + dr.sqrt(1 + tan_t * tan_t))
+    a = 2 * u / g1 - 1
+    tmp = dr.minimum(1 / dr.maximum(dr.abs(a * a - 1), 1e-10), 1e10) * dr.sign(a * a - 1)
+    b = tan_t
+    d = dr.sqrt(dr.maximum(b * b * tmp * tmp - (a * a - b * b) * tmp, 0))
+    x1, x2 = b * tmp - d, b * tmp + d
+    x = dr.select((a < 0) | (x2 > mu), x1, x2)
+    return dr.select(mu > 0, dr.minimum(x, mu), mu - 1)
+
+
+def _short(v):
+    if dr.is_array_v(v):
+        w = dr.width(v)
+        if w == 1:
+            try:
+                return f"{dr.detach(v)[0]:g}"
+            except Exception:  # symbolic
+                return "<symbolic>"
+        return f"<array of {w}>"
+    return f"{v:g}"

@@ -1,0 +1,55 @@
+"""The GGX (Trowbridge–Reitz) distribution: STD at γ = 2 (formulas.md §2.4).
+
+Kept beside STD to validate its γ = 2 limit and to compare with Mitsuba's C++
+``MicrofacetDistribution`` (α = σ).
+"""
+from __future__ import annotations
+
+import math
+
+import drjit as dr
+
+from .._array import float_t, is_double, log1p, tiny
+from .base import MicrofacetDistribution
+
+__all__ = ["GGX"]
+
+
+class GGX(MicrofacetDistribution):
+    """GGX with roughness ``sigma`` (= Mitsuba's α), isotropic or ``(σu, σv)``.
+
+    ``P22(r²) = 1/(π (1 + r²)²)``; ``Λ = (−1 + sqrt(1 + σ² tan²θ))/2``
+    (formulas.md §2.4); visible normals by Heitz's exact method (JCGT 2018).
+    """
+
+    name = "ggx"
+
+    def _log_p22(self, r2):
+        return -math.log(math.pi) - 2 * log1p(r2)
+
+    def _excess(self, c, s):
+        t = float_t(c, s)
+        s2 = s * s
+        # cos θ · Λ = (sqrt(c² + s²) − c)/2, written without cancellation.
+        return s2 / dr.maximum(2 * (c + dr.sqrt(c * c + s2)), tiny(t))
+
+    def _sample_r2(self, u):
+        return (1 - u) / u
+
+    def _sample_visible_slopes(self, cos_s, sin_s, u1, u2):
+        """Heitz (2018), 'Sampling the GGX distribution of visible normals'.
+
+        In the standard configuration ``V = (sin θ, 0, cos θ)``, with the tangent
+        frame ``T1 = (0, 1, 0)``, ``T2 = V × T1 = (−cos θ, 0, sin θ)``.
+        """
+        t = float_t(cos_s, u1)
+        r = dr.sqrt(u1)
+        sp, cp = dr.sincos(2 * math.pi * u2)
+        t1, t2 = r * cp, r * sp
+        blend = 0.5 * (1 + cos_s)
+        t2 = (1 - blend) * dr.sqrt(dr.maximum(1 - t1 * t1, 0)) + blend * t2
+        n3 = dr.sqrt(dr.maximum(1 - t1 * t1 - t2 * t2, 0))
+        nx = -cos_s * t2 + n3 * sin_s
+        ny = t1
+        nz = dr.maximum(sin_s * t2 + n3 * cos_s, 1e-150 if is_double(t) else 1e-18)
+        return -nx / nz, -ny / nz
