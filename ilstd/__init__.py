@@ -9,5 +9,29 @@ both point away from the surface; Mitsuba's ``eval`` includes ``cos θo``.
 """
 from . import distributions as distributions
 from . import fresnel as fresnel
+from . import il as il
+from .il import InterfacedLambertian as InterfacedLambertian
+
+
+def register():
+    """Register the Mitsuba BSDF ``ilstd`` for the active variant.
+
+    ``import ilstd`` does this once if a variant is already selected; call it
+    again after each ``mi.set_variant``.
+    """
+    from .bsdf import register as _register
+    _register()
+
+
+def _auto_register():
+    try:
+        import mitsuba as mi
+        if mi.variant() is not None:
+            register()
+    except Exception:       # pragma: no cover - no usable Mitsuba variant
+        pass
+
+
+_auto_register()
 
 __version__ = "0.1.0"

@@ -1,0 +1,288 @@
+"""The Mitsuba 3 plugin ``ilstd``: rough interfaced Lambertian microfacets with STD.
+
+.. list-table::
+   :header-rows: 1
+
+   * - Parameter
+     - Type
+     - Description
+   * - ``sigma``
+     - float or texture
+     - Roughness σ > 0 (default 0.3).  σ = GGX α at γ = 2 and Beckmann α as γ → ∞.
+       *Differentiable.*
+   * - ``sigma_u``, ``sigma_v``
+     - float or texture
+     - Anisotropic roughness (instead of ``sigma``).  *Differentiable.*
+   * - ``gamma``
+     - float or texture
+     - STD shape γ > 1.5 (default 2.0, GGX).  Larger γ: sharper highlights with
+       shorter tails, towards Beckmann.  *Differentiable.*
+   * - ``ni``
+     - float
+     - Relative index of the interface, ≥ 1 (default 1.5).  ``ni = 1``: rough
+       Lambertian microfacets.  *Differentiable.*
+   * - ``kd``
+     - spectrum or texture
+     - Substrate albedo in [0, 1] (default 0.5).  ``kd = 0``: Cook–Torrance
+       specular microfacets.  *Differentiable.*
+   * - ``gaf``
+     - string
+     - Masking-shadowing: ``smith`` (height-correlated, default),
+       ``smith_separable`` or ``vcavity`` (Torrance–Sparrow).
+   * - ``body_samples``
+     - integer
+     - Quadrature nodes of the body term (default 64; see the README for the
+       accuracy and speed trade-off).
+
+Example::
+
+    {'type': 'ilstd', 'sigma': 0.3, 'gamma': 4.0, 'ni': 1.5,
+     'kd': {'type': 'rgb', 'value': [0.6, 0.3, 0.1]}}
+
+Appearance: σ widens the highlight and flattens the body (rough microfacets
+look flatter than Lambert at grazing angles, as in Oren–Nayar); γ controls the
+highlight's tail: γ = 2 is GGX's long glow, large γ a compact Beckmann spot of
+the same width; ni sets the strength of the white specular reflection and the
+darkening of the coloured body towards grazing angles; Kd is the colour.
+``eval`` returns ``f · cos θo`` (Mitsuba's convention); the BSDF is one-sided.
+"""
+from __future__ import annotations
+
+import drjit as dr
+import mitsuba as mi
+
+from .distributions import STD
+from .fresnel import diffuse_reflectance_internal
+from .il import DEFAULT_BODY_SAMPLES, GAF_OPTIONS, InterfacedLambertian
+from . import sampling
+
+__all__ = ["bsdf_class", "register", "PLUGIN_NAME"]
+
+PLUGIN_NAME = "ilstd"
+
+_KNOWN = {"sigma", "sigma_u", "sigma_v", "gamma", "ni", "kd", "gaf", "body_samples"}
+# Floors applied while rendering (an optimiser may step a parameter out of range).
+_SIGMA_MIN, _GAMMA_MIN = 1e-4, 1.5 + 1e-4
+
+
+def _read_scalar_or_texture(props, name, default, lo, hi=None, *, strict_lo=True):
+    """A float parameter stored as an opaque ``mi.Float``, or a ``mi.Texture``."""
+    if not props.has_property(name):
+        value = default
+    else:
+        value = props.get(name)
+    if isinstance(value, mi.Texture):
+        return value
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ValueError(f"ilstd: '{name}' must be a float or a texture, got {type(value).__name__}")
+    value = float(value)
+    if not (value == value) or value in (float("inf"), float("-inf")):
+        raise ValueError(f"ilstd: '{name}' must be finite, got {value}")
+    if (strict_lo and value <= lo) or (not strict_lo and value < lo):
+        raise ValueError(f"ilstd: '{name}' must be {'>' if strict_lo else '>='} {lo:g}, got {value:g}")
+    if hi is not None and value > hi:
+        raise ValueError(f"ilstd: '{name}' must be <= {hi:g}, got {value:g}")
+    return mi.Float(value)
+
+
+def _check_texture_range(name, tex, lo, hi=None, strict=True):
+    """Check the texels of a bitmap texture or the value of a uniform one."""
+    params = mi.traverse(tex)
+    for key in params.keys():
+        vals = dr.ravel(params[key]).numpy() if hasattr(params[key], "numpy") else None
+        if vals is None:
+            continue
+        bad = (vals <= lo) if strict else (vals < lo)
+        if hi is not None:
+            bad |= vals > hi
+        if bad.any() or not (vals == vals).all():
+            bound = f"{'>' if strict else '>='} {lo:g}" + (f" and <= {hi:g}" if hi is not None else "")
+            raise ValueError(f"ilstd: '{name}' must be {bound} everywhere (texture '{key}')")
+
+
+_CLASSES = {}
+
+
+def bsdf_class():
+    """The ``mi.BSDF`` subclass for the active variant (Mitsuba types are per variant)."""
+    variant = mi.variant()
+    if variant is None:
+        raise RuntimeError("ilstd: select a Mitsuba variant first (mi.set_variant)")
+    if variant not in _CLASSES:
+        _CLASSES[variant] = _define_class()
+    return _CLASSES[variant]
+
+
+def _define_class():
+    class ILSTDBSDF(mi.BSDF):
+        """Mitsuba BSDF ``ilstd`` (see the module docstring for the parameter table)."""
+
+        def __init__(self, props):
+            mi.BSDF.__init__(self, props)
+            unknown = sorted(set(props.keys()) - _KNOWN)
+            if unknown:
+                raise ValueError(f"ilstd: unknown parameter(s) {unknown}; expected a subset of {sorted(_KNOWN)}")
+            if props.has_property("sigma") and (props.has_property("sigma_u") or props.has_property("sigma_v")):
+                raise ValueError("ilstd: give either 'sigma' or 'sigma_u' and 'sigma_v', not both")
+            self.anisotropic = props.has_property("sigma_u") or props.has_property("sigma_v")
+            if self.anisotropic:
+                if not (props.has_property("sigma_u") and props.has_property("sigma_v")):
+                    raise ValueError("ilstd: anisotropy needs both 'sigma_u' and 'sigma_v'")
+                self.sigma_u = _read_scalar_or_texture(props, "sigma_u", 0.3, 0.0)
+                self.sigma_v = _read_scalar_or_texture(props, "sigma_v", 0.3, 0.0)
+            else:
+                self.sigma = _read_scalar_or_texture(props, "sigma", 0.3, 0.0)
+            self.gamma = _read_scalar_or_texture(props, "gamma", 2.0, 1.5)
+            ni = props.get("ni", 1.5)
+            if isinstance(ni, bool) or not isinstance(ni, (int, float)):
+                raise ValueError(f"ilstd: 'ni' must be a float, got {type(ni).__name__}")
+            if not (float(ni) >= 1.0) or float(ni) == float("inf"):
+                raise ValueError(f"ilstd: 'ni' must be >= 1 and finite, got {ni}")
+            self.ni = mi.Float(float(ni))
+            self.kd = props.get_texture("kd", 0.5)
+            _check_texture_range("kd", self.kd, 0.0, 1.0, strict=False)
+            for name in ("sigma", "sigma_u", "sigma_v"):
+                if isinstance(getattr(self, name, None), mi.Texture):
+                    _check_texture_range(name, getattr(self, name), 0.0)
+            if isinstance(self.gamma, mi.Texture):
+                _check_texture_range("gamma", self.gamma, 1.5)
+            self.gaf = props.get("gaf", "smith")
+            if self.gaf not in GAF_OPTIONS:
+                raise ValueError(f"ilstd: 'gaf' must be one of {GAF_OPTIONS}, got {self.gaf!r}")
+            self.body_samples = props.get("body_samples", DEFAULT_BODY_SAMPLES)
+            if isinstance(self.body_samples, bool) or not isinstance(self.body_samples, int) \
+                    or not 1 <= self.body_samples <= 4096:
+                raise ValueError(f"ilstd: 'body_samples' must be an integer in [1, 4096], got {self.body_samples!r}")
+
+            glossy = mi.BSDFFlags.GlossyReflection | mi.BSDFFlags.FrontSide
+            diffuse = mi.BSDFFlags.DiffuseReflection | mi.BSDFFlags.FrontSide
+            if self._spatially_varying():
+                glossy |= mi.BSDFFlags.SpatiallyVarying
+                diffuse |= mi.BSDFFlags.SpatiallyVarying
+            self.m_components = [glossy, diffuse]
+            self.m_flags = glossy | diffuse
+            self.parameters_changed([])
+
+        # ------------------------------------------------------------ parameters
+        def _roughness_params(self):
+            return ("sigma_u", "sigma_v") if self.anisotropic else ("sigma",)
+
+        def _spatially_varying(self):
+            names = self._roughness_params() + ("gamma",)
+            return any(isinstance(getattr(self, n), mi.Texture) for n in names) or \
+                self.kd.is_spatially_varying()
+
+        def traverse(self, cb):
+            flags = mi.ParamFlags.Differentiable
+            for name in self._roughness_params() + ("gamma",):
+                cb.put(name, getattr(self, name), flags)
+            cb.put("ni", self.ni, flags)
+            cb.put("kd", self.kd, flags)
+
+        def parameters_changed(self, keys=None):
+            for name in self._roughness_params() + ("gamma",):
+                value = getattr(self, name)
+                if not isinstance(value, mi.Texture):
+                    dr.make_opaque(value)
+            dr.make_opaque(self.ni)
+            ni = dr.maximum(self.ni, 1.0)
+            self._ni = ni
+            self._r_i = diffuse_reflectance_internal(ni)
+            dr.make_opaque(self._r_i)
+            self._uniform_dist = None
+            if not any(isinstance(getattr(self, n), mi.Texture)
+                       for n in self._roughness_params() + ("gamma",)):
+                self._uniform_dist = self._distribution(None, True)
+
+        def _value(self, name, si, active):
+            v = getattr(self, name)
+            return v.eval_1(si, active) if isinstance(v, mi.Texture) else v
+
+        def _distribution(self, si, active):
+            if self.anisotropic:
+                sigma = (dr.maximum(self._value("sigma_u", si, active), _SIGMA_MIN),
+                         dr.maximum(self._value("sigma_v", si, active), _SIGMA_MIN))
+            else:
+                sigma = dr.maximum(self._value("sigma", si, active), _SIGMA_MIN)
+            gamma = dr.maximum(self._value("gamma", si, active), _GAMMA_MIN)
+            return STD(sigma, gamma, validate=False)
+
+        def _model(self, si, active):
+            dist = self._uniform_dist if self._uniform_dist is not None else self._distribution(si, active)
+            kd = dr.clip(self.kd.eval(si, active), 0.0, 1.0)
+            return InterfacedLambertian(dist, self._ni, kd, gaf=self.gaf,
+                                        body_samples=self.body_samples, r_i=self._r_i, validate=False)
+
+        # ------------------------------------------------------------ BSDF API
+        def _lobes(self, ctx):
+            return ctx.is_enabled(mi.BSDFFlags.GlossyReflection, 0), \
+                ctx.is_enabled(mi.BSDFFlags.DiffuseReflection, 1)
+
+        def _p_spec(self, model, wi, has_s, has_b):
+            return sampling.specular_probability(model, wi, dr.mean(model.kd), has_s, has_b)
+
+        def eval_pdf(self, ctx, si, wo, active=True):
+            has_s, has_b = self._lobes(ctx)
+            wi = si.wi
+            active = mi.Bool(active) & (mi.Frame3f.cos_theta(wi) > 0) & (mi.Frame3f.cos_theta(wo) > 0)
+            if not (has_s or has_b):
+                return mi.Color3f(0.0), mi.Float(0.0)
+            model = self._model(si, active)
+            value = mi.Color3f(0.0)
+            if has_b:
+                value += model.body(wi, wo)
+            if has_s:
+                value += model.specular(wi, wo)
+            value *= mi.Frame3f.cos_theta(wo)
+            pdf = sampling.mixture_pdf(model, wi, wo, self._p_spec(model, wi, has_s, has_b))
+            return dr.select(active, value, 0.0), dr.select(active, pdf, 0.0)
+
+        def eval(self, ctx, si, wo, active=True):
+            return self.eval_pdf(ctx, si, wo, active)[0]
+
+        def pdf(self, ctx, si, wo, active=True):
+            has_s, has_b = self._lobes(ctx)
+            wi = si.wi
+            active = mi.Bool(active) & (mi.Frame3f.cos_theta(wi) > 0) & (mi.Frame3f.cos_theta(wo) > 0)
+            if not (has_s or has_b):
+                return mi.Float(0.0)
+            model = self._model(si, active)
+            pdf = sampling.mixture_pdf(model, wi, wo, self._p_spec(model, wi, has_s, has_b))
+            return dr.select(active, pdf, 0.0)
+
+        def sample(self, ctx, si, sample1, sample2, active=True):
+            has_s, has_b = self._lobes(ctx)
+            wi = si.wi
+            active = mi.Bool(active) & (mi.Frame3f.cos_theta(wi) > 0)
+            bs = dr.zeros(mi.BSDFSample3f)
+            if not (has_s or has_b):
+                return bs, mi.Color3f(0.0)
+            model = self._model(si, active)
+            p_spec = self._p_spec(model, wi, has_s, has_b)
+            wo, pick_s = sampling.sample_direction(model, wi, sample1, sample2, p_spec)
+            value, pdf = self.eval_pdf(ctx, si, wo, active)
+            active &= pdf > 0
+            bs.wo = wo
+            bs.pdf = dr.select(active, pdf, 0.0)
+            bs.eta = 1.0
+            bs.sampled_component = dr.select(pick_s, mi.UInt32(0), mi.UInt32(1))
+            bs.sampled_type = dr.select(pick_s, mi.UInt32(+mi.BSDFFlags.GlossyReflection),
+                                        mi.UInt32(+mi.BSDFFlags.DiffuseReflection))
+            weight = dr.select(active, value / dr.maximum(pdf, 1e-30), 0.0)
+            return bs, weight
+
+        def eval_diffuse_reflectance(self, si, active=True):
+            return self.kd.eval(si, active)
+
+        def to_string(self):
+            rough = ", ".join(f"{n}={getattr(self, n)}" for n in self._roughness_params())
+            return (f"ILSTD[{rough}, gamma={self.gamma}, ni={self.ni}, kd={self.kd}, "
+                    f"gaf='{self.gaf}', body_samples={self.body_samples}]")
+
+    return ILSTDBSDF
+
+
+def register():
+    """Register the ``ilstd`` BSDF for the active Mitsuba variant (call after ``mi.set_variant``)."""
+    cls = bsdf_class()
+    mi.register_bsdf(PLUGIN_NAME, lambda props: cls(props))
