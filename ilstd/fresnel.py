@@ -6,12 +6,16 @@
   :func:`diffuse_reflectance_internal` ``r_i``: the cosine-weighted hemispherical
   averages ``2 ∫₀¹ F(μ) μ dμ`` lit from outside and from inside (§6.2, §6.3),
   as closed forms evaluated in float64 and differentiable in the index.
+
+Every function takes Python floats or Dr.Jit arrays (LLVM or CUDA, float32 or
+float64, with or without AD) and returns the type of its arguments.
 """
 from __future__ import annotations
 
 import drjit as dr
 
-from ._array import float_t, float64_t, tiny, to_float
+from ._array import float64_t, float_t, tiny, to_float
+from ._validate import check_range
 
 __all__ = ["fresnel_dielectric", "diffuse_reflectance_external", "diffuse_reflectance_internal"]
 
@@ -19,34 +23,77 @@ __all__ = ["fresnel_dielectric", "diffuse_reflectance_external", "diffuse_reflec
 def fresnel_dielectric(cos_theta_i, eta):
     """Unpolarised Fresnel reflectance ``F(cos θi, η)`` of a smooth dielectric.
 
-    ``eta = n_inside / n_outside``.  As in Mitsuba's ``fresnel``, a negative
-    ``cos_theta_i`` means the light arrives from inside, where the relative
-    index is ``1/eta``.  With ``c = |cos θ|`` and ``g² = η² − 1 + c²``:
+    formulas.md §6.1 (Walter et al. 2007, Eq. 22).  ``eta = n_inside / n_outside``
+    (Mitsuba's convention).  A negative ``cos_theta_i`` means that the light
+    arrives from inside, where the relative index is ``1/eta``.  With
+    ``c = |cos θi|``, ``e`` the relative index on the side of arrival and
+    ``g² = e² − 1 + c²``:
 
         F = ½ (g − c)²/(g + c)² · [1 + (c(g + c) − 1)² / (c(g − c) + 1)²],
 
-    and ``F = 1`` when ``g² ≤ 0`` (total internal reflection).
+    and ``F = 1`` when ``g² ≤ 0`` (total internal reflection), except that
+    ``F = 0`` for ``η = 1`` at every angle (no interface).  ``g − c`` is
+    evaluated as ``(e² − 1)/(g + c)`` so that ``F`` keeps full relative accuracy
+    for ``e`` close to 1.
+
+    **Arguments:**
+
+    - ``cos_theta_i``: cosine of the incident angle, in ``[−1, 1]``.
+    - ``eta``: relative index of refraction ``> 0``.
+
+    **Returns:** ``F`` in ``[0, 1]``, of the type of the arguments.
     """
     t = float_t(cos_theta_i, eta)
+    eps = tiny(t)
+    if t is not float:      # Python floats would otherwise enter dr.select as float32
+        cos_theta_i, eta = to_float(t, cos_theta_i), to_float(t, eta)
     outside = cos_theta_i >= 0
     e = dr.select(outside, eta, 1 / eta)
     c = dr.minimum(dr.abs(cos_theta_i), 1)
-    g2 = e * e - 1 + c * c
+    e2m1 = (e - 1) * (e + 1)
+    g2 = e2m1 + c * c
     tir = g2 <= 0
-    g = dr.sqrt(dr.maximum(g2, tiny(t)))
-    eps = tiny(t)
-    a = dr.square(g - c) / dr.maximum(dr.square(g + c), eps)
-    b = dr.square(c * (g + c) - 1) / dr.maximum(dr.square(c * (g - c) + 1), eps)
+    matched = e2m1 == 0     # no interface: F = 0, also at grazing incidence
+    g = dr.sqrt(dr.maximum(g2, eps))
+    gpc = g + c
+    gmc = e2m1 / dr.maximum(gpc, eps)           # = g − c without cancellation
+    a = dr.square(gmc / dr.maximum(gpc, eps))
+    b = dr.square((c * gpc - 1) / (c * gmc + 1))
     f = 0.5 * a * (1 + b)
-    return dr.select(tir, 1, dr.clip(f, 0, 1))
+    return dr.select(matched, 0, dr.select(tir, 1, dr.minimum(f, 1)))
 
 
-# Below this distance from η = 1 the closed form of r_e is replaced by its
-# leading-order behaviour (the terms cancel; float64 keeps ~1e-10 absolute).
-_ETA_SERIES = 1e-5
+# Below η = 1 + _SERIES_BELOW the closed form of r_e loses digits to cancellation:
+# its relative error grows like 1e-16/(η − 1)² (1e-11 at η − 1 = 1e-2, 4e-5 at
+# 1e-4, and at 1e-6 it even turns negative).  There the expansion about η = 1,
+# to (η − 1)¹⁶, is used instead; at the switch its truncation error and the
+# closed form's rounding error are both ~1e-15 relative.
+_SERIES_BELOW = 0.1
+
+# r_e(1 + d) = Σ_k d^k (p_k + q_k ln(d/2)), k = 1..16: the series of §6.2 at n = 1
+# (derived with sympy; checked against 40-digit evaluations of the closed form).
+_SERIES = (
+    (1, 1 / 3, 0.0),
+    (2, 19 / 24, 1 / 2),
+    (3, -79 / 60, 0.0),
+    (4, 37 / 160, -5 / 8),
+    (5, 275 / 224, 5 / 8),
+    (6, -341 / 210, -1 / 16),
+    (7, 1489 / 2016, -1 / 2),
+    (8, 22189 / 40320, 5 / 8),
+    (9, -555019 / 443520, -5 / 16),
+    (10, 2083877 / 2027520, -1 / 8),
+    (11, -11581223 / 46126080, 3 / 8),
+    (12, -22405057 / 49201152, -43 / 128),
+    (13, 513194771 / 738017280, 15 / 128),
+    (14, -12758917 / 26836992, 25 / 256),
+    (15, 328663 / 4752384, -3 / 16),
+    (16, 82416451 / 350945280, 37 / 256),
+)
 
 
 def _re_closed_form(n):
+    """Stern's closed form of r_e (formulas.md §6.2), for n > 1."""
     n2 = n * n
     n4 = n2 * n2
     return (0.5 + (n - 1) * (3 * n + 1) / (6 * dr.square(n + 1))
@@ -55,22 +102,69 @@ def _re_closed_form(n):
             + 8 * n4 * (n4 + 1) / ((n2 + 1) * dr.square(n4 - 1)) * dr.log(n))
 
 
+def _re_series(d):
+    """Expansion of r_e about n = 1 in ``d = n − 1 ≥ 0`` (exact at d = 0)."""
+    log_half_d = dr.log(dr.maximum(d, 1e-300) * 0.5)
+    res = 0.0
+    for _, p, q in reversed(_SERIES):            # Horner: Σ d^k (p_k + q_k ln(d/2))
+        res = (res + p + q * log_half_d) * d
+    return res
+
+
+def _re64(n):
+    """r_e of a float64 (or Python float) index n ≥ 1."""
+    # dr.select rather than min/max clamps: the derivative at η = 1 must be 1/3.
+    d = dr.select(n < 1, 0, n - 1)
+    small = d < _SERIES_BELOW
+    closed = _re_closed_form(dr.select(small, 1 + _SERIES_BELOW, n))
+    series = _re_series(dr.select(small, d, _SERIES_BELOW))
+    return dr.select(small, series, closed)
+
+
+def _as64(eta):
+    t = float_t(eta)
+    if t is float:
+        return t, float(eta)
+    return t, to_float(float64_t(t), eta)
+
+
+def _back(t, value):
+    return float(value) if t is float else to_float(t, value)
+
+
 def diffuse_reflectance_external(eta):
     """``r_e(η)``: reflectance of a flat interface under Lambertian light from outside.
 
-    Closed form of Stern (1964) (formulas.md §6.2), evaluated in float64, for
-    ``η ≥ 1``.  ``r_e(1) = 0``; within 1e-5 of η = 1, where the closed form's
-    terms cancel, it is continued linearly to 0.
+    ``r_e = 2 ∫₀¹ F(μ; η) μ dμ``, by the closed form of Stern (1964)
+    (formulas.md §6.2), evaluated in float64.  It is 0 at ``η = 1``; below
+    ``η = 1.1``, where the closed form's terms cancel, the function uses its
+    expansion ``d/3 + d²(ln(d/2)/2 + 19/24) + …`` in ``d = η − 1`` instead, so
+    it is accurate to ~1e-15 relative and differentiable everywhere
+    (``dr_e/dη = 1/3`` at η = 1).
+
+    **Arguments:** ``eta`` ≥ 1, a Python float or a Dr.Jit array.
+
+    **Returns:** ``r_e`` of the type of ``eta``.  Raises ``ValueError`` if ``eta``
+    is below 1 or not finite.
     """
-    t = float_t(eta)
-    t64 = float64_t(t)
-    n = to_float(t64, eta) if t is not float else float(eta)
-    n_safe = dr.maximum(n, 1 + _ETA_SERIES)
-    r = _re_closed_form(n_safe)
-    r = dr.select(n < 1 + _ETA_SERIES, r * dr.maximum(n - 1, 0) / _ETA_SERIES, r)
-    return to_float(t, r) if t is not float else float(r)
+    check_range("eta", eta, ge=1)
+    t, n = _as64(eta)
+    return _back(t, _re64(n))
 
 
 def diffuse_reflectance_internal(eta):
-    """``r_i(η) = 1 − (1 − r_e(η))/η²``: the same for Lambertian light inside (§6.3)."""
-    return 1 - (1 - diffuse_reflectance_external(eta)) / (eta * eta)
+    """``r_i(η)``: the same under Lambertian light inside the medium of index η.
+
+    formulas.md §6.3: ``1 − r_i = (1 − r_e)/η²`` (the n² law of radiance), i.e.
+    ``r_i = 2 ∫₀¹ F(μ; 1/η) μ dμ``.  Evaluated as ``((η² − 1) + r_e)/η²`` in
+    float64, so ``r_i(1) = 0`` exactly.
+
+    **Arguments:** ``eta`` ≥ 1, a Python float or a Dr.Jit array.
+
+    **Returns:** ``r_i`` of the type of ``eta``.
+    """
+    check_range("eta", eta, ge=1)
+    t, n = _as64(eta)
+    n2 = n * n
+    return _back(t, ((n - 1) * (n + 1) + _re64(n)) / n2)
+
