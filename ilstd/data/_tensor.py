@@ -62,7 +62,7 @@ def read_tensor_file(path: str | os.PathLike) -> dict[str, np.ndarray]:
         raise fail(f"unsupported version {version[0]}.{version[1]} (only 1.0 is supported)")
     (n_fields,) = take("<I", "field count")
 
-    fields: dict[str, np.ndarray] = {}
+    header: dict[str, tuple[np.dtype, tuple[int, ...], int]] = {}
     for k in range(n_fields):
         (name_len,) = take("<H", f"name length of field {k}")
         if pos + name_len > len(buf):
@@ -76,14 +76,19 @@ def read_tensor_file(path: str | os.PathLike) -> dict[str, np.ndarray]:
         shape = take(f"<{ndim}Q", f"shape of field {fname!r}") if ndim else ()
         if code not in DTYPES:
             raise fail(f"field {fname!r} has unknown dtype code {code}")
-        if fname in fields:
+        if fname in header:
             raise fail(f"duplicate field {fname!r}")
-        dtype = DTYPES[code]
+        header[fname] = (DTYPES[code], tuple(int(e) for e in shape), int(offset))
+
+    # Payloads are checked only once the whole header has been read, so that a file cut inside
+    # its header is reported as such.
+    fields: dict[str, np.ndarray] = {}
+    for fname, (dtype, shape, offset) in header.items():
         count = int(np.prod(shape, dtype=np.uint64)) if shape else 1
         end = offset + count * dtype.itemsize
-        if end > len(buf):
+        if offset < pos or end > len(buf):
             raise fail(f"truncated payload: field {fname!r} needs bytes {offset}..{end}, "
-                       f"file has {len(buf)}")
+                       f"file has {len(buf)} (header ends at {pos})")
         arr = np.frombuffer(buf, dtype=dtype, count=count, offset=offset).reshape(shape)
         fields[fname] = arr.astype(dtype.newbyteorder("="), copy=False)
     return fields
