@@ -32,12 +32,24 @@ What is left out (see the README's caveats):
   negative channel or no positive channel; ``"keep"`` keeps the raw values and drops nothing
   for its sign (this is what matches Mitsuba's ``measured`` plugin value for value).
 
-The reader is NumPy-only: no Dr.Jit or Mitsuba is needed to read a file.
+Sample counts with the defaults: 21,888 (cg_sunflower, 64² grid), 5,540 (colodur_napoli_4f),
+5,384 (paper_white); with ``include_normal=True``: 25,216, 6,468 and 6,216 (the figures the data
+README quotes include the θi = 0 slice). Evaluated at the same (wi, wo), Mitsuba's ``measured``
+plugin agrees with these values to a median relative error of ~2e-7 (``tests/test_data.py``);
+the largest differences (up to a few %, sunflower only) sit at the u_θm = 0 column, where the
+plugin's float32 recomputation of θm from (wi, wo) is ill-conditioned. At exactly ``θi = 0`` the
+plugin's incident azimuth depends on signed zeros (it comes out as φi = π); the reader uses the
+continuous limit φi = 0.
+
+The reader is NumPy-only: no Dr.Jit or Mitsuba is needed to read a file. The file's ``valid``
+and ``luminance`` fields are not used.
 """
 from __future__ import annotations
 
 import os
+from collections.abc import Mapping
 from dataclasses import dataclass, field
+from types import MappingProxyType
 
 import numpy as np
 
@@ -68,7 +80,7 @@ class MeasuredBRDF:
     description: str             #: the file's description text
     theta_i_grid: np.ndarray     #: (T,) all incident elevations in the file, radians
     slices: tuple[int, ...]      #: indices of the slices that were used
-    slice_counts: dict[int, int] = field(default_factory=dict)  #: samples kept per used slice
+    slice_counts: Mapping[int, int] = field(default_factory=dict)  #: samples kept per used slice
     resolution: int = 0          #: n of the n × n sample grid per slice
     jacobian: bool = True        #: the file's ``jacobian`` flag
     filename: str = ""           #: the path it was read from
@@ -252,6 +264,6 @@ def load_rgl(path: str | os.PathLike, *, theta_i_range: tuple[float, float] | No
     return MeasuredBRDF(
         wi=cat(0, 3), wo=cat(1, 3), f=cat(2, 3), theta_i=theta_i, slice_index=slice_index,
         node=cat(4, 2, np.int64), description=tables["description"], theta_i_grid=grid_ro,
-        slices=tuple(slices), slice_counts=counts, resolution=int(tables["rgb"].shape[-1]),
+        slices=tuple(slices), slice_counts=MappingProxyType(counts), resolution=int(tables["rgb"].shape[-1]),
         jacobian=tables["jacobian"], filename=p, negative=negative, n_clamped=n_clamped,
     )
