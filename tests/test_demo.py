@@ -1,0 +1,105 @@
+"""`make demo`'s main job (examples/demo.py) in its quick mode (issue 2 and issue 6).
+
+Checks that every figure is written, is a real, non-blank image, and that the
+plotted curves differ between parameter values as the paper says they should.
+"""
+from __future__ import annotations
+
+import importlib.util
+import math
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+EXAMPLES = os.path.join(ROOT, "examples")
+
+
+def _load(name):
+    spec = importlib.util.spec_from_file_location(name, os.path.join(EXAMPLES, f"{name}.py"))
+    mod = importlib.util.module_from_spec(spec)
+    sys.path.insert(0, EXAMPLES)
+    try:
+        spec.loader.exec_module(mod)
+    finally:
+        sys.path.remove(EXAMPLES)
+    return mod
+
+
+@pytest.fixture(scope="module")
+def demo_run(tmp_path_factory):
+    demo = _load("demo")
+    out = tmp_path_factory.mktemp("demo")
+    index, results = demo.run(str(out), "quick", progress=False)
+    return demo, out, index, results
+
+
+def _read_png(path):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.image as mpimg
+    return np.asarray(mpimg.imread(path), dtype=np.float64)
+
+
+def test_every_figure_is_written_and_indexed(demo_run):
+    demo, out, index, results = demo_run
+    assert set(results) == {name for name, *_ in demo.FIGURES}
+    page = open(index, encoding="utf-8").read()
+    for name, res in results.items():
+        assert os.path.isfile(res.path) and os.path.getsize(res.path) > 1000
+        with open(res.path, "rb") as f:
+            assert f.read(8) == b"\x89PNG\r\n\x1a\n"
+        assert os.path.basename(res.path) in page
+
+
+def test_images_are_not_blank(demo_run):
+    _, _, _, results = demo_run
+    for res in results.values():
+        img = _read_png(res.path)[..., :3]
+        assert img.shape[0] > 100 and img.shape[1] > 100
+        assert img.std() > 0.05                               # not a flat image
+        colored = np.ptp(img, axis=-1) > 0.2                  # curves are drawn in colour
+        assert colored.mean() > 0.002
+
+
+def test_slope_curves_differ_between_gamma(demo_run):
+    _, _, _, results = demo_run
+    curves = results["fig1_std_slopes"].curves
+    mod = _load("plot_std_slopes")
+    for sigma in mod.SIGMAS:
+        tails = []
+        for gamma in (*mod.GAMMAS, math.inf):
+            r, p = curves[(sigma, gamma)]
+            assert np.all(np.isfinite(p)) and np.all(p > 0)
+            assert np.all(np.diff(p) < 0)                     # decreasing in the slope
+            # the peak is P22(0) = 1/(π σ²) for every γ (formulas.md §2.1)
+            assert p[0] == pytest.approx(1 / (math.pi * sigma ** 2), rel=1e-12)
+            tails.append(p[-1])
+        # heavier tails for smaller γ, all above Beckmann, several-fold even at γ = 49
+        assert np.all(np.diff(tails) < 0)
+        assert tails[-2] > 5 * tails[-1]
+        # γ = 2 is GGX: P22(r) = 1/(π σ² (1 + r²/σ²)²)
+        r, p = curves[(sigma, 2.0)]
+        np.testing.assert_allclose(p, 1 / (math.pi * sigma ** 2 * (1 + (r / sigma) ** 2) ** 2),
+                                   rtol=1e-12)
+
+
+def test_demo_command_line(tmp_path):
+    """The script as `make demo` runs it: prints the figure paths and the index last."""
+    env = dict(os.environ, MPLBACKEND="Agg")
+    proc = subprocess.run([sys.executable, os.path.join(EXAMPLES, "demo.py"), "--quick",
+                           "--no-progress", "--out", str(tmp_path)],
+                          capture_output=True, text=True, env=env, timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    lines = proc.stdout.strip().splitlines()
+    assert lines[-1] == os.path.join(str(tmp_path), "index.html")
+    assert os.path.isfile(os.path.join(tmp_path, "fig1_std_slopes.png"))
+
+
+def test_demo_rejects_bad_arguments():
+    proc = subprocess.run([sys.executable, os.path.join(EXAMPLES, "demo.py"), "--quick", "--hq"],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2 and "not allowed with" in proc.stderr
