@@ -1,0 +1,77 @@
+"""The narrow JAX ↔ Dr.Jit bridge: ``jax.custom_jvp`` around ``jax.pure_callback``.
+
+The value comes from one Dr.Jit evaluation of the model, the Jacobian from Dr.Jit
+forward-mode AD (one ``dr.forward_from`` per parameter over the same recorded graph),
+so JAX never sees the physics (``../shared/mitsuba-notes.md`` §4).  Parameter values
+enter Dr.Jit through ``dr.opaque``, so new values reuse the compiled kernels.
+"""
+from __future__ import annotations
+
+import drjit as dr
+import jax
+import jax.numpy as jnp
+import numpy as np
+from drjit.llvm.ad import Float
+
+__all__ = ["make_residual_fn"]
+
+
+def _to_numpy(y):
+    """Array3f (N lanes; NumPy layout (3, N)) -> (3N,), channel-major."""
+    return np.asarray(y.numpy(), dtype=np.float64).ravel()
+
+
+def make_residual_fn(model, on_eval=None):
+    """``r(theta)``: JAX function (n_free,) -> (3N,) for a :class:`~ilstd.fit._model.Model`.
+
+    ``on_eval(loss)`` is called with ``½‖r‖²`` after every host evaluation (history).
+    """
+    n_params = len(model.free)
+    n_out = model.n_out
+
+    def dtype():
+        return np.float64 if jax.config.jax_enable_x64 else np.float32
+
+    def params(theta):
+        return [dr.opaque(Float, float(t)) for t in np.asarray(theta, dtype=np.float64)]
+
+    def record(r):
+        if on_eval is not None:
+            on_eval(0.5 * float(np.dot(r, r)))
+
+    def host_value(theta):
+        with dr.suspend_grad():
+            r = _to_numpy(model.residual(params(theta)))
+        record(r)
+        return r.astype(dtype())
+
+    def host_value_jac(theta):
+        ps = params(theta)
+        for p in ps:
+            dr.enable_grad(p)
+        y = model.residual(ps)
+        dr.eval(y)
+        jac = np.empty((n_out, n_params), dtype())
+        for i, p in enumerate(ps):
+            dr.forward_from(p, flags=dr.ADFlag.ClearInterior | dr.ADFlag.ClearInput)
+            jac[:, i] = _to_numpy(dr.grad(y))
+            dr.clear_grad(y)
+        r = _to_numpy(dr.detach(y))
+        record(r)
+        return r.astype(dtype()), jac
+
+    @jax.custom_jvp
+    def fn(theta):
+        return jax.pure_callback(host_value, jax.ShapeDtypeStruct((n_out,), dtype()), theta,
+                                 vmap_method="sequential")
+
+    @fn.defjvp
+    def fn_jvp(primals, tangents):
+        (theta,), (t,) = primals, tangents
+        y, jac = jax.pure_callback(
+            host_value_jac, (jax.ShapeDtypeStruct((n_out,), dtype()),
+                             jax.ShapeDtypeStruct((n_out, n_params), dtype())),
+            theta, vmap_method="sequential")
+        return y, jac @ jnp.asarray(t, jac.dtype)
+
+    return fn

@@ -1,0 +1,262 @@
+"""``fit_brdf``: optimistix solvers over the Dr.Jit IL-STD model."""
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+
+import numpy as np
+
+from ..il import DEFAULT_BODY_SAMPLES, GAF_OPTIONS  # noqa: F401  (re-exported default)
+from ._model import LOSSES, PARAM_NAMES, Model, to_physical, to_unconstrained
+
+__all__ = ["fit_brdf", "FitResult", "SOLVERS", "initial_guess"]
+
+#: Solver names.
+SOLVERS = ("lm", "dogleg", "bfgs")
+#: Keys accepted in ``init`` and ``fixed``.
+PUBLIC_NAMES = ("sigma", "gamma", "ni", "kd")
+
+FIT_BODY_SAMPLES = 32
+_R_I_15 = 0.5963        # internal diffuse reflectance r_i of ni = 1.5
+_BODY_C = 0.92 / 2.25   # typical T_i T_o / ni² at ni = 1.5
+
+
+@dataclasses.dataclass(frozen=True)
+class FitResult:
+    """Result of :func:`fit_brdf`.
+
+    - ``params``: {'sigma', 'gamma', 'ni': float, 'kd': (r, g, b)};
+    - ``loss``: ``½ Σ r²`` over all samples and channels at ``params``;
+    - ``loss_per_channel``: the same sum per RGB channel (sums to ``loss``);
+    - ``steps``: solver steps; ``status``: optimistix result name (``"successful"``, ...);
+      ``message``: readable; ``success``: ``status == "successful"``;
+    - ``history``: ``½ Σ r²`` at every model evaluation, in order (the first is the
+      initial guess, the last the final parameters; LM/dogleg evaluations of rejected
+      trial steps are included);
+    - ``solver``, ``loss_kind``, ``init`` (the starting parameters), ``fixed`` (names held fixed),
+      ``time_s``.
+    """
+
+    params: dict
+    loss: float
+    loss_per_channel: tuple
+    steps: int
+    status: str
+    message: str
+    history: tuple
+    solver: str
+    loss_kind: str
+    init: dict
+    fixed: tuple
+    time_s: float
+
+    @property
+    def success(self) -> bool:
+        return self.status == "successful"
+
+
+def _check_dirs(name, a):
+    a = np.asarray(a, dtype=np.float64)
+    if a.ndim != 2 or a.shape[1] != 3 or a.shape[0] == 0:
+        raise ValueError(f"{name!r} must have shape (N, 3) with N > 0, got {a.shape}")
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f"{name!r} must be finite")
+    return a
+
+
+def _split_public(d, what):
+    """{'sigma', 'gamma', 'ni', 'kd'} -> {internal name: float}."""
+    if d is None:
+        return {}
+    if not isinstance(d, dict):
+        raise ValueError(f"{what!r} must be a dict, got {type(d).__name__}")
+    out = {}
+    for k, v in d.items():
+        if k not in PUBLIC_NAMES:
+            raise ValueError(f"unknown parameter {k!r} in {what!r}; expected {PUBLIC_NAMES}")
+        if k == "kd":
+            kd = np.broadcast_to(np.asarray(v, dtype=np.float64), (3,)) if np.ndim(v) == 0 \
+                else np.asarray(v, dtype=np.float64)
+            if kd.shape != (3,):
+                raise ValueError(f"{what}['kd'] must be a float or 3 floats, got shape {kd.shape}")
+            for c, kv in zip(("kd_r", "kd_g", "kd_b"), kd):
+                out[c] = float(kv)
+        else:
+            try:
+                out[k] = float(v)
+            except (TypeError, ValueError):
+                raise ValueError(f"{what}[{k!r}] must be a number, got {v!r}") from None
+    return out
+
+
+def _check_physical(name, v):
+    if not math.isfinite(v):
+        raise ValueError(f"{name!r} must be finite, got {v!r}")
+    lim = {"sigma": (0, None, False), "gamma": (1.5, None, False), "ni": (1.0, None, True)}
+    if name in lim:
+        lo, _, incl = lim[name]
+        if v < lo or (v == lo and not incl):
+            raise ValueError(f"{name!r} must be {'>=' if incl else '>'} {lo}, got {v!r}")
+    elif not 0 <= v <= 1:
+        raise ValueError(f"{name!r} must be in [0, 1], got {v!r}")
+
+
+def initial_guess(wi, wo, f):
+    """A simple, robust starting point from the data.
+
+    Kd per channel: the median of ``π f`` over samples far from the mirror direction
+    (``h`` more than 35° from the normal, or failing that the lower half of the summed
+    values), turned into Kd by inverting the flat body term at ni = 1.5; clipped to [0.02, 0.95].
+    σ: from the spread of ``tan θh`` of the brightest samples (the specular peak),
+    clipped to [0.03, 1]; γ = 3; ni = 1.5.
+    """
+    h = wi + wo
+    h /= np.linalg.norm(h, axis=1, keepdims=True) + 1e-30
+    cos_h = np.clip(h[:, 2], 1e-6, 1)
+    fs = np.clip(f, 0, None)
+    far = cos_h < math.cos(math.radians(35))
+    tot = fs.sum(1)
+    if far.sum() < 10:
+        far = tot <= np.median(tot)
+    # invert the flat body term π f = Kd c / (1 − Kd r_i) at ni = 1.5 (c = T_i T_o / ni²)
+    y = np.median(math.pi * fs[far], axis=0)
+    kd = y / (_BODY_C + y * _R_I_15)
+    kd = np.clip(kd, 0.02, 0.95)
+    # specular peak width: weighted RMS of tan θh among samples above the diffuse level
+    excess = np.clip(tot - np.median(tot[far]) * 1.5, 0, None)
+    if excess.sum() > 0:
+        tan2 = (1 - cos_h**2) / cos_h**2
+        sigma = math.sqrt(float(np.sum(excess * tan2) / excess.sum()))
+    else:
+        sigma = 0.3
+    sigma = float(np.clip(sigma, 0.03, 1.0)) if math.isfinite(sigma) else 0.3
+    return {"sigma": sigma, "gamma": 3.0, "ni": 1.5, "kd_r": float(kd[0]),
+            "kd_g": float(kd[1]), "kd_b": float(kd[2])}
+
+
+def fit_brdf(wi, wo, f, *, init=None, fixed=None, solver="lm", loss="log_cos", gaf="smith",
+             body_samples=FIT_BODY_SAMPLES, max_steps=200, rtol=1e-6, atol=1e-6,
+             x64=True) -> FitResult:
+    """Fit σ, γ, ni and Kd (RGB) of IL-STD to BRDF samples.
+
+    - ``wi``, ``wo``: N×3 unit directions in the local frame; ``f``: N×3 RGB f_r (no cosine).
+    - ``init``: {'sigma', 'gamma', 'ni', 'kd'} (any subset); the rest from :func:`initial_guess`.
+    - ``fixed``: {name: value} held fixed, e.g. ``{'gamma': 2.0}`` (GGX).
+    - ``solver``: ``"lm"`` (optimistix Levenberg–Marquardt), ``"dogleg"`` or ``"bfgs"``
+      (optx.minimise of ½‖r‖²).
+    - ``loss``: ``"log_cos"`` (``log(1 + f cos θo)`` residuals) or ``"l2"`` (``f_model − f``).
+    - ``body_samples``: quadrature nodes of the body term during the fit.
+    - ``x64``: run the solver in float64 JAX (the Dr.Jit model stays float32).
+    """
+    import jax
+    import optimistix as optx
+
+    from ._bridge import make_residual_fn
+
+    wi = _check_dirs("wi", wi)
+    wo = _check_dirs("wo", wo)
+    f = _check_dirs("f", f)
+    if not (wi.shape[0] == wo.shape[0] == f.shape[0]):
+        raise ValueError(f"wi, wo and f must have the same length, got "
+                         f"{wi.shape[0]}, {wo.shape[0]}, {f.shape[0]}")
+    if solver not in SOLVERS:
+        raise ValueError(f"'solver' must be one of {SOLVERS}, got {solver!r}")
+    if loss not in LOSSES:
+        raise ValueError(f"'loss' must be one of {LOSSES}, got {loss!r}")
+    if gaf not in GAF_OPTIONS:
+        raise ValueError(f"'gaf' must be one of {GAF_OPTIONS}, got {gaf!r}")
+    if not isinstance(body_samples, int) or isinstance(body_samples, bool) or body_samples < 1:
+        raise ValueError(f"'body_samples' must be a positive integer, got {body_samples!r}")
+    if not isinstance(max_steps, int) or max_steps < 1:
+        raise ValueError(f"'max_steps' must be a positive integer, got {max_steps!r}")
+
+    fixed_v = _split_public(fixed, "fixed")
+    init_v = _split_public(init, "init")
+    for k, v in {**init_v, **fixed_v}.items():
+        _check_physical(k, v)
+    start = initial_guess(wi, wo, f)
+    start.update(init_v)
+    start.update(fixed_v)
+    free = tuple(n for n in PARAM_NAMES if n not in fixed_v)
+    if not free:
+        raise ValueError("every parameter is fixed: nothing to fit")
+    # keep free starting values strictly inside their open bounds
+    for n in free:
+        v = start[n]
+        if n.startswith("kd"):
+            start[n] = min(max(v, 1e-4), 1 - 1e-4)
+        elif n == "ni":
+            start[n] = max(v, 1 + 1e-4)
+        elif n == "gamma":
+            start[n] = max(v, 1.5 + 1e-4)
+
+    model = Model(wi, wo, f, free=free, fixed=fixed_v, loss=loss, gaf=gaf,
+                  body_samples=body_samples)
+    history = []
+    t0 = time.perf_counter()
+    with jax.enable_x64(bool(x64)):
+        import jax.numpy as jnp
+        r_fn = make_residual_fn(model, on_eval=history.append)
+        y0 = jnp.asarray([to_unconstrained(n, start[n]) for n in free])
+        opts = dict(max_steps=max_steps, throw=False)
+        if solver == "lm":
+            sol = optx.least_squares(lambda y, _: r_fn(y), optx.LevenbergMarquardt(rtol, atol),
+                                     y0, **opts)
+        elif solver == "dogleg":
+            sol = optx.least_squares(lambda y, _: r_fn(y), optx.Dogleg(rtol, atol), y0, **opts)
+        else:
+            sol = optx.minimise(lambda y, _: 0.5 * jnp.sum(r_fn(y) ** 2), optx.BFGS(rtol, atol),
+                                y0, **opts)
+        y = np.asarray(sol.value, dtype=np.float64)
+        status = _result_name(optx, sol.result)
+        steps = int(sol.stats.get("num_steps", -1))
+    # final loss at the returned parameters (also the last history entry)
+    from ._bridge import _to_numpy
+    import drjit as dr
+    from drjit.llvm.ad import Float
+    with dr.suspend_grad():
+        r = _to_numpy(model.residual([dr.opaque(Float, float(v)) for v in y])).reshape(3, -1)
+    per_ch = tuple(float(0.5 * np.dot(rc, rc)) for rc in r)
+    total = float(sum(per_ch))
+    history.append(total)
+    elapsed = time.perf_counter() - t0
+
+    phys = dict(fixed_v)
+    for n, v in zip(free, y):
+        phys[n] = float(to_physical(n, float(v)))
+    return FitResult(params=_public(phys), loss=total, loss_per_channel=per_ch, steps=steps,
+                     status=status, message=_MESSAGES.get(status, status), history=tuple(history),
+                     solver=solver, loss_kind=loss, init=_public(start),
+                     fixed=tuple(k for k in PUBLIC_NAMES if k in fixed_v
+                                 or (k == "kd" and "kd_r" in fixed_v)),
+                     time_s=elapsed)
+
+
+def _public(d):
+    return {"sigma": d["sigma"], "gamma": d["gamma"], "ni": d["ni"],
+            "kd": (d["kd_r"], d["kd_g"], d["kd_b"])}
+
+
+_MESSAGES = {
+    "successful": "converged: the step met the rtol/atol criterion",
+    "max_steps_reached": "stopped: max_steps reached before convergence",
+    "nonlinear_max_steps_reached": "stopped: max_steps reached before convergence",
+    "nonlinear_divergence": "failed: the solver diverged",
+    "nonfinite": "failed: non-finite values in the model or its Jacobian",
+    "nonfinite_input": "failed: non-finite input",
+    "singular": "failed: singular linear system (a parameter may be unidentifiable)",
+    "breakdown": "failed: linear solver breakdown",
+    "stagnation": "failed: linear solver stagnation",
+    "conlim": "failed: linear solver condition limit",
+}
+
+
+def _result_name(optx, result):
+    for name in _MESSAGES:
+        try:
+            if bool(result == getattr(optx.RESULTS, name)):
+                return name
+        except AttributeError:
+            continue
+    return str(result)
