@@ -21,7 +21,7 @@ def _to_numpy(y):
     return np.asarray(y.numpy(), dtype=np.float64).ravel()
 
 
-def make_residual_fn(model, on_eval=None):
+def make_residual_fn(model, on_eval=None, dtype=None):
     """``r(theta)``: JAX function (n_free,) -> (3N,) for a :class:`~ilstd.fit._model.Model`.
 
     ``on_eval(loss)`` is called with ``½‖r‖²`` after every host evaluation (history).
@@ -29,8 +29,13 @@ def make_residual_fn(model, on_eval=None):
     n_params = len(model.free)
     n_out = model.n_out
 
-    def dtype():
-        return np.float64 if jax.config.jax_enable_x64 else np.float32
+    # fixed when the function is built: callbacks run on JAX host threads, where a
+    # thread-local ``jax.enable_x64`` context of the caller is not visible
+    # (the caller passes ``dtype``; default: JAX's canonical float in the current context)
+    _dt = np.dtype(dtype if dtype is not None else jax.dtypes.canonicalize_dtype(np.float64))
+
+    def dtype():   # noqa: F811
+        return _dt
 
     def params(theta):
         return [dr.opaque(Float, float(t)) for t in np.asarray(theta, dtype=np.float64)]
@@ -39,13 +44,23 @@ def make_residual_fn(model, on_eval=None):
         if on_eval is not None:
             on_eval(0.5 * float(np.dot(r, r)))
 
+    x64 = _dt == np.float64
+
     def host_value(theta):
+        with jax.enable_x64(x64):      # the callback thread must return our dtype
+            return _host_value(theta)
+
+    def host_value_jac(theta):
+        with jax.enable_x64(x64):
+            return _host_value_jac(theta)
+
+    def _host_value(theta):
         with dr.suspend_grad():
             r = _to_numpy(model.residual(params(theta)))
         record(r)
         return r.astype(dtype())
 
-    def host_value_jac(theta):
+    def _host_value_jac(theta):
         ps = params(theta)
         for p in ps:
             dr.enable_grad(p)

@@ -137,7 +137,7 @@ def initial_guess(wi, wo, f):
 
 def fit_brdf(wi, wo, f, *, init=None, fixed=None, solver="lm", loss="log_cos", gaf="smith",
              body_samples=FIT_BODY_SAMPLES, max_steps=200, rtol=1e-6, atol=1e-6,
-             x64=True) -> FitResult:
+             x64=False) -> FitResult:
     """Fit σ, γ, ni and Kd (RGB) of IL-STD to BRDF samples.
 
     - ``wi``, ``wo``: N×3 unit directions in the local frame; ``f``: N×3 RGB f_r (no cosine).
@@ -147,7 +147,9 @@ def fit_brdf(wi, wo, f, *, init=None, fixed=None, solver="lm", loss="log_cos", g
       (optx.minimise of ½‖r‖²).
     - ``loss``: ``"log_cos"`` (``log(1 + f cos θo)`` residuals) or ``"l2"`` (``f_model − f``).
     - ``body_samples``: quadrature nodes of the body term during the fit.
-    - ``x64``: run the solver in float64 JAX (the Dr.Jit model stays float32).
+    - ``x64``: run the solver in float64 JAX (the Dr.Jit model stays float32). This turns on
+      ``jax_enable_x64`` globally (pure_callback results are cast by the callback thread's
+      global setting, so a local ``jax.enable_x64`` context is not enough).
     """
     import jax
     import optimistix as optx
@@ -195,10 +197,13 @@ def fit_brdf(wi, wo, f, *, init=None, fixed=None, solver="lm", loss="log_cos", g
                   body_samples=body_samples)
     history = []
     t0 = time.perf_counter()
+    if x64 and not jax.config.jax_enable_x64:
+        jax.config.update("jax_enable_x64", True)
     with jax.enable_x64(bool(x64)):
         import jax.numpy as jnp
-        r_fn = make_residual_fn(model, on_eval=history.append)
-        y0 = jnp.asarray([to_unconstrained(n, start[n]) for n in free])
+        dt = np.float64 if x64 else np.float32
+        r_fn = make_residual_fn(model, on_eval=history.append, dtype=dt)
+        y0 = jnp.asarray(np.array([to_unconstrained(n, start[n]) for n in free], dtype=dt))
         opts = dict(max_steps=max_steps, throw=False)
         if solver == "lm":
             sol = optx.least_squares(lambda y, _: r_fn(y), optx.LevenbergMarquardt(rtol, atol),

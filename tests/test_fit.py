@@ -1,0 +1,118 @@
+"""ilstd.fit: recovery of synthetic IL-STD parameters (issue 4, point 1), fixed γ, bad inputs."""
+import math
+
+import numpy as np
+import pytest
+
+pytest.importorskip("jax")
+pytest.importorskip("optimistix")
+
+from ilstd.fit import FitResult, eval_brdf, fit_brdf  # noqa: E402
+
+BODY = 32          # the model and the fit use the same quadrature: exact recovery is possible
+THETA_I = (15.0, 35.0, 55.0, 70.0)
+
+
+def sample_dirs(rng, n_per=400, thetas=THETA_I):
+    """Realistic gonio sampling: a few incidence slices (φi = 0), wo cosine-distributed."""
+    wi, wo = [], []
+    for t in np.radians(thetas):
+        u = rng.random((n_per, 2))
+        ct = np.sqrt(1 - 0.99 * u[:, 0])           # cos θo in (0.1, 1]: up to ~84°
+        st = np.sqrt(1 - ct * ct)
+        ph = 2 * np.pi * u[:, 1]
+        wo.append(np.stack([st * np.cos(ph), st * np.sin(ph), ct], 1))
+        wi.append(np.tile([np.sin(t), 0.0, np.cos(t)], (n_per, 1)))
+    return np.concatenate(wi), np.concatenate(wo)
+
+
+def random_params(rng):
+    return {"sigma": float(rng.uniform(0.08, 0.5)), "gamma": float(rng.uniform(1.8, 10.0)),
+            "ni": float(rng.uniform(1.3, 1.8)), "kd": tuple(float(k) for k in rng.uniform(0.1, 0.8, 3))}
+
+
+def synth(wi, wo, p):
+    return eval_brdf(wi, wo, p["sigma"], p["gamma"], p["ni"], p["kd"], body_samples=BODY)
+
+
+def rel_errors(got, truth):
+    out = {k: abs(got[k] / truth[k] - 1) for k in ("sigma", "gamma", "ni")}
+    for c, (g, t) in enumerate(zip(got["kd"], truth["kd"])):
+        out[f"kd{c}"] = abs(g / t - 1)
+    return out
+
+
+@pytest.fixture(scope="module")
+def dirs():
+    return sample_dirs(np.random.default_rng(1234))
+
+
+N_FAST = 1
+N_TOTAL = 10
+SEEDS = [pytest.param(s, marks=() if s < N_FAST else pytest.mark.slow) for s in range(N_TOTAL)]
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_recovery_noise_free(dirs, seed):
+    wi, wo = dirs
+    truth = random_params(np.random.default_rng(seed))
+    res = fit_brdf(wi, wo, synth(wi, wo, truth), solver="lm", body_samples=BODY)
+    assert isinstance(res, FitResult)
+    assert res.success, res.message
+    err = rel_errors(res.params, truth)
+    assert max(err.values()) < 1e-3, (truth, res.params, err)
+    assert res.loss < 1e-8 and res.history[0] > res.loss and res.history[-1] == res.loss
+    assert math.isclose(sum(res.loss_per_channel), res.loss, rel_tol=1e-9)
+
+
+@pytest.mark.slow
+def test_recovery_noisy(dirs):
+    wi, wo = dirs
+    rng = np.random.default_rng(77)
+    truth = {"sigma": 0.25, "gamma": 3.5, "ni": 1.55, "kd": (0.2, 0.45, 0.7)}
+    f = synth(wi, wo, truth) * (1 + 0.01 * rng.standard_normal((wi.shape[0], 3)))
+    res = fit_brdf(wi, wo, f, body_samples=BODY)
+    err = rel_errors(res.params, truth)
+    assert max(err.values()) < 0.05, (res.params, err)
+
+
+@pytest.mark.slow
+def test_fixed_gamma_ggx(dirs):
+    wi, wo = dirs
+    truth = {"sigma": 0.2, "gamma": 5.0, "ni": 1.5, "kd": (0.3, 0.5, 0.6)}
+    f = synth(wi, wo, truth)
+    free = fit_brdf(wi, wo, f, body_samples=BODY)
+    ggx = fit_brdf(wi, wo, f, fixed={"gamma": 2.0}, body_samples=BODY)
+    assert ggx.params["gamma"] == 2.0
+    assert ggx.fixed == ("gamma",)
+    assert ggx.loss >= free.loss
+    assert ggx.loss > 10 * free.loss           # γ = 5 data is measurably not GGX
+
+
+@pytest.mark.slow
+def test_other_solvers_reduce_loss(dirs):
+    wi, wo = dirs
+    wi, wo = wi[::4], wo[::4]
+    truth = {"sigma": 0.3, "gamma": 3.0, "ni": 1.5, "kd": (0.3, 0.4, 0.5)}
+    f = synth(wi, wo, truth)
+    for solver in ("dogleg", "bfgs"):
+        res = fit_brdf(wi, wo, f, solver=solver, body_samples=BODY, max_steps=60)
+        assert res.solver == solver
+        assert res.loss < 1e-2 * res.history[0], (solver, res.history[0], res.loss, res.message)
+
+
+def test_bad_inputs(dirs):
+    wi, wo = dirs
+    f = np.ones_like(wi) * 0.1
+    bad = [
+        dict(wi=wi[:, :2]), dict(wo=wo[:-1]), dict(f=f[:, 0]), dict(f=np.full_like(f, np.nan)),
+        dict(solver="newton"), dict(loss="l1"), dict(fixed={"alpha": 0.2}),
+        dict(init={"roughness": 0.2}), dict(fixed={"gamma": 1.2}), dict(init={"kd": (0.1, 0.2)}),
+        dict(gaf="beckmann"), dict(body_samples=0), dict(max_steps=0),
+        dict(fixed={"sigma": 0.1, "gamma": 2, "ni": 1.5, "kd": 0.5}),
+    ]
+    for kw in bad:
+        args = {"wi": wi, "wo": wo, "f": f}
+        args.update({k: kw.pop(k) for k in ("wi", "wo", "f") if k in kw})
+        with pytest.raises(ValueError):
+            fit_brdf(args["wi"], args["wo"], args["f"], **kw)
