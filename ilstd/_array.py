@@ -13,7 +13,7 @@ import math
 import drjit as dr
 
 __all__ = ["float_t", "float64_t", "to_float", "to_float64", "log1p", "expm1",
-           "replace_grad", "safe_sqrt", "tiny", "is_double"]
+           "replace_grad", "safe_sqrt", "tiny", "is_double", "log1p_sq", "hypot"]
 
 
 def float_t(*args):
@@ -109,3 +109,23 @@ def lgamma64(t, x):
     if t is float:
         return math.lgamma(float(x))
     return to_float(t, dr.lgamma(to_float64(t, x)))
+
+
+def log1p_sq(x, s=1.0):
+    """``log(1 + (x/s)²)`` for ``s > 0``, without overflow for huge ``|x|/s``.
+
+    For ``|x| > s`` it uses ``2 log(|x|/s) + log1p((s/x)²)``.
+    """
+    z = dr.abs(x) / s
+    big = z > 1
+    iz = 1 / dr.select(big, z, 1)
+    return dr.select(big, 2 * dr.log(dr.select(big, z, 1)) + log1p(iz * iz), log1p(z * z))
+
+
+def hypot(a, b):
+    """``sqrt(a² + b²)`` without overflow or underflow of the squares."""
+    t = float_t(a, b)
+    aa, ab = dr.abs(a), dr.abs(b)
+    k = dr.maximum(dr.maximum(aa, ab), tiny(t))
+    ra, rb = aa / k, ab / k
+    return k * dr.sqrt(ra * ra + rb * rb)

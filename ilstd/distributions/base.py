@@ -18,7 +18,7 @@ import math
 
 import drjit as dr
 
-from .._array import float_t, is_double, tiny
+from .._array import float_t, is_double, tiny, log1p, hypot as _hypot
 from .._validate import check_range, check_sigma_pair, check_width
 
 __all__ = ["MicrofacetDistribution"]
@@ -71,6 +71,10 @@ class MicrofacetDistribution:
         """log of the unit-roughness slope density at squared slope radius r²."""
         raise NotImplementedError
 
+    def _log_p22_r(self, r):
+        """``log P22`` at slope radius ``r`` (overflow-safe for huge ``r``)."""
+        return self._log_p22(r * r)
+
     def _excess(self, c, s):
         """Projected-area excess ``A = cos θ · Λ`` at ``c = cos θ ≥ 0`` and stretched
         ``s = sqrt(σu² ωx² + σv² ωy²) ≥ 0`` (homogeneous of degree one)."""
@@ -95,13 +99,15 @@ class MicrofacetDistribution:
     def eval(self, m):
         """The microfacet distribution ``D(m)`` (formulas.md §2.1; seed Eq. 5 for STD).
 
-        ``D(m) = P22(−m_x/(σu m_z), −m_y/(σv m_z)) / (σu σv m_z⁴)`` for ``m_z > 0``.
+        ``D(m) = P22(−m_x/(σu m_z), −m_y/(σv m_z)) / (σu σv m_z⁴)`` for ``m_z > 0``,
+        evaluated in log space so that it stays finite (and consistent with what
+        :meth:`sample` returns) down to ``m_z`` = 1e-30 (float32) / 1e-200 (float64).
         """
         t = float_t(m)
-        cz2 = dr.maximum(dr.square(m.z), 1e-150 if is_double(t) else 1e-18)
-        r2 = (dr.square(m.x / self.sigma_u) + dr.square(m.y / self.sigma_v)) / cz2
-        d = dr.exp(self._log_p22(r2)) / (self.sigma_u * self.sigma_v * dr.square(cz2))
-        return dr.select(m.z > 0, d, 0)
+        cz = dr.maximum(m.z, _mz_floor(t))
+        rho = _hypot(m.x / self.sigma_u, m.y / self.sigma_v)
+        log_d = self._log_p22_r(rho / cz) - dr.log(self.sigma_u * self.sigma_v) - 4 * dr.log(cz)
+        return dr.select(m.z > 0, dr.exp(log_d), 0)
 
     def projected_area(self, v):
         """Cross section ``σ_t(ω) = ∫ ⟨ω, m⟩⁺ D(m) dω_m`` for either hemisphere (§3.1)."""
@@ -168,20 +174,23 @@ class MicrofacetDistribution:
         roughness, draw the two slopes by inverse CDF, rotate and unstretch.
         Derivatives with respect to σ and γ flow through the sample position
         (reparameterisation by the implicit function theorem).
+
+        Slopes are clamped to ``|x̃| ≤ 1e30`` (float32) / ``1e100`` (float64); the
+        normal is built with a scaled normalisation, so ``m_z`` can be as small
+        as ``1/slope`` without overflow.
         """
         t = float_t(wi, sample2)
         eps = 1e-300 if is_double(t) else 1e-30
         u1 = dr.clip(sample2.x, eps, 1)
         u2 = sample2.y
         if not visible:
-            r = dr.sqrt(self._sample_r2(u1))
+            r = self._sample_r(u1)
             s, c = dr.sincos(2 * math.pi * u2)
             sx, sy = r * c * self.sigma_u, r * s * self.sigma_v
         else:
             wx, wy = self.sigma_u * wi.x, self.sigma_v * wi.y
-            lxy = dr.sqrt(dr.square(wx) + dr.square(wy))
-            norm = dr.sqrt(dr.square(lxy) + dr.square(wi.z))
-            norm = dr.maximum(norm, tiny(t))
+            lxy = _hypot(wx, wy)
+            norm = dr.maximum(_hypot(lxy, wi.z), tiny(t))
             cos_s, sin_s = wi.z / norm, lxy / norm
             has_phi = lxy > 0
             inv = 1 / dr.select(has_phi, lxy, 1)
@@ -191,52 +200,73 @@ class MicrofacetDistribution:
             sx = (cos_p * xs - sin_p * ys) * self.sigma_u
             sy = (sin_p * xs + cos_p * ys) * self.sigma_v
         vec_t = type(wi)
-        m = dr.normalize(vec_t(-sx, -sy, 1))
+        k = dr.maximum(dr.maximum(dr.abs(sx), dr.abs(sy)), 1)
+        ik = 1 / k
+        m = dr.normalize(vec_t(-sx * ik, -sy * ik, ik))
         return m, self.pdf(wi, m, visible)
+
+    def _sample_r(self, u):
+        """Unit-roughness slope radius with radial CDF ``u`` (clamped to finite)."""
+        t = float_t(u)
+        return dr.minimum(dr.sqrt(self._sample_r2(u)), _slope_max(t))
+
+    def _visible_cdf_log(self, x, mu, log_phi):
+        """``(log C(x), log C'(x))`` of the visible-slope CDF ``C = (μ F2 − J)/Φ`` (§5.2)."""
+        t = float_t(x)
+        f2, j, p2 = self._marginal(x)
+        log_c = dr.log(dr.maximum(mu * f2 - j, tiny(t))) - log_phi
+        log_dc = dr.log(dr.maximum(mu - x, tiny(t))) + dr.log(dr.maximum(p2, tiny(t))) - log_phi
+        return log_c, log_dc
 
     def _sample_visible_slopes(self, cos_s, sin_s, u1, u2):
         """Unit-roughness visible slopes for a direction in the xz-plane (§5.2).
 
         Default: invert ``C(x) = (μ F2(x) − J(x)) / Φ(μ)`` for the first slope by a
-        safeguarded Newton iteration in ``atan(x)``, then draw the second slope
-        from its conditional distribution.
+        safeguarded Newton iteration on ``log C − log u`` in ``ξ = asinh(x)``
+        (power-law tails of ``C`` become linear there, and slopes up to the clamp
+        are resolved in float32), then draw the second slope from its conditional
+        distribution.
         """
         t = float_t(cos_s, u1)
-        big = 1e150 if is_double(t) else 1e7
-        mu = dr.clip(cos_s / dr.maximum(sin_s, 1 / big), -big, big)
+        mu_max = 1e150 if is_double(t) else 1e15
+        xmax = _slope_max(t)
+        mu = dr.clip(cos_s / dr.maximum(sin_s, 1 / mu_max), -mu_max, mu_max)
         c = dr.abs(cos_s)
         area = self._excess(c, sin_s)
         area = dr.select(cos_s > 0, c + area, area)
-        phi = dr.maximum(area / dr.maximum(sin_s, 1 / big), tiny(t))
-
+        log_phi = dr.log(dr.maximum(area, tiny(t))) - dr.log(dr.maximum(sin_s, 1 / mu_max))
         log_u = dr.log(u1)
 
-        def residual(x):
-            # Newton on log C(x) − log u: the lower tail of C is a power law
-            # (STD) or Gaussian (Beckmann), on which plain Newton stalls.
-            f2, j, p2 = self._marginal(x)
-            cdf = dr.maximum((mu * f2 - j) / phi, tiny(t))
-            return dr.log(cdf) - log_u, dr.maximum(mu - x, 0) * p2 / (phi * cdf)
+        def residual(xi):
+            x = dr.sinh(xi)
+            log_c, log_dc = self._visible_cdf_log(x, mu, log_phi)
+            # d/dξ log C = C'/C · cosh ξ
+            axi = dr.abs(xi)
+            log_cosh = axi + _log1p_exp_neg(2 * axi) - math.log(2)
+            return log_c - log_u, dr.exp(dr.minimum(log_dc - log_c + log_cosh, 80))
 
         with dr.suspend_grad():
-            lo = -0.5 * math.pi
-            hi = dr.atan(mu)
-            s0 = dr.atan(self._visible_guess(_ggx_visible_slope_x(mu, u1)))
-            s = dr.clip(s0, lo + 0.02 * (hi - lo), hi - 0.02 * (hi - lo))
-            for _ in range(_NEWTON_STEPS):
-                x = dr.tan(s)
-                f, df = residual(x)
+            lo = -dr.asinh(xmax) + 0 * mu
+            hi = dr.asinh(dr.minimum(mu, xmax))
+            s0 = dr.asinh(dr.clip(self._visible_guess(_ggx_visible_slope_x(mu, u1)), -xmax, xmax))
+            s = dr.clip(s0, lo + 1e-3 * (hi - lo), hi - 1e-3 * (hi - lo))
+            for _ in range(self._newton_steps()):
+                f, df = residual(s)
                 lo = dr.select(f < 0, s, lo)
                 hi = dr.select(f >= 0, s, hi)
-                s_new = s - f / dr.maximum(df * (1 + x * x), tiny(t))
-                inside = (s_new > lo) & (s_new < hi)
+                s_new = s - f / dr.maximum(df, tiny(t))
+                inside = (s_new >= lo) & (s_new <= hi)
                 s = dr.select(inside, s_new, 0.5 * (lo + hi))
-            x0 = dr.tan(s)
-        x = x0
+            xi0 = s
+        xi = xi0
         if self._needs_grad():
-            f, df = residual(x0)
-            x = x0 - f / dr.maximum(dr.detach(df), tiny(t)) * dr.select(df > 0, 1, 0)
+            f, df = residual(xi0)
+            xi = xi0 - f / dr.maximum(dr.detach(df), tiny(t)) * dr.select(df > 0, 1, 0)
+        x = dr.sinh(xi)
         return x, self._conditional_slope(x, u2)
+
+    def _newton_steps(self):
+        return _NEWTON_STEPS
 
     def _visible_guess(self, x_ggx):
         """Newton's starting point, from the GGX visible slope ``x_ggx`` of the same sample."""
@@ -249,10 +279,25 @@ class MicrofacetDistribution:
         return (self.sigma_u, self.sigma_v)
 
 
+def _mz_floor(t):
+    """Smallest ``m_z`` used by :meth:`MicrofacetDistribution.eval` (then D stays finite)."""
+    return 1e-200 if is_double(t) else 1e-30
+
+
+def _slope_max(t):
+    """Largest slope magnitude produced by the samplers."""
+    return 1e100 if is_double(t) else 1e30
+
+
+def _log1p_exp_neg(y):
+    """``log(1 + exp(−y))`` for ``y ≥ 0``."""
+    return log1p(dr.exp(-y))
+
+
 def _ggx_visible_slope_x(mu, u):
     """Heitz & d'Eon (2014) closed-form GGX visible slope (unit α): the Newton guess."""
     t = float_t(mu, u)
-    tan_t = 1 / dr.maximum(mu, 1e-30 if not is_double(t) else 1e-300)
+    tan_t = dr.minimum(1 / dr.maximum(mu, 1e-30 if not is_double(t) else 1e-300), 1e7)
     g1 = 2 / (1 + dr.sqrt(1 + tan_t * tan_t))
     a = 2 * u / g1 - 1
     tmp = dr.minimum(1 / dr.maximum(dr.abs(a * a - 1), 1e-10), 1e10) * dr.sign(a * a - 1)

@@ -23,7 +23,7 @@ import math
 
 import drjit as dr
 
-from .._array import float_t, is_double, lgamma64, log1p, tiny, to_float
+from .._array import float_t, is_double, lgamma64, log1p, log1p_sq, hypot, tiny, to_float
 from .._validate import as_values, check_range, check_width
 from ..special import betacf, betainc
 from .base import MicrofacetDistribution, _NEWTON_STEPS
@@ -82,6 +82,21 @@ class STD(MicrofacetDistribution):
     def _log_p22(self, r2):
         """``log P22 = −log π − γ log1p(r²/(γ − 1))`` (§2.1, overflow-free form)."""
         return -_LOG_PI - self._g * log1p(r2 / self._a)
+
+    def _log_p22_r(self, r):
+        """``log P22`` at slope radius ``r``, overflow-free for huge ``r``."""
+        return -_LOG_PI - self._g * log1p_sq(r, dr.sqrt(self._a))
+
+    def _sample_r(self, u):
+        """``r = sqrt((γ − 1) expm1(L))``, ``L = −ln(u)/(γ − 1)``, overflow-free."""
+        from .._array import expm1
+        t = float_t(u)
+        big_l = -dr.log(u) / self._a
+        large = big_l > 30
+        r_small = dr.sqrt(self._a * expm1(dr.select(large, 0, big_l)))
+        r_large = dr.exp(0.5 * (dr.log(self._a) + dr.minimum(big_l, 600)))
+        from .base import _slope_max
+        return dr.minimum(dr.select(large, r_large, r_small), _slope_max(t))
 
     def _sample_r2(self, u):
         """Radial inverse CDF (§5.1): ``r² = (γ − 1) expm1(−ln(u)/(γ − 1))``."""
@@ -142,19 +157,50 @@ class STD(MicrofacetDistribution):
         return tuple(dr.select(big, p, q) for p, q in zip(aa, ea))
 
     def _marginal_exact(self, x):
-        """``F2``, ``J``, ``P2`` of the 1-D Student-t marginal (§2.3)."""
+        """``F2``, ``J``, ``P2`` of the 1-D Student-t marginal (§2.3), overflow-free."""
+        t = float_t(x)
         g, a = self._g, self._a
-        x2 = x * x
-        den = a + x2
+        sa = dr.sqrt(a)
         # log B(γ − 1, ½) = −log(R (γ − 1)/√π)
         log_b = -(self._log_r + dr.log(a) - 0.5 * _LOG_PI)
-        l1p = log1p(x2 / a)
-        tail = 0.5 * betainc(a, 0.5, a / den, x2 / den, log_beta_ab=log_b, log_x=-l1p,
-                             log_y=-log1p(a / dr.maximum(x2, tiny(float_t(x)))))
+        l1p = log1p_sq(x, sa)                         # log(1 + x²/a)
+        w, y, log_y = _t_weights(x, sa, t)
+        tail = 0.5 * betainc(a, 0.5, w, y, log_beta_ab=log_b, log_x=-l1p, log_y=log_y)
         f2 = dr.select(x < 0, tail, 1 - tail)
         p2 = dr.exp(self._log_k1 + (0.5 - g) * l1p)
         j = -dr.exp(self._log_k1 + (1.5 - g) * l1p) * (a / (2 * g - 3))
         return f2, j, p2
+
+    def _visible_cdf_log(self, x, mu, log_phi):
+        """Log visible-slope CDF, accurate in the power-law lower tail (§5.2).
+
+        ``μ F2 − J = (−J) (1 + μ F2/(−J))`` with ``log F2`` from the continued
+        fraction in log form, so nothing underflows for ``|x|`` up to 1e30.
+        """
+        if self._regime != "exact":
+            return super()._visible_cdf_log(x, mu, log_phi)
+        t = float_t(x)
+        g, a = self._g, self._a
+        sa = dr.sqrt(a)
+        log_b = -(self._log_r + dr.log(a) - 0.5 * _LOG_PI)
+        l1p = log1p_sq(x, sa)
+        w, y, log_y = _t_weights(x, sa, t)
+        lo = w < (a + 1) / (a + 2.5)
+        h = betacf(dr.select(lo, a, 0.5), dr.select(lo, 0.5, a), dr.select(lo, w, y))
+        # lower branch: tail = ½ w^a y^½ / (a B) · H; upper: tail = ½ (1 − y^½ w^a/(½ B) H)
+        log_front = -a * l1p + 0.5 * log_y - log_b
+        log_tail_lo = math.log(0.5) + log_front - dr.log(a) + dr.log(dr.maximum(h, tiny(t)))
+        tail_hi = 0.5 * (1 - dr.exp(log_front) * 2 * h)
+        log_tail = dr.select(lo, log_tail_lo, dr.log(dr.maximum(tail_hi, tiny(t))))
+        log_mj = self._log_k1 + (1.5 - g) * l1p + dr.log(a / (2 * g - 3))     # log(−J)
+        neg = x < 0
+        ratio = mu * dr.exp(dr.minimum(log_tail - log_mj, 80))                 # μ F2/(−J), x < 0
+        log_num_neg = log_mj + log1p(dr.maximum(ratio, -1 + 1e-7))
+        num_pos = mu * (1 - dr.exp(log_tail)) + dr.exp(log_mj)
+        log_num = dr.select(neg, log_num_neg, dr.log(dr.maximum(num_pos, tiny(t))))
+        log_c = log_num - log_phi
+        log_dc = (dr.log(dr.maximum(mu - x, tiny(t))) + self._log_k1 + (0.5 - g) * l1p) - log_phi
+        return log_c, log_dc
 
     def _marginal_asymptotic(self, x):
         m0, m1, m2, m3, m4, m5 = _gauss_moments(x)
@@ -207,7 +253,7 @@ class STD(MicrofacetDistribution):
                     lo = dr.select(f > 0, s, lo)
                     hi = dr.select(f <= 0, s, hi)
                     s_new = s + f / dr.maximum(dens * (1 + z * z), tiny(t))
-                    inside = (s_new > lo) & (s_new < hi)
+                    inside = (s_new >= lo) & (s_new <= hi)
                     s = dr.select(inside, s_new, 0.5 * (lo + hi))
                 z_star = dr.tan(s)
             z = z_star
@@ -216,7 +262,19 @@ class STD(MicrofacetDistribution):
                 z = z_star + f / dr.maximum(dr.detach(dens), tiny(t))
             if self._regime == "mixed":
                 z = dr.select(g > GAMMA_ASYMPTOTIC, z0, z)
-        return sign * z * dr.sqrt((self._a + x * x) / nu)
+        return sign * z * (hypot(dr.sqrt(self._a), x) / dr.sqrt(nu))
+
+
+def _t_weights(x, sa, t):
+    """``w = a/(a + x²)``, ``y = x²/(a + x²)`` and ``log y`` without overflow (``sa = √a``)."""
+    z = dr.abs(x) / sa
+    big = z > 1
+    iz = 1 / dr.select(big, z, 1)
+    zs = dr.select(big, 1, z)
+    w = dr.select(big, iz * iz / (1 + iz * iz), 1 / (1 + zs * zs))
+    y = dr.select(big, 1 / (1 + iz * iz), zs * zs / (1 + zs * zs))
+    log_y = dr.select(big, -log1p(iz * iz), dr.log(dr.maximum(zs * zs, tiny(t))) - log1p(zs * zs))
+    return w, y, log_y
 
 
 def _gauss_moments(x):
