@@ -3,52 +3,18 @@ for rough specular microfacets (ni = 1.5) and rough Lambertian microfacets (ni =
 
     python examples/render_spheres.py [--out out/spheres.png] [--resolution 96] [--spp 64]
 
-Each sphere sits in a procedural environment (a sky gradient with a sun-like
-spot, made in code) with a point light; the material is the ``ilstd`` plugin.
+Each sphere sits on a floor in the procedural preview scene of
+:mod:`ilstd.preview`; the material is the ``ilstd`` plugin.
 """
 from __future__ import annotations
 
 import argparse
 import os
 
-import drjit as dr
 import mitsuba as mi
 import numpy as np
 
-
-def environment(width=64):
-    """A procedural latitude-longitude environment: bright sky, dark ground, a warm spot."""
-    h = width // 2
-    theta = (np.arange(h) + 0.5) / h * np.pi
-    phi = (np.arange(width) + 0.5) / width * 2 * np.pi
-    th, ph = np.meshgrid(theta, phi, indexing="ij")
-    up = np.cos(th)
-    sky = np.clip(up, 0, 1)[..., None] * np.array([0.5, 0.6, 0.8]) + 0.05
-    ground = np.clip(-up, 0, 1)[..., None] * np.array([0.08, 0.07, 0.06])
-    d = np.stack([np.sin(th) * np.cos(ph), np.sin(th) * np.sin(ph), np.cos(th)], -1)
-    sun = np.array([0.5, 0.3, 0.81])
-    sun /= np.linalg.norm(sun)
-    spot = np.exp(-((1 - d @ sun) / 0.003)) [..., None] * np.array([40.0, 36.0, 30.0])
-    return (sky + ground + spot).astype(np.float32)
-
-
-def sphere_scene(bsdf, resolution=96, spp=64):
-    """A scene dict: one unit sphere seen from the front, environment, point light."""
-    return {
-        "type": "scene",
-        "integrator": {"type": "path", "max_depth": 6},
-        "sensor": {
-            "type": "perspective", "fov": 30,
-            "to_world": mi.ScalarTransform4f().look_at(origin=[0, -4.2, 0.6], target=[0, 0, 0], up=[0, 0, 1]),
-            "film": {"type": "hdrfilm", "width": resolution, "height": resolution,
-                     "rfilter": {"type": "box"}},
-            "sampler": {"type": "independent", "sample_count": spp},
-        },
-        "env": {"type": "envmap", "bitmap": mi.Bitmap(environment()),
-                "to_world": mi.ScalarTransform4f().rotate([1, 0, 0], 90)},
-        "light": {"type": "point", "position": [3, -3, 4], "intensity": {"type": "rgb", "value": 25.0}},
-        "sphere": {"type": "sphere", "bsdf": bsdf},
-    }
+from ilstd.preview import preview_scene
 
 
 def render_row(params, resolution=96, spp=64, progress=None):
@@ -56,7 +22,7 @@ def render_row(params, resolution=96, spp=64, progress=None):
     tiles = []
     for p in params:
         bsdf = {"type": "ilstd", "kd": {"type": "rgb", "value": [0.55, 0.25, 0.12]}, **p}
-        img = mi.render(mi.load_dict(sphere_scene(bsdf, resolution, spp)), seed=1)
+        img = mi.render(mi.load_dict(preview_scene(bsdf, resolution, spp)), seed=1)
         tiles.append(np.asarray(mi.Bitmap(img).convert(
             mi.Bitmap.PixelFormat.RGB, mi.Struct.Type.UInt8, srgb_gamma=True)))
         if progress is not None:
