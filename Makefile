@@ -30,7 +30,7 @@ test: venv check-llvm
 	$(PY) -m pytest -q $(PYTEST_ARGS) tests
 
 bench: venv check-llvm
-	$(PY) benchmarks/bench_distributions.py --write benchmarks/RESULTS.md
+	$(PY) benchmarks/bench_distributions.py --write benchmarks/RESULTS.md --readme README.md
 
 venv: $(STAMP)
 
