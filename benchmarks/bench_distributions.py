@@ -232,6 +232,22 @@ division.
         f.write(body)
 
 
+README_START = "<!-- benchmark table: written by benchmarks/bench_distributions.py --readme -->"
+README_END = "<!-- end of benchmark table -->"
+
+
+def update_readme(path, meta, results):
+    """Replace the benchmark table of ``path`` (between the two markers) by this run's."""
+    with open(path, encoding="utf-8") as f:
+        text = f.read()
+    i, j = text.find(README_START), text.find(README_END)
+    if i < 0 or j < i:
+        raise SystemExit(f"{path}: benchmark markers not found")
+    block = f"{README_START}\n{machine_line(meta)}:\n\n{table(meta, results)}\n"
+    with open(path, "w", encoding="utf-8") as f:
+        f.write(text[:i] + block + text[j:])
+
+
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--log2n", type=int, default=22)
@@ -240,6 +256,8 @@ def main(argv=None):
     p.add_argument("--sigma", type=float, default=0.3)
     p.add_argument("--gamma", type=float, default=4.0)
     p.add_argument("--write", metavar="PATH", help="write the Markdown report to PATH")
+    p.add_argument("--readme", metavar="PATH",
+                   help="also replace the table between the benchmark markers of PATH (README.md)")
     args = p.parse_args(argv)
     meta, results = run(args.log2n, args.reps, args.variant, args.sigma, args.gamma)
     print(machine_line(meta))
@@ -249,6 +267,9 @@ def main(argv=None):
                                                                     else sys.argv[1:])
         write_results(args.write, meta, results, cmd.strip())
         print(f"wrote {args.write}")
+    if args.readme:
+        update_readme(args.readme, meta, results)
+        print(f"updated {args.readme}")
     return 0
 
 
