@@ -1,0 +1,273 @@
+"""Benchmark of the ``ilstd`` Mitsuba plugin against Mitsuba's C++ ``roughplastic`` (GGX).
+
+Issue 3, "Benchmarks": one scene (``benchmarks/scene.py``: a sphere on a floor,
+both with the material under test, a procedural sky envmap and a point light),
+256×256 at 64 spp, ``path`` (max_depth 6), llvm_ad_rgb.  All cases run in the same
+process, one after the other:
+
+* ``roughplastic`` (C++, GGX, α = 0.3, int_ior 1.5)  — the reference;
+* ``ilstd`` with Kd = 0 (specular only; σ = 0.3, γ = 2, ni = 1.5);
+* ``ilstd`` with Kd = (0.6, 0.45, 0.3) and the default ``body_samples``;
+* ``ilstd`` with ``body_samples`` ∈ {16, 32, 128};
+* eval throughput: ``bsdf.eval`` on a ``SurfaceInteraction3f`` with 2^22 lanes
+  (random wi, wo in the upper hemisphere), ilstd vs roughplastic;
+* a ``prb`` forward+backward pass (d mean / d all parameters), ilstd vs roughplastic.
+
+Method (mitsuba-notes §2): every case is warmed up by one untimed run (it
+compiles the kernels), then timed ``--reps`` times with ``dr.sync_thread()``
+after ``dr.eval``; we report the median and the min.  Parameters are opaque
+(the plugin makes them so; wi/wo come from arrays), and seeds differ per run
+(Mitsuba makes the seed opaque, so no recompiles).
+
+Also printed: the body-term accuracy of each ``body_samples`` against the
+independent float64 brute-force quadrature ``tests/bsdf_reference.py`` on a small
+grid of directions (median and max relative error of f_b).
+
+Usage::
+
+    DRJIT_LIBLLVM_PATH=/usr/lib/x86_64-linux-gnu/libLLVM.so.19.1 \\
+        .venv/bin/python benchmarks/bench_bsdf.py [--res 256] [--spp 64] [--reps 4]
+
+``--quick`` runs a 64×64 / 8 spp smoke version.  The run takes a few minutes at
+the default size; it is not part of CI.
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import platform
+import statistics
+import subprocess
+import sys
+import time
+
+import numpy as np
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, os.path.join(HERE, ".."))
+
+KD = [0.6, 0.45, 0.3]
+
+
+def materials():
+    base = {"type": "ilstd", "sigma": 0.3, "gamma": 2.0, "ni": 1.5}
+    return {
+        "roughplastic": {"type": "roughplastic", "distribution": "ggx", "alpha": 0.3, "int_ior": 1.5,
+                         "diffuse_reflectance": {"type": "rgb", "value": KD}},
+        "ilstd_kd0": {**base, "kd": {"type": "rgb", "value": 0.0}},
+        "ilstd_default": {**base, "kd": {"type": "rgb", "value": KD}},
+        "ilstd_bs16": {**base, "kd": {"type": "rgb", "value": KD}, "body_samples": 16},
+        "ilstd_bs32": {**base, "kd": {"type": "rgb", "value": KD}, "body_samples": 32},
+        "ilstd_bs128": {**base, "kd": {"type": "rgb", "value": KD}, "body_samples": 128},
+    }
+
+
+def _timeit(fn, reps):
+    import drjit as dr
+    t0 = time.perf_counter()
+    fn()
+    dr.sync_thread()
+    warm = time.perf_counter() - t0
+    ts = []
+    for i in range(reps):
+        t0 = time.perf_counter()
+        fn(i + 1)
+        dr.sync_thread()
+        ts.append(time.perf_counter() - t0)
+    return dict(first=warm, median=statistics.median(ts), min=min(ts), all=ts)
+
+
+def bench_render(bsdf, res, spp, reps, max_depth=6):
+    import drjit as dr
+    import mitsuba as mi
+    from benchmarks.scene import make_scene
+    scene = make_scene(bsdf, res=res, integrator="path", max_depth=max_depth)
+
+    def run(seed=0):
+        img = mi.render(scene, spp=spp, seed=seed)
+        dr.eval(img)
+        run.mean = float(dr.mean(img, axis=None)[0]) if seed == 0 else run.mean
+    run.mean = None
+    r = _timeit(run, reps)
+    r["mean"] = run.mean
+    return r
+
+
+def bench_eval(bsdf_dict, n, reps):
+    import drjit as dr
+    import mitsuba as mi
+    bsdf = mi.load_dict(bsdf_dict)
+    rng = np.random.default_rng(0)
+
+    def hemi(k):
+        ct = rng.uniform(0.01, 1, k)
+        phi = rng.uniform(0, 2 * math.pi, k)
+        st = np.sqrt(1 - ct * ct)
+        return [mi.Float(x.astype(np.float32)) for x in (st * np.cos(phi), st * np.sin(phi), ct)]
+    si = dr.zeros(mi.SurfaceInteraction3f, n)
+    si.wi = mi.Vector3f(*hemi(n))
+    si.n = mi.Vector3f(0, 0, 1)
+    si.sh_frame = mi.Frame3f(si.n)
+    wo = mi.Vector3f(*hemi(n))
+    dr.eval(si, wo)
+    ctx = mi.BSDFContext()
+
+    def run(seed=0):
+        v = bsdf.eval(ctx, si, wo)
+        dr.eval(v)
+    r = _timeit(run, reps)
+    r["mqps"] = n / r["median"] / 1e6
+    return r
+
+
+def bench_prb(bsdf, keys, res, spp, reps, max_depth=6):
+    import drjit as dr
+    import mitsuba as mi
+    from benchmarks.scene import make_scene
+    scene = make_scene(bsdf, res=res, integrator="prb", max_depth=max_depth)
+    params = mi.traverse(scene)
+
+    def run(seed=0):
+        for k in keys:
+            dr.enable_grad(params[k])
+        params.update()
+        img = mi.render(scene, params, spp=spp, seed=seed, seed_grad=seed + 100)
+        dr.backward(dr.mean(img, axis=None))
+        grads = [dr.grad(params[k]) for k in keys]
+        dr.eval(*grads)
+        for k in keys:
+            dr.disable_grad(params[k])
+    return _timeit(run, reps)
+
+
+def body_accuracy(body_samples_list, gaf="smith"):
+    """Relative error of f_b vs tests/bsdf_reference.py (float64 brute force) on a small grid."""
+    import drjit as dr
+    import mitsuba as mi
+    sys.path.insert(0, os.path.join(HERE, "..", "tests"))
+    import bsdf_reference as ref
+    from ilstd import InterfacedLambertian
+    from ilstd.distributions import STD
+    cases = []
+    for sigma in (0.05, 0.2, 0.5, 0.9):
+        for gamma in (1.6, 2.0, 8.0):
+            for ti, to, po in ((0, 30, 0), (45, 45, 90), (60, 30, 180), (85, 60, 45), (80, 85, 180)):
+                cases.append((sigma, gamma, ti, to, po))
+    ni, kd = 1.5, 1.0
+    refs = []
+    for sigma, gamma, ti, to, po in cases:
+        i, o = ref.direction(ti, 0.0), ref.direction(to, po)
+        refs.append(float(ref.body(i, o, sigma, gamma, ni, kd, gaf)))
+    refs = np.array(refs)
+    out = {}
+    Vec = mi.Vector3f
+    ii = np.array([ref.direction(c[2], 0.0) for c in cases]).T
+    oo = np.array([ref.direction(c[3], c[4]) for c in cases]).T
+    sig = mi.Float(np.array([c[0] for c in cases], np.float32))
+    gam = mi.Float(np.array([c[1] for c in cases], np.float32))
+    wi = Vec(*[mi.Float(x.astype(np.float32)) for x in ii])
+    wo = Vec(*[mi.Float(x.astype(np.float32)) for x in oo])
+    for nb in body_samples_list:
+        model = InterfacedLambertian(STD(sig, gam, validate=False), mi.Float(ni), mi.Float(kd),
+                                     gaf=gaf, body_samples=nb, validate=False)
+        val = np.array(model.body(wi, wo), np.float64)
+        rel = np.abs(val - refs) / np.abs(refs)
+        out[nb] = dict(median=float(np.median(rel)), p95=float(np.quantile(rel, 0.95)),
+                       max=float(rel.max()), n=len(cases))
+    return out
+
+
+def machine():
+    cpu = "?"
+    try:
+        for line in open("/proc/cpuinfo"):
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return f"{os.cpu_count()} logical CPUs (nproc {os.cpu_count()}), {cpu}, {platform.system()} {platform.release()}"
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--res", type=int, default=256)
+    ap.add_argument("--spp", type=int, default=64)
+    ap.add_argument("--reps", type=int, default=4, help="timed runs per case (after one warm-up)")
+    ap.add_argument("--eval-log2", type=int, default=22)
+    ap.add_argument("--prb-res", type=int, default=128)
+    ap.add_argument("--prb-spp", type=int, default=16)
+    ap.add_argument("--variant", default="llvm_ad_rgb")
+    ap.add_argument("--cases", default="roughplastic,ilstd_kd0,ilstd_default,ilstd_bs16,ilstd_bs32,ilstd_bs128")
+    ap.add_argument("--no-accuracy", action="store_true")
+    ap.add_argument("--quick", action="store_true", help="64x64, 8 spp, 2^18 eval queries, 2 reps")
+    args = ap.parse_args(argv)
+    if args.quick:
+        args.res, args.spp, args.reps, args.eval_log2, args.prb_res, args.prb_spp = 64, 8, 2, 18, 32, 8
+
+    import drjit as dr
+    import mitsuba as mi
+    mi.set_variant(args.variant)
+    import ilstd
+    ilstd.register()
+    mats = materials()
+    cases = args.cases.split(",")
+    print(f"# ilstd benchmark: {args.variant}, mitsuba {mi.__version__}, drjit {dr.__version__}")
+    print(f"# machine: {machine()}")
+    print(f"# command: {' '.join([os.path.basename(sys.executable)] + sys.argv)}")
+    try:
+        rev = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=HERE, capture_output=True,
+                             text=True).stdout.strip()
+        print(f"# git: {rev}")
+    except OSError:
+        pass
+    print(f"# render: {args.res}x{args.res}, {args.spp} spp, path max_depth 6; "
+          f"1 warm-up + {args.reps} timed runs each\n")
+
+    rows = {}
+    print("| case | first (s, compile) | median (s) | min (s) | ratio vs roughplastic (median / min) | mean pixel |")
+    print("|---|---|---|---|---|---|")
+    for name in cases:
+        r = bench_render(mats[name], args.res, args.spp, args.reps)
+        rows[name] = r
+        ref = rows.get("roughplastic")
+        ratio = (f"{r['median'] / ref['median']:.2f}x / {r['min'] / ref['min']:.2f}x" if ref else "-")
+        print(f"| {name} | {r['first']:.2f} | {r['median']:.3f} | {r['min']:.3f} | {ratio} | {r['mean']:.4f} |",
+              flush=True)
+
+    n = 1 << args.eval_log2
+    print(f"\n## eval throughput, 2^{args.eval_log2} queries\n")
+    print("| bsdf | first (s) | median (s) | min (s) | Mqueries/s | ratio vs roughplastic |")
+    print("|---|---|---|---|---|---|")
+    ev = {}
+    for name in ("roughplastic", "ilstd_kd0", "ilstd_default", "ilstd_bs16"):
+        r = bench_eval(mats[name], n, args.reps)
+        ev[name] = r
+        ratio = f"{r['median'] / ev['roughplastic']['median']:.1f}x"
+        print(f"| {name} | {r['first']:.2f} | {r['median']:.4f} | {r['min']:.4f} | {r['mqps']:.1f} | {ratio} |",
+              flush=True)
+
+    print(f"\n## prb forward+backward, {args.prb_res}x{args.prb_res}, {args.prb_spp} spp, d mean / d all params\n")
+    print("| bsdf | first (s) | median (s) | min (s) | ratio |")
+    print("|---|---|---|---|---|")
+    pr = {}
+    for name, keys in (("roughplastic", ("mat.alpha", "mat.diffuse_reflectance.value")),
+                       ("ilstd_default", ("mat.sigma", "mat.gamma", "mat.ni", "mat.kd.value"))):
+        r = bench_prb(mats[name], keys, args.prb_res, args.prb_spp, max(2, args.reps // 2))
+        pr[name] = r
+        print(f"| {name} | {r['first']:.2f} | {r['median']:.3f} | {r['min']:.3f} | "
+              f"{r['median'] / pr['roughplastic']['median']:.2f}x |", flush=True)
+
+    if not args.no_accuracy:
+        print("\n## body term accuracy vs tests/bsdf_reference.py (ni 1.5, Kd 1, smith; "
+              "σ ∈ {0.05, 0.2, 0.5, 0.9}, γ ∈ {1.6, 2, 8}, 5 direction pairs up to 85°)\n")
+        print("| body_samples | median rel. err | 95th pct | max |")
+        print("|---|---|---|---|")
+        acc = body_accuracy([16, 32, 64, 128, 256])
+        for nb, a in acc.items():
+            print(f"| {nb} | {a['median']:.2e} | {a['p95']:.2e} | {a['max']:.2e} |", flush=True)
+
+
+if __name__ == "__main__":
+    main()
