@@ -250,6 +250,7 @@ def _plot_fit_slices(data, res, out):
 
 # ------------------------------------------------------------------- main
 def build_parser():
+    """The ``argparse`` parser of the ``ilstd`` command (subcommands render, plot, fit)."""
     ap = _Parser(prog="ilstd", description="Interfaced Lambertian microfacets with the STD: "
                  "render a preview, plot lobes, fit measured data.")
     sub = ap.add_subparsers(dest="command", parser_class=_Parser, metavar="{render,plot,fit}")
@@ -283,6 +284,7 @@ def build_parser():
 
 
 def main(argv=None):
+    """Entry point of the ``ilstd`` console script; returns the exit status."""
     ap = build_parser()
     args = ap.parse_args(argv)
     if args.command is None:
