@@ -226,7 +226,8 @@ def _plot_fit_slices(data, res, out):
     import matplotlib.pyplot as plt
     import numpy as np
     from .fit import eval_brdf
-    f_fit = np.asarray(eval_brdf(res.params, data.wi, data.wo))
+    p = res.params
+    f_fit = np.asarray(eval_brdf(data.wi, data.wo, p['sigma'], p['gamma'], p['ni'], p['kd']))
     slices = np.unique(data.slice_index)
     fig, axes = plt.subplots(1, len(slices), figsize=(3 * len(slices), 3), squeeze=False)
     for ax, j in zip(axes[0], slices):

@@ -1,0 +1,104 @@
+"""The ``ilstd`` command line: argument errors are one clear line; outputs are written."""
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+DATA = os.path.join(ROOT, "..", "shared", "data", "rgl")
+
+
+def run(*args, timeout=600):
+    return subprocess.run([sys.executable, "-m", "ilstd.cli", *args], capture_output=True, text=True,
+                          timeout=timeout, cwd=ROOT)
+
+
+@pytest.mark.parametrize("args, needle", [
+    (["render", "--sigma", "-1"], "--sigma must be > 0"),
+    (["render", "--gamma", "1.5"], "--gamma must be > 1.5"),
+    (["render", "--ni", "0.9"], "--ni must be >= 1"),
+    (["render", "--kd", "0.1", "0.2"], "--kd takes 1 or 3 values"),
+    (["render", "--kd", "1.5"], "--kd values must be in [0, 1]"),
+    (["render", "--sigma", "abc"], "--sigma must be a number"),
+    (["render", "--gaf", "nope"], "invalid choice"),
+    (["render", "--out", "x.jpg"], "--out must end in .png or .exr"),
+    (["render", "--bogus"], "unrecognized arguments"),
+    (["plot", "--theta-i", "95"], "--theta-i values must be in [0, 90)"),
+    (["fit", "/nonexistent.bsdf"], "no such file"),
+    (["frobnicate"], "invalid choice"),
+])
+def test_argument_errors_are_one_line(args, needle):
+    r = run(*args)
+    assert r.returncode == 2, r
+    lines = [l for l in r.stderr.strip().splitlines() if l.strip()]
+    assert len(lines) == 1, r.stderr
+    assert lines[0].startswith("ilstd: error:") and needle in lines[0], lines[0]
+    assert "Traceback" not in r.stderr
+
+
+def test_malformed_data_file_is_one_line(tmp_path):
+    bad = tmp_path / "bad.bsdf"
+    bad.write_bytes(b"not a tensor file at all")
+    r = run("fit", str(bad), "--out-json", str(tmp_path / "f.json"))
+    assert r.returncode == 2 and "Traceback" not in r.stderr
+    assert r.stderr.strip().splitlines()[-1].startswith("ilstd: error:")
+
+
+def test_help_lists_subcommands():
+    r = run("--help")
+    assert r.returncode == 0 and all(c in r.stdout for c in ("render", "plot", "fit"))
+
+
+def _png(path):
+    import matplotlib.image as mpimg
+    return mpimg.imread(path)
+
+
+def test_render_writes_png_that_depends_on_parameters(tmp_path):
+    imgs = []
+    for sigma in ("0.05", "0.6"):
+        out = tmp_path / f"r{sigma}.png"
+        r = run("render", "--sigma", sigma, "--ni", "1.5", "--resolution", "24", "--spp", "4",
+                "--out", str(out))
+        assert r.returncode == 0, r.stderr
+        assert r.stdout.strip().endswith(str(out))
+        imgs.append(_png(out))
+    assert imgs[0].shape == (24, 24, 3)
+    assert imgs[0].std() > 0.01                       # not blank
+    assert np.abs(imgs[0] - imgs[1]).mean() > 1e-3    # σ changes the picture
+
+
+def test_render_writes_exr(tmp_path):
+    out = tmp_path / "r.exr"
+    r = run("render", "--resolution", "16", "--spp", "2", "--out", str(out))
+    assert r.returncode == 0, r.stderr
+    assert out.stat().st_size > 100
+
+
+def test_plot_writes_png(tmp_path):
+    out = tmp_path / "lobes.png"
+    r = run("plot", "--sigma", "0.3", "--gamma", "4", "--theta-i", "0", "45", "--out", str(out))
+    assert r.returncode == 0, r.stderr
+    img = _png(out)
+    assert img.std() > 0.01
+    out2 = tmp_path / "polar.png"
+    assert run("plot", "--polar", "--out", str(out2)).returncode == 0
+
+
+@pytest.mark.slow
+def test_fit_writes_json_and_png(tmp_path):
+    path = os.path.join(DATA, "paper_white_rgb.bsdf")
+    if not os.path.exists(path):
+        pytest.skip(f"measured data not found at {path}")
+    js, png = tmp_path / "fit.json", tmp_path / "fit.png"
+    r = run("fit", path, "--max-steps", "15", "--out-json", str(js), "--out-png", str(png))
+    assert r.returncode == 0, r.stderr
+    import json
+    summary = json.loads(js.read_text())
+    p = summary["params"]
+    assert p["sigma"] > 0 and p["gamma"] > 1.5 and p["ni"] >= 1 and len(p["kd"]) == 3
+    assert summary["samples"] > 5000 and np.isfinite(summary["loss"])
+    assert _png(png).std() > 0.01
+    assert "sigma =" in r.stdout
