@@ -87,7 +87,7 @@ def bench_render(bsdf, res, spp, reps, max_depth=6):
     def run(seed=0):
         img = mi.render(scene, spp=spp, seed=seed)
         dr.eval(img)
-        run.mean = float(dr.mean(img, axis=None)[0]) if seed == 0 else run.mean
+        run.mean = float(dr.mean(img, axis=None).array[0]) if seed == 0 else run.mean
     run.mean = None
     r = _timeit(run, reps)
     r["mean"] = run.mean

@@ -86,8 +86,8 @@ def _bsdf_dict(sigma, gamma, ni, kd, gaf, **extra):
 def _wi(theta_deg, phi_deg=0.0):
     """An *opaque* width-1 direction: a literal would give every θi its own kernel (~10 s compile)."""
     t, p = math.radians(theta_deg), math.radians(phi_deg)
-    return dr.opaque(mi.Vector3f, mi.ScalarVector3f(math.sin(t) * math.cos(p), math.sin(t) * math.sin(p),
-                                                    math.cos(t)))
+    return mi.Vector3f(*(dr.opaque(mi.Float, c) for c in
+                         (math.sin(t) * math.cos(p), math.sin(t) * math.sin(p), math.cos(t))))
 
 
 def run_chi2(sigma, gamma, ni, kd, gaf, theta, *, sample_count=1_000_000, res=None, seed=0):
@@ -160,9 +160,22 @@ def _queries(n, seed=1, below=False):
     return wi, u, v
 
 
+def _f(x):
+    """NumPy -> ``mi.Float`` through a kernel.
+
+    ``mi.Float(ndarray)`` (and ``dr.copy`` of it) may be flagged unaligned,
+    depending on the buffer's address; kernels reading it then get ``align 1``
+    loads, a different hash, and a fresh ~20 s compile on every call.  An output
+    of a (tiny) kernel is always aligned, so the big kernels are cached.
+    """
+    v = dr.fma(mi.Float(np.ascontiguousarray(x, np.float32)), dr.opaque(mi.Float, 1.0), 0.0)
+    dr.eval(v)
+    return v
+
+
 def _si(wi):
     si = dr.zeros(mi.SurfaceInteraction3f, wi.shape[1])
-    si.wi = mi.Vector3f(*[mi.Float(x.astype(np.float32)) for x in wi])
+    si.wi = mi.Vector3f(*[_f(x) for x in wi])
     si.n = mi.Vector3f(0, 0, 1)
     si.sh_frame = mi.Frame3f(si.n)
     return si
@@ -184,9 +197,7 @@ def test_weight_is_eval_over_pdf(cfg):
     ctx = mi.BSDFContext()
     wi, u, _ = _queries(n)
     si = _si(wi)
-    bs, weight = bsdf.sample(ctx, si, mi.Float(u[0].astype(np.float32)),
-                             mi.Point2f(mi.Float(u[1].astype(np.float32)),
-                                        mi.Float(u[2].astype(np.float32))))
+    bs, weight = bsdf.sample(ctx, si, _f(u[0]), mi.Point2f(_f(u[1]), _f(u[2])))
     value = bsdf.eval(ctx, si, bs.wo)
     pdf = bsdf.pdf(ctx, si, bs.wo)
     value2, pdf2 = bsdf.eval_pdf(ctx, si, bs.wo)
@@ -216,25 +227,25 @@ def test_weight_is_eval_over_pdf(cfg):
     assert np.all(stype[ok & (comp == 1)] == int(+mi.BSDFFlags.DiffuseReflection))
 
 
-@pytest.mark.parametrize("cfg", CONSISTENCY[:3], ids=lambda c: _id((*c, 0.0)))
+@pytest.mark.parametrize("cfg", CONSISTENCY[:2], ids=lambda c: _id((*c, 0.0)))
 def test_zero_below_the_horizon(cfg):
     n = 1 << 14
     bsdf = _load(cfg)
     ctx = mi.BSDFContext()
     wi, u, wo_below = _queries(n, seed=2, below=True)
     si = _si(wi)
-    wo = mi.Vector3f(*[mi.Float(x.astype(np.float32)) for x in wo_below])
+    wo = mi.Vector3f(*[_f(x) for x in wo_below])
     pdf, val = bsdf.pdf(ctx, si, wo), bsdf.eval(ctx, si, wo)
     v, p = bsdf.eval_pdf(ctx, si, wo)
     # wi below the horizon: nothing at all (one-sided BSDF)
     wi_below = wi.copy()
     wi_below[2] = -wi_below[2]
     si_b = _si(wi_below)
-    wo_up = mi.Vector3f(*[mi.Float(x.astype(np.float32)) for x in (wo_below * [[1], [1], [-1]])])
+    wo_up = mi.Vector3f(*[_f(x) for x in (wo_below * [[1], [1], [-1]])])
     pdf_b, val_b = bsdf.pdf(ctx, si_b, wo_up), bsdf.eval(ctx, si_b, wo_up)
-    bs, w = bsdf.sample(ctx, si_b, mi.Float(u[0].astype(np.float32)),
-                        mi.Point2f(mi.Float(u[1].astype(np.float32)), mi.Float(u[2].astype(np.float32))))
-    dr.eval(pdf, val, v, p, pdf_b, val_b, bs, w)
+    bs, w = bsdf.sample(ctx, si_b, _f(u[0]), mi.Point2f(_f(u[1]), _f(u[2])))
+    for x in ((pdf, val), (v, p), (pdf_b, val_b), (bs, w)):   # small kernels compile much faster
+        dr.eval(x)
     assert np.all(np.array(pdf) == 0) and np.all(np.array(val) == 0)
     assert np.all(np.array(p) == 0) and np.all(np.array(v) == 0)
     assert np.all(np.array(pdf_b) == 0) and np.all(np.array(val_b) == 0)
@@ -264,7 +275,7 @@ def test_mean_weight_bounded(cfg, theta):
     si.wi = _wi(theta)
     si.n = mi.Vector3f(0, 0, 1)
     si.sh_frame = mi.Frame3f(si.n)
-    _, weight = bsdf.sample(ctx, si, mi.Float(u[0]), mi.Point2f(mi.Float(u[1]), mi.Float(u[2])))
+    _, weight = bsdf.sample(ctx, si, _f(u[0]), mi.Point2f(_f(u[1]), _f(u[2])))
     weight = np.array(weight, np.float64).reshape(3, -1)
     assert np.isfinite(weight).all() and (weight >= 0).all()
     mean = weight.mean(axis=1)

@@ -98,7 +98,7 @@ def fd_gradients(scene, keys, spp=SPP, seeds=SEEDS, rel_step=REL_STEP):
                 params.update()
                 with dr.suspend_grad():
                     img = mi.render(scene, params, spp=spp, seed=s)
-                    vals.append(float(dr.mean(img, axis=None)[0]))
+                    vals.append(float(dr.mean(img, axis=None).array[0]))
             out[k].append((vals[0] - vals[1]) / (2 * h))
         _set(params, k, base)
         params.update()
