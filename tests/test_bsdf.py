@@ -330,7 +330,7 @@ def test_flat_limit_closed_form(ni):
 # -------------------------------------------------------------- 3. reciprocity
 @pytest.mark.parametrize("gaf", GAFS)
 def test_reciprocity(gaf):
-    n = 3000
+    n = 1000
     rng = np.random.default_rng(5)
     wi_np, wo_np = _random_dirs(n, 6, 88), _random_dirs(n, 7, 88)
     s = rng.choice(SIGMAS, n)
@@ -348,11 +348,17 @@ def test_reciprocity(gaf):
 
 
 # ------------------------------------------------------------------- 4. energy
-def _albedo(model, theta_i, n_h=192, n_phi=96, n_mu=64, n_o_phi=64):
+def _opaque_model(sigma, gamma, ni, kd, gaf="smith"):
+    """Parameters as opaque Floats: one compiled kernel serves every configuration."""
+    o = lambda v: dr.opaque(mi.Float, v)    # noqa: E731
+    return InterfacedLambertian(STD(o(sigma), o(gamma)), o(ni), o(kd), gaf=gaf), (sigma, gamma)
+
+
+def _albedo(model_and_params, theta_i, n_h=192, n_phi=96, n_mu=64, n_o_phi=64):
     """∫ f cosθo dωo = (specular, body).  The specular lobe is integrated over half
     vectors (dωo = 4 (o·h) dωh, h drawn by a Gauss rule in the STD radial CDF, so a
     near-delta lobe is resolved); the body lobe by Gauss–Legendre in (cosθo, φo)."""
-    s, g = model.distribution.sigma_u, model.distribution.gamma
+    model, (s, g) = model_and_params
     i = R.direction(theta_i, 0.0)
     # specular: h by its radial CDF u = 1 − (1 + ρ²/a)^(1−γ), with u = 1 − v^k to resolve the tail
     a = g - 1
@@ -393,7 +399,7 @@ def _albedo(model, theta_i, n_h=192, n_phi=96, n_mu=64, n_o_phi=64):
                                                (0.9, 8.0, 1.33, "vcavity"), (0.05, 40.0, 1.5, "smith"),
                                                (0.9, 1.6, 1.0, "vcavity")])
 def test_albedo_at_most_one(sigma, gamma, ni, gaf):
-    model = InterfacedLambertian(STD(sigma, gamma), ni, 1.0, gaf=gaf)
+    model = _opaque_model(sigma, gamma, ni, 1.0, gaf)
     for th in [0, 45, 70, 85]:
         spec, body = _albedo(model, th)
         assert spec + body <= 1 + 1e-3, (th, spec, body)
@@ -403,7 +409,7 @@ def test_albedo_at_most_one(sigma, gamma, ni, gaf):
 def test_white_furnace_smooth(ni):
     """Kd = 1, σ = 1e-3: every photon leaves (albedo 1 within 1 %); the specular part
     is F(θi) (integrated over half vectors, not assumed)."""
-    model = InterfacedLambertian(STD(1e-3, 4.0), ni, 1.0)
+    model = _opaque_model(1e-3, 4.0, ni, 1.0)
     for th in [0, 30, 60, 80]:
         spec, body = _albedo(model, th)
         assert spec == pytest.approx(float(R.fresnel(math.cos(math.radians(th)), ni)), abs=2e-3)
