@@ -1,0 +1,457 @@
+"""Multiple scattering between IL microfacets (issue 5).
+
+Two tools:
+
+1. :class:`RandomWalkIL`: the stochastic Smith random walk of Heitz, Hanika,
+   d'Eon and Dachsbacher (2016) on an STD (or any
+   :class:`~ilstd.distributions.MicrofacetDistribution`) microsurface with
+   uniform heights ``C1(h) = clamp((h + 1)/2, 0, 1)`` and the IL microfacet
+   phase function (formulas.md §8.3):
+
+   - at a collision with incident direction ``ω = −w_r`` a facet ``m ~ D_ω`` is
+     drawn; with probability ``F(ω·m)`` the ray reflects specularly (weight
+     unchanged), otherwise it leaves cosine-distributed about ``m`` and the
+     weight is multiplied by ``Kd T(o·m) / (ni² (1 − Kd r_i))``;
+   - ``sample(wi, key)`` follows one walk and returns the escape direction and
+     the throughput (exactly 1 for ``Kd = 1``, any ``ni``);
+   - ``eval(wi, wo, key)`` is an unbiased estimate of ``f(wi, wo) cos θo`` by
+     next-event estimation at every collision: ``weight · p(ω, wo) · G1(wo, h)``
+     with ``p(ω, o) = F(ω·h) D_ω(h)/(4 ω·h) + f_b^μ(ω, o, m) ⟨o, m⟩⁺`` evaluated with
+     the facet ``m`` drawn for that collision (the same ``m`` then continues the
+     walk, which keeps both estimators unbiased and saves one VNDF inversion).
+     ``min_order=2`` drops the first collision, so that ``single + multiple``
+     can use ilstd's deterministic single-scattering IL BSDF for order 1.
+
+   Everything is vectorised with masks over a fixed, unrolled Python loop of
+   ``max_bounces`` collisions (no symbolic loops: they break reverse-mode AD in
+   Mitsuba's PRB, mitsuba-notes G8).  The random numbers come from a
+   counter-based hash (:mod:`ilstd._rng`) keyed from the sample numbers or from
+   the bits of ``(wi, wo)``.
+
+2. :class:`EnergyCompensation`: a deterministic, differentiable Kulla–Conty
+   style lobe built from ilstd's own single-scattering albedo ``E(μ)``,
+   tabulated by quadrature at a few ``μ`` nodes in Dr.Jit (with AD) and
+   interpolated by a polynomial:
+
+       f_ms(i, o) = (1 − E₁(μi)) (1 − E₁(μo)) / (π (1 − E₁,avg)) · ρ_ms,
+       ρ_ms = ρ̄² E₁,avg / (1 − ρ̄ (1 − E₁,avg)),
+       ρ̄ = r_e + (1 − r_e) Kd (1 − r_i)/(1 − Kd r_i)
+
+   where ``E₁`` is the single-scattering albedo of the *white* (``Kd = 1``)
+   surface with the same σ, γ, ni (its facets are lossless, so everything it
+   misses is multiple scattering) and ``ρ̄`` is the cosine-weighted average
+   albedo of one IL facet.  For ``Kd = 1`` ``ρ_ms = 1`` and the total albedo is
+   exactly ``E(μi) + (1 − E(μi)) = 1`` (up to the quadrature of ``E``).
+   ``ρ_ms`` is Kulla & Conty's (2017) coloured-Fresnel factor with the facet
+   albedo in place of the average Fresnel reflectance: a geometric series over
+   bounces in which each bounce keeps ``ρ̄`` of the energy and a fraction
+   ``E_avg`` escapes.
+"""
+from __future__ import annotations
+
+import math
+
+import drjit as dr
+
+from ._array import float_t, tiny
+from ._rng import CounterRNG, hash_floats
+from .fresnel import diffuse_reflectance_external, fresnel_dielectric
+
+__all__ = ["RandomWalkIL", "EnergyCompensation", "energy_compensation", "C1", "invC1",
+           "gauss_legendre"]
+
+
+# ----------------------------------------------------------------- heights
+def C1(h):
+    """Uniform height CDF of Heitz et al. (2016): ``clamp((h + 1)/2, 0, 1)``."""
+    return dr.clip(0.5 * (h + 1), 0, 1)
+
+
+def invC1(u):
+    """Its inverse ``clamp(2u − 1, −1, 1)``."""
+    return dr.clip(2 * u - 1, -1, 1)
+
+
+_H_START = 1.0 + (2 * 0.999 - 1)     # 1 + invC1(0.999), as in Heitz's code
+
+
+def _frame(m):
+    """Two unit tangents orthogonal to ``m`` (Duff et al. 2017), ``m.z > 0`` expected."""
+    vec_t = type(m)
+    sgn = dr.select(m.z >= 0, 1.0, -1.0)
+    a = -1 / (sgn + m.z)
+    b = m.x * m.y * a
+    s = vec_t(1 + sgn * m.x * m.x * a, sgn * b, -sgn * m.x)
+    t = vec_t(b, sgn + m.y * m.y * a, -m.y)
+    return s, t
+
+
+def _spec_type(model, t):
+    kd = model.kd
+    if dr.is_array_v(kd) and dr.depth_v(kd) > 1:
+        return type(kd)
+    return t
+
+
+class RandomWalkIL:
+    """Smith random walk on an IL microsurface (module docstring).
+
+    **Arguments:**
+
+    - ``model``: an :class:`~ilstd.il.InterfacedLambertian` (its distribution,
+      ``ni``, ``kd`` and ``r_i`` are used; ``gaf`` and ``body_samples`` are not:
+      the walk produces the height-correlated Smith masking by itself).
+    - ``max_bounces``: collisions followed (paths still inside after that are
+      dropped: a small, positive bias in the lost energy).
+    - ``wavefront``: call ``dr.eval`` after each bounce (only outside symbolic
+      Mitsuba calls).  The per-bounce kernels are then identical and compiled
+      once; without it the whole walk is one (large) kernel.
+    """
+
+    def __init__(self, model, max_bounces=16, *, wavefront=False):
+        if not isinstance(max_bounces, int) or max_bounces < 1:
+            raise ValueError(f"'max_bounces' must be a positive integer, got {max_bounces!r}")
+        self.model = model
+        self.max_bounces = max_bounces
+        self.wavefront = wavefront
+
+    # ------------------------------------------------------------ pieces
+    def _rng(self, key):
+        return CounterRNG(key, opaque=self.wavefront)
+
+    def _height(self, wr, hr, u):
+        """One free flight (formulas.md §8.2): ``(new height, escaped)``."""
+        dist = self.model.distribution
+        t = type(hr)
+        lam = dist.smith_lambda(wr)
+        c1h = C1(hr)
+        up = wr.z > 0.9999
+        down = wr.z < -0.9999
+        flat = dr.abs(wr.z) < 1e-4
+        g = dr.select(wr.z > 0, dr.power(c1h, dr.select(wr.z > 0, lam, 1)), 0)
+        escape = up | (~down & ~flat & (u > 1 - g))
+        safe_lam = dr.select(dr.abs(lam) > tiny(t), lam, tiny(t))
+        h_gen = invC1(c1h / dr.power(1 - u, 1 / safe_lam))
+        h_new = dr.select(down, invC1(u * c1h), dr.select(flat, hr, h_gen))
+        return h_new, escape
+
+    def _masking_at(self, wo, hr, lam_o):
+        """``G1(wo, h) = C1(h)^Λ(wo)`` for ``wo.z > 0``, else 0."""
+        return dr.select(wo.z > 0, dr.power(C1(hr), dr.select(wo.z > 0, lam_o, 1)), 0)
+
+    def _sample_facet(self, omega, rng):
+        t = type(omega.x)
+        u1, u2 = rng.next2(t)
+        u2t = dr.value_t(type(omega))  # noqa: F841  (keeps the type family explicit)
+        arr2 = _array2_t(type(omega))
+        m, _ = self.model.distribution.sample(omega, arr2(u1, u2), True)
+        return m
+
+    def _phase_eval(self, omega, wo, m):
+        """``p(ω, wo)`` of the IL facet phase function with the drawn facet ``m``."""
+        model = self.model
+        dist = model.distribution
+        t = type(omega.x)
+        eps = tiny(t)
+        h = dr.normalize(omega + wo)
+        c_wh = dr.dot(omega, h)
+        area = dist.projected_area(omega)
+        spec = fresnel_dielectric(c_wh, model.ni) * dist.eval(h) / dr.maximum(4 * area, eps)
+        spec = dr.select((c_wh > 0) & (area > 0), spec, 0)
+        c_om = dr.dot(wo, m)
+        c_wm = dr.dot(omega, m)
+        body = (1 - fresnel_dielectric(c_wm, model.ni)) * (1 - fresnel_dielectric(c_om, model.ni)) * \
+            dr.maximum(c_om, 0)
+        return spec + model.body_factor() * dr.select(c_om > 0, body, 0)
+
+    def _phase_sample(self, omega, m, rng):
+        """``(o, weight factor)`` of the IL facet phase function, given the facet ``m``."""
+        model = self.model
+        t = type(omega.x)
+        u_choice = rng.next(t)
+        u1, u2 = rng.next2(t)
+        c_wm = dr.dot(omega, m)
+        f = fresnel_dielectric(c_wm, model.ni)
+        spec = u_choice < f
+        o_spec = 2 * c_wm * m - omega
+        r = dr.sqrt(u1)
+        s, c = dr.sincos(2 * math.pi * u2)
+        tx, ty = _frame(m)
+        o_body = dr.normalize(tx * (r * c) + ty * (r * s) + m * dr.sqrt(dr.maximum(1 - u1, 0)))
+        c_om = dr.maximum(dr.dot(o_body, m), 0)
+        fac_body = (math.pi * model.body_factor()) * (1 - fresnel_dielectric(c_om, model.ni))
+        o = dr.select(spec, o_spec, o_body)
+        return o, spec, fac_body
+
+    # ------------------------------------------------------------ walks
+    def sample(self, wi, key, *, return_order=False):
+        """Follow one walk from ``wi`` (``wi.z > 0``).
+
+        ``key``: a ``UInt32`` array (e.g. :func:`key_from_samples`).
+
+        Returns ``(wo, weight)`` with ``wo`` the escape direction and ``weight``
+        the path throughput (0 for paths still inside after ``max_bounces``);
+        ``E[weight · g(wo)] = ∫ f(wi, wo) cos θo g(wo) dωo``.  With
+        ``return_order=True`` also the number of collisions (``UInt32``).
+        """
+        t = float_t(wi)
+        vec_t = type(wi)
+        spec_t = _spec_type(self.model, t)
+        u_t = dr.uint32_array_t(t)
+        rng = self._rng(key)
+        wr = -wi
+        hr = t(_H_START) + 0 * wi.z
+        weight = spec_t(1) + 0 * wi.z
+        alive = wi.z > 0
+        out_w = dr.zeros(spec_t, dr.width(wi))
+        out_o = vec_t(0, 0, 1) + 0 * wi
+        order = dr.zeros(u_t, dr.width(wi))
+        with dr.suspend_grad():
+            for k in range(self.max_bounces + 1):
+                u = rng.next(t)
+                hr, escape = self._height(wr, hr, u)
+                esc = alive & escape
+                out_w = dr.select(esc, weight, out_w)
+                out_o = dr.select(esc, wr, out_o)
+                order = dr.select(esc, u_t(k), order)
+                alive &= ~escape
+                if k == self.max_bounces:
+                    break
+                omega = -wr
+                m = self._sample_facet(omega, rng)
+                o, spec, fac = self._phase_sample(omega, m, rng)
+                weight = dr.select(spec, weight, weight * fac)
+                wr = dr.select(alive, o, wr)
+                bad = ~dr.isfinite(hr) | ~dr.isfinite(wr.z)
+                alive &= ~bad
+                if self.wavefront:
+                    dr.eval(wr, hr, weight, alive, out_w, out_o, order)
+        out_w = dr.select(dr.isfinite(out_w), out_w, 0)
+        if return_order:
+            return out_o, out_w, order
+        return out_o, out_w
+
+    def eval(self, wi, wo, key=None, *, min_order=1, max_order=None, grad=False):
+        """Unbiased estimate of ``f(wi, wo) cos θo`` by NEE at every collision.
+
+        - ``key``: ``UInt32`` array; default :func:`key_from_directions` (``wi``, ``wo``).
+        - ``min_order`` / ``max_order``: keep only scattering orders in that
+          range (``min_order=2``: the multiple-scattering part alone).
+        - ``grad``: keep derivatives of the NEE terms with respect to the
+          parameters (the path sampling itself is detached, so this is the
+          derivative of the estimator with frozen paths, not an unbiased
+          gradient); by default the result is detached.
+        """
+        t = float_t(wi)
+        spec_t = _spec_type(self.model, t)
+        if key is None:
+            key = key_from_directions(wi, wo)
+        max_order = self.max_bounces if max_order is None else min(max_order, self.max_bounces)
+        rng = self._rng(key)
+        dist = self.model.distribution
+        with dr.suspend_grad():
+            wr = -dr.detach(wi)
+            hr = t(_H_START) + 0 * wi.z
+            weight = spec_t(1) + 0 * wi.z
+            alive = (wi.z > 0) & (wo.z > 0)
+        total = dr.zeros(spec_t, dr.width(wi))
+        for k in range(max_order):
+            with dr.suspend_grad():
+                u = rng.next(t)
+                hr, escape = self._height(wr, hr, u)
+                alive &= ~escape
+                omega = -wr
+                m = self._sample_facet(omega, rng)
+            order = k + 1
+            if order >= min_order:
+                ctx = dr.resume_grad() if grad else dr.suspend_grad()
+                with ctx:
+                    lam_o = dist.smith_lambda(wo)
+                    nee = weight * self._phase_eval(omega, wo, m) * self._masking_at(wo, hr, lam_o)
+                    total = total + dr.select(alive & dr.isfinite(nee), nee, 0)
+            if order == max_order:
+                break
+            with dr.suspend_grad():
+                o, spec, fac = self._phase_sample(omega, m, rng)
+                weight = dr.select(spec, weight, weight * fac)
+                wr = dr.select(alive, o, wr)
+                alive &= dr.isfinite(hr) & dr.isfinite(wr.z)
+                if self.wavefront:
+                    dr.eval(wr, hr, weight, alive, total)
+        return total
+
+
+def _array2_t(vec3_t):
+    """The 2-vector type matching a 3-vector type."""
+    f = dr.value_t(vec3_t)
+    mod = __import__(f.__module__, fromlist=["Array2f"])
+    return getattr(mod, "Array2f64" if dr.type_v(f) == dr.VarType.Float64 else "Array2f")
+
+
+def key_from_samples(sample1, sample2, seed=0):
+    """``UInt32`` walk key from Mitsuba's ``sample1`` (Float) and ``sample2`` (Point2f)."""
+    return hash_floats(sample1, sample2.x, sample2.y, seed=seed)
+
+
+def key_from_directions(wi, wo, seed=1):
+    """``UInt32`` key from the bits of ``(wi, wo)``: deterministic per direction pair."""
+    return hash_floats(wi.x, wi.y, wi.z, wo.x, wo.y, wo.z, seed=seed)
+
+
+# ------------------------------------------------------- energy compensation
+def gauss_legendre(n, a=0.0, b=1.0):
+    """Gauss–Legendre nodes and weights on ``[a, b]`` (Python floats)."""
+    import numpy as np
+    x, w = np.polynomial.legendre.leggauss(n)
+    x = 0.5 * (b - a) * x + 0.5 * (b + a)
+    w = 0.5 * (b - a) * w
+    return [float(v) for v in x], [float(v) for v in w]
+
+
+def _lagrange_weights(x, nodes):
+    """Lagrange basis values ``L_j(x)`` on ``nodes`` (Python floats), for an array ``x``."""
+    res = []
+    for j, xj in enumerate(nodes):
+        lj = 1.0
+        for k, xk in enumerate(nodes):
+            if k != j:
+                lj = lj * ((x - xk) / (xj - xk))
+        res.append(lj)
+    return res
+
+
+class EnergyCompensation:
+    """Deterministic Kulla–Conty multiple-scattering lobe for an IL model (module docstring).
+
+    **Arguments:**
+
+    - ``model``: the :class:`~ilstd.il.InterfacedLambertian` of the single
+      scattering (its σ, γ, ni, gaf and body_samples define ``E₁``; σ and γ must
+      be uniform: one value, a Python float or a width-1 array).
+    - ``n_mu``: Gauss–Legendre nodes in ``μi = cos θi`` of the albedo table
+      (interpolated by the Lagrange polynomial through them).
+    - ``n_spec``: nodes per dimension of the specular albedo (visible normals of
+      ``wi``, a product Gauss–Legendre rule in the sample square).
+    - ``n_body``: nodes per dimension of the body albedo (Gauss–Legendre in
+      ``μo`` ∈ [0, 1] and ``φo`` ∈ [0, π], mirrored).
+
+    The table is computed in Dr.Jit when the object is built, with AD through
+    σ, γ and ni (the visible-normal nodes move with the parameters), so
+    gradients of :meth:`eval` are exact derivatives of the deterministic lobe.
+    """
+
+    def __init__(self, model, *, n_mu=10, n_spec=24, n_body=12):
+        from .il import InterfacedLambertian
+        self.model = model
+        self.white = InterfacedLambertian(model.distribution, model.ni, 1.0, gaf=model.gaf,
+                                          body_samples=model.body_samples, r_i=model.r_i,
+                                          validate=False)
+        self.mu_nodes, self.mu_weights = gauss_legendre(n_mu)
+        self.n_spec, self.n_body = n_spec, n_body
+        self._table = None
+
+    # ------------------------------------------------------------ table
+    def _types(self):
+        d = self.model.distribution
+        for p in (d.sigma_u, getattr(d, "gamma", None), self.model.ni):
+            if dr.is_array_v(p):
+                t = type(p)
+                mod = __import__(t.__module__, fromlist=["Array3f"])
+                v3 = getattr(mod, "Array3f64" if dr.type_v(t) == dr.VarType.Float64 else "Array3f")
+                return t, v3
+        import drjit.llvm.ad as m
+        return m.Float, m.Array3f
+
+    def single_albedo(self, model, mu, *, n_spec=None, n_body=None):
+        """Single-scattering directional albedo of ``model`` at the Python cosines ``mu``.
+
+        Returns an array of width ``len(mu)`` (RGB if ``model.kd`` is).
+        """
+        t, v3 = self._types()
+        dist = model.distribution
+        n_mu = len(mu)
+        n_spec = self.n_spec if n_spec is None else n_spec
+        n_body = self.n_body if n_body is None else n_body
+        # --- specular: visible normals of wi at product Gauss nodes
+        gx, gw = gauss_legendre(n_spec)
+        ns = n_spec * n_spec
+        import numpy as np
+        mu_arr = np.repeat(np.asarray(mu, dtype=np.float64), ns)
+        u1 = np.tile(np.repeat(gx, n_spec), n_mu)
+        u2 = np.tile(np.tile(gx, n_spec), n_mu)
+        ww = np.tile(np.outer(gw, gw).ravel(), n_mu)
+        ci = t(mu_arr)
+        wi = v3(dr.sqrt(dr.maximum(1 - ci * ci, 0)), 0, ci)
+        arr2 = _array2_t(v3)
+        h, _ = dist.sample(wi, arr2(t(u1), t(u2)), True)
+        c_ih = dr.dot(wi, h)
+        o = 2 * c_ih * h - wi
+        f = fresnel_dielectric(c_ih, model.ni)
+        g = model._masking(wi, o, h)
+        spec = f * g * dist.projected_area(wi) / dr.maximum(ci, tiny(t))
+        spec = dr.select(o.z > 0, spec, 0) * t(ww)
+        # --- body: Gauss-Legendre over (mu_o, phi_o)
+        bx, bw = gauss_legendre(n_body)
+        px, pw = gauss_legendre(n_body, 0.0, math.pi)
+        nb = n_body * n_body
+        mu_b = np.repeat(np.asarray(mu, dtype=np.float64), nb)
+        mo = np.tile(np.repeat(bx, n_body), n_mu)
+        ph = np.tile(np.tile(px, n_body), n_mu)
+        wb = np.tile(np.outer(bw, pw).ravel(), n_mu) * 2.0
+        cib = t(mu_b)
+        wib = v3(dr.sqrt(dr.maximum(1 - cib * cib, 0)), 0, cib)
+        co = t(mo)
+        so = dr.sqrt(dr.maximum(1 - co * co, 0))
+        wo = v3(so * t(np.cos(ph)), so * t(np.sin(ph)), co)
+        body = model.body(wib, wo) * co * t(wb)
+        s = dr.block_reduce(dr.ReduceOp.Add, spec, ns)
+        b = dr.block_reduce(dr.ReduceOp.Add, body, nb)
+        total = s + b
+        return total
+
+    def table(self):
+        """``(E₁ at the μ nodes, E₁,avg)`` (cached)."""
+        if self._table is None:
+            e = self.single_albedo(self.white, self.mu_nodes)
+            t = type(e)
+            e_avg = 2 * dr.sum(e * t(self.mu_nodes) * t(self.mu_weights))
+            self._table = (e, e_avg)
+        return self._table
+
+    def E1(self, mu):
+        """White single-scattering albedo ``E₁(μ)`` interpolated at an array ``mu``."""
+        e, _ = self.table()
+        t = type(e)
+        x = dr.clip(mu, self.mu_nodes[0], self.mu_nodes[-1])
+        res = 0
+        for j, lj in enumerate(_lagrange_weights(x, self.mu_nodes)):
+            res = res + lj * dr.gather(t, e, j)
+        return dr.clip(res, 0, 1)
+
+    def rho_ms(self):
+        """Coloured factor ``ρ̄² E_avg / (1 − ρ̄ (1 − E_avg))`` (1 for ``Kd = 1``)."""
+        model = self.model
+        _, e_avg = self.table()
+        r_e = diffuse_reflectance_external(model.ni)
+        kk = model.kd * (1 - model.r_i) / (1 - model.kd * model.r_i)
+        rho = r_e + (1 - r_e) * kk
+        return rho * rho * e_avg / (1 - rho * (1 - e_avg))
+
+    def eval(self, wi, wo):
+        """``f_ms(wi, wo) · cos θo`` (zero below the horizon)."""
+        _, e_avg = self.table()
+        ci, co = wi.z, wo.z
+        val = (1 - self.E1(ci)) * (1 - self.E1(co)) / (math.pi * dr.maximum(1 - e_avg, 1e-6)) * co
+        return dr.select((ci > 0) & (co > 0), val * self.rho_ms(), 0)
+
+    def albedo(self, mu):
+        """Directional albedo of ``f_ms`` alone: ``(1 − E₁(μ)) ρ_ms`` (exact for the GL table)."""
+        return (1 - self.E1(mu)) * self.rho_ms()
+
+
+def energy_compensation(sigma, gamma, ni, kd, wi, wo, **kw):
+    """Functional form of :class:`EnergyCompensation` for the STD: ``f_ms · cos θo``."""
+    from .distributions import STD
+    from .il import InterfacedLambertian
+    model = InterfacedLambertian(STD(sigma, gamma, validate=False), ni, kd, validate=False)
+    return EnergyCompensation(model, **kw).eval(wi, wo)

@@ -1,0 +1,251 @@
+"""Tests of ilstd.multiscatter: the Smith random walk on IL microfacets and the
+Kulla-Conty energy compensation (issue 5).
+
+All parameters are passed as per-lane or opaque arrays, so that the walk's
+kernels are compiled once per process (and then come from Dr.Jit's cache).
+"""
+import math
+
+import drjit as dr
+import numpy as np
+import pytest
+
+from conftest import F32  # noqa: F401  (selects the llvm_ad_rgb variant)
+from drjit.llvm.ad import Array3f, Float, UInt32
+
+from ilstd._rng import CounterRNG, hash_floats
+from ilstd.distributions import STD
+from ilstd.il import InterfacedLambertian
+from ilstd.multiscatter import EnergyCompensation, RandomWalkIL
+
+BOUNCES = 16
+
+# formulas.md §8.3 validation table: sigma, gamma, n, kd, theta_i, total, single (walk)
+TABLE = [(0.5, 3.0, 1.0, 1.0, 45, 1.0000, 0.8569),
+         (0.8, 2.0, 1.5, 1.0, 60, 1.0004, 0.6143),
+         (0.5, 8.0, 1.5, 1.0, 30, 0.9996, 0.8994),
+         (0.5, 3.0, 1.5, 0.6, 45, 0.3783, 0.3482)]
+
+
+def _dir(theta_deg, phi_deg=0.0):
+    t, p = math.radians(theta_deg), math.radians(phi_deg)
+    return (math.sin(t) * math.cos(p), math.sin(t) * math.sin(p), math.cos(t))
+
+
+def _walk_lanes(configs, n):
+    """A walk whose lanes carry ``n`` paths of each config (sigma, gamma, ni, kd, theta_i)."""
+    cfg = np.asarray(configs, dtype=np.float64)
+    rep = lambda col: Float(np.repeat(cfg[:, col], n))  # noqa: E731
+    dist = STD(rep(0), rep(1), validate=False)
+    model = InterfacedLambertian(dist, rep(2), rep(3), validate=False)
+    th = np.radians(np.repeat(cfg[:, 4], n))
+    wi = Array3f(Float(np.sin(th)), Float(0.0 * th), Float(np.cos(th)))
+    return RandomWalkIL(model, BOUNCES, wavefront=True), wi
+
+
+def _sample_grid(configs, n, seed=0):
+    walk, wi = _walk_lanes(configs, n)
+    key = hash_floats(Float(np.arange(dr.width(wi), dtype=np.float64)), seed=seed)
+    wo, w, order = walk.sample(wi, key, return_order=True)
+    w = w.numpy().reshape(len(configs), n)
+    order = order.numpy().reshape(len(configs), n)
+    return wo, w, order
+
+
+def _single_model(sigma, gamma, ni, kd):
+    return InterfacedLambertian(STD(dr.opaque(Float, sigma), dr.opaque(Float, gamma)),
+                                dr.opaque(Float, ni), dr.opaque(Float, kd) if kd != 1.0 else 1.0)
+
+
+# ----------------------------------------------------------------- RNG
+def test_counter_rng_uniform_and_decorrelated():
+    key = hash_floats(Float(np.arange(100000, dtype=np.float64)))
+    rng = CounterRNG(key)
+    u = np.stack([rng.next(Float).numpy() for _ in range(4)])
+    assert u.min() >= 0 and u.max() < 1
+    assert np.all(np.abs(u.mean(axis=1) - 0.5) < 0.005)
+    assert np.all(np.abs(u.var(axis=1) - 1 / 12) < 0.002)
+    c = np.corrcoef(u)
+    assert np.max(np.abs(c - np.eye(4))) < 0.01
+    # deterministic: same key, same counter -> same numbers
+    assert np.array_equal(CounterRNG(key).next(Float).numpy(), u[0])
+
+
+# ----------------------------------------------------------------- the walk
+GRID = [(s, g, ni, 1.0, th) for s in (0.1, 0.5, 1.0) for g in (1.6, 2.0, 8.0)
+        for ni in (1.0, 1.5) for th in (0.0, 60.0, 80.0)]
+
+
+@pytest.fixture(scope="module")
+def furnace():
+    _, w, order = _sample_grid(GRID, 4000)
+    return w, order
+
+
+@pytest.mark.slow
+def test_white_furnace(furnace):
+    """Kd = 1, ni ∈ {1, 1.5}: the walk's albedo is 1 within 1 % over the grid."""
+    w, _ = furnace
+    alb = w.mean(axis=1)
+    err = w.std(axis=1) / math.sqrt(w.shape[1])
+    bad = [(c, a, e) for c, a, e in zip(GRID, alb, err) if abs(a - 1) > 0.01]
+    assert not bad, bad
+    # ni = 1: every escaped path has weight exactly 1
+    for c, row in zip(GRID, w):
+        if c[2] == 1.0:
+            assert np.all((row == 1) | (row == 0))
+
+
+@pytest.mark.slow
+def test_table_single_and_total():
+    """formulas.md §8.3 table: total and first-order albedo within MC error."""
+    n = 40000
+    _, w, order = _sample_grid([c[:5] for c in TABLE], n, seed=3)
+    for c, wr, orow in zip(TABLE, w, order):
+        single = wr * (orow == 1)
+        tol_t = 4 * wr.std() / math.sqrt(n) + 2e-3
+        tol_s = 4 * single.std() / math.sqrt(n) + 3e-3
+        assert abs(wr.mean() - c[5]) < tol_t, (c, wr.mean())
+        assert abs(single.mean() - c[6]) < tol_s, (c, single.mean())
+        assert wr.mean() <= 1 + tol_t            # bounded mean of the sample weights
+        assert np.all(np.isfinite(wr)) and wr.min() >= 0
+
+
+@pytest.mark.slow
+def test_first_order_matches_single_scattering_model(furnace):
+    """The walk's order-1 albedo = the deterministic single-scattering IL albedo."""
+    w, order = furnace
+    n = w.shape[1]
+    sub = [i for i, c in enumerate(GRID) if c[0] in (0.5, 1.0) and c[1] in (1.6, 8.0) and c[4] > 0]
+    for i in sub:
+        s, g, ni, kd, th = GRID[i]
+        ec = EnergyCompensation(_single_model(s, g, ni, kd))
+        ref = ec.single_albedo(ec.model, [math.cos(math.radians(th))]).numpy()[0]
+        single = w[i] * (order[i] == 1)
+        tol = 4 * single.std() / math.sqrt(n) + 0.01 * ref
+        assert abs(single.mean() - ref) < tol, (GRID[i], single.mean(), ref)
+
+
+PAIRS = [((30, 0), (45, 180)), ((10, 0), (70, 90)), ((60, 0), (60, 180)), ((75, 0), (20, 30)),
+         ((45, 0), (45, 0)), ((80, 0), (80, 180)), ((5, 0), (40, 270)), ((50, 0), (85, 120))]
+
+
+@pytest.mark.slow
+def test_eval_reciprocity():
+    """f(wi, wo) = f(wo, wi) within MC error at 8 direction pairs (σ=0.5, γ=2, ni=1.5, Kd=0.8)."""
+    n = 8000
+    a = np.array([_dir(*p[0]) for p in PAIRS])
+    b = np.array([_dir(*p[1]) for p in PAIRS])
+    wi_np = np.repeat(np.concatenate([a, b]), n, axis=0)
+    wo_np = np.repeat(np.concatenate([b, a]), n, axis=0)
+    wi = Array3f(*[Float(wi_np[:, k]) for k in range(3)])
+    wo = Array3f(*[Float(wo_np[:, k]) for k in range(3)])
+    model = InterfacedLambertian(STD(dr.opaque(Float, 0.5), dr.opaque(Float, 2.0)),
+                                 dr.opaque(Float, 1.5), dr.opaque(Float, 0.8))
+    walk = RandomWalkIL(model, BOUNCES, wavefront=True)
+    key = hash_floats(Float(np.arange(wi_np.shape[0], dtype=np.float64)), seed=11)
+    v = (walk.eval(wi, wo, key) / wo.z).numpy().reshape(2, len(PAIRS), n)
+    m, e = v.mean(axis=2), v.std(axis=2) / math.sqrt(n)
+    for k in range(len(PAIRS)):
+        assert abs(m[0, k] - m[1, k]) < 4 * math.hypot(e[0, k], e[1, k]) + 1e-3 * m[0, k], \
+            (PAIRS[k], m[:, k], e[:, k])
+
+
+@pytest.mark.slow
+def test_sample_histogram_matches_eval():
+    """Histogram of sampled wo (weighted) against ∫_bin eval, in 4×4 coarse bins."""
+    cfg = (0.6, 2.0, 1.5, 0.8, 50.0)
+    n = 100000
+    walk, wi = _walk_lanes([cfg], n)
+    key = hash_floats(Float(np.arange(n, dtype=np.float64)), seed=5)
+    wo, w = walk.sample(wi, key)
+    wo_np = np.stack([wo.x.numpy(), wo.y.numpy(), wo.z.numpy()], axis=1)
+    w = w.numpy()
+    nb = 4
+    ib = np.minimum((wo_np[:, 2] * nb).astype(int), nb - 1)                # cos θo bins
+    jb = np.minimum(((np.arctan2(wo_np[:, 1], wo_np[:, 0]) % (2 * np.pi)) / (2 * np.pi) * nb)
+                    .astype(int), nb - 1)
+    hist = np.zeros((nb, nb))
+    hvar = np.zeros((nb, nb))
+    np.add.at(hist, (ib, jb), w)
+    np.add.at(hvar, (ib, jb), w * w)
+    hist /= n
+    herr = np.sqrt(np.maximum(hvar / n - hist ** 2, 0) / n)
+    # reference: stratified uniform directions in each bin, eval with independent keys
+    m = 2000
+    rng = np.random.default_rng(7)
+    u1 = (np.arange(nb)[:, None, None] + rng.random((nb, nb, m))) / nb      # cos θo
+    u2 = (np.arange(nb)[None, :, None] + rng.random((nb, nb, m))) / nb      # φ / 2π
+    so = np.sqrt(1 - u1 ** 2)
+    dirs = np.stack([so * np.cos(2 * np.pi * u2), so * np.sin(2 * np.pi * u2), u1], -1).reshape(-1, 3)
+    th = math.radians(cfg[4])
+    cfg_model = walk.model
+    model = InterfacedLambertian(STD(dr.opaque(Float, cfg[0]), dr.opaque(Float, cfg[1])),
+                                 dr.opaque(Float, cfg[2]), dr.opaque(Float, cfg[3]))
+    del cfg_model
+    w2 = RandomWalkIL(model, BOUNCES, wavefront=True)
+    wi2 = Array3f(math.sin(th), 0, math.cos(th))
+    wo2 = Array3f(*[Float(dirs[:, k]) for k in range(3)])
+    key2 = hash_floats(Float(np.arange(dirs.shape[0], dtype=np.float64)), seed=9)
+    v = w2.eval(wi2 + 0 * wo2, wo2, key2).numpy().reshape(nb, nb, m)
+    area = 2 * np.pi / (nb * nb)                                            # each bin's solid angle
+    ref = v.mean(axis=2) * area
+    rerr = v.std(axis=2) / math.sqrt(m) * area
+    z = (hist - ref) / np.sqrt(herr ** 2 + rerr ** 2 + (2e-3 * ref) ** 2)
+    chi2 = float(np.sum(z ** 2))
+    assert chi2 < 2 * nb * nb + 20, (chi2, hist, ref)
+    assert np.all(np.abs(z) < 5), z
+    assert abs(hist.sum() - ref.sum()) < 0.01
+
+
+# ------------------------------------------------------- energy compensation
+EC_GRID = [(s, g, ni) for s in (0.1, 0.5, 1.0) for g in (1.6, 2.0, 8.0) for ni in (1.0, 1.5)]
+
+
+@pytest.mark.slow
+def test_compensation_albedo_matches_walk(furnace):
+    """single (ilstd.il, deterministic) + f_ms albedo vs the walk's, within 2 % (Kd = 1)."""
+    w, _ = furnace
+    walk_alb = {c: a for c, a in zip(GRID, w.mean(axis=1))}
+    worst = 0.0
+    for s, g, ni in EC_GRID:
+        ec = EnergyCompensation(_single_model(s, g, ni, 1.0))
+        for th in (0.0, 60.0, 80.0):
+            mu = math.cos(math.radians(th))
+            single = ec.single_albedo(ec.model, [mu], n_body=24, n_spec=48).numpy()[0]
+            total = single + ec.albedo(Float(mu)).numpy()[0]
+            ref = walk_alb[(s, g, ni, 1.0, th)]
+            worst = max(worst, abs(total - ref) / ref)
+            assert abs(total - ref) < 0.02 * ref, ((s, g, ni, th), single, total, ref)
+    print("worst relative difference", worst)
+
+
+@pytest.mark.slow
+def test_compensation_coloured_kd():
+    """Kd = 0.6, ni = 1.5 (the coloured factor): within 3 % of the walk (§8.3 table row 4)."""
+    s, g, ni, kd, th, total_ref, _ = TABLE[3]
+    ec = EnergyCompensation(_single_model(s, g, ni, kd))
+    mu = math.cos(math.radians(th))
+    single = ec.single_albedo(ec.model, [mu]).numpy()[0]
+    total = single + ec.albedo(Float(mu)).numpy()[0]
+    assert abs(total - total_ref) < 0.03 * total_ref, (single, total, total_ref)
+
+
+def test_compensation_gradient_matches_finite_differences():
+    """d f_ms / dσ by AD vs central differences, within 3 %."""
+    wi, wo = Array3f(*_dir(40, 0)), Array3f(*_dir(65, 120))
+    gamma, ni, kd = dr.opaque(Float, 3.0), dr.opaque(Float, 1.5), dr.opaque(Float, 0.7)
+
+    def value(sig):
+        model = InterfacedLambertian(STD(sig, gamma), ni, kd)
+        return EnergyCompensation(model).eval(wi, wo)
+
+    for s0 in (0.3, 0.8):
+        sig = Float(s0)
+        dr.enable_grad(sig)
+        v = value(sig)
+        dr.backward(v)
+        ad = dr.grad(sig).numpy()[0]
+        h = 1e-2 * s0
+        fd = (value(dr.opaque(Float, s0 + h)).numpy()[0] - value(dr.opaque(Float, s0 - h)).numpy()[0]) / (2 * h)
+        assert abs(ad - fd) < 0.03 * abs(fd) + 1e-5, (s0, ad, fd)
