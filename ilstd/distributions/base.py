@@ -23,7 +23,10 @@ from .._validate import check_range, check_sigma_pair, check_width
 
 __all__ = ["MicrofacetDistribution"]
 
-_NEWTON_STEPS = 14
+#: Newton steps of the visible-slope inversions (float32, float64).  Measured:
+#: max |Δm| vs a 30-step float64 reference ≤ 1e-5 (float32, away from u → 1) and
+#: ≤ 1e-11 (float64) over γ ∈ [1.6, 200], θ ∈ [0°, 89°].
+_NEWTON_STEPS = {False: 8, True: 10}
 
 
 class MicrofacetDistribution:
@@ -250,7 +253,7 @@ class MicrofacetDistribution:
             hi = dr.asinh(dr.minimum(mu, xmax))
             s0 = dr.asinh(dr.clip(self._visible_guess(_ggx_visible_slope_x(mu, u1)), -xmax, xmax))
             s = dr.clip(s0, lo + 1e-3 * (hi - lo), hi - 1e-3 * (hi - lo))
-            for _ in range(self._newton_steps()):
+            for _ in range(_NEWTON_STEPS[is_double(t)]):
                 f, df = residual(s)
                 lo = dr.select(f < 0, s, lo)
                 hi = dr.select(f >= 0, s, hi)
@@ -264,9 +267,6 @@ class MicrofacetDistribution:
             xi = xi0 - f / dr.maximum(dr.detach(df), tiny(t)) * dr.select(df > 0, 1, 0)
         x = dr.sinh(xi)
         return x, self._conditional_slope(x, u2)
-
-    def _newton_steps(self):
-        return _NEWTON_STEPS
 
     def _visible_guess(self, x_ggx):
         """Newton's starting point, from the GGX visible slope ``x_ggx`` of the same sample."""

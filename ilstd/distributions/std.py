@@ -247,7 +247,7 @@ class STD(MicrofacetDistribution):
             with dr.suspend_grad():
                 lo, hi = 0.0, 0.5 * math.pi
                 s = dr.clip(dr.atan(z0), 0, 0.5 * math.pi * 0.999)
-                for _ in range(_NEWTON_STEPS):
+                for _ in range(_NEWTON_STEPS[is_double(t)]):
                     z = dr.tan(s)
                     f, dens = residual(z)
                     lo = dr.select(f > 0, s, lo)

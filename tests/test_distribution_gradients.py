@@ -1,0 +1,122 @@
+"""Gradients of D, Λ, G1, pdf and sample() with respect to σ and γ (float64).
+
+Forward (dr.forward) and reverse (dr.backward) mode against central differences
+with a relative step of 1e-6; tolerance 1e-5 relative (with a floor of 1e-5 of
+the largest derivative of the batch, where a derivative crosses zero).
+"""
+import drjit as dr
+import numpy as np
+import pytest
+
+from conftest import F64
+from ilstd.distributions import STD
+
+T = F64
+
+
+def vec(v):
+    return T.Array3f(T.Float(v[0]), T.Float(v[1]), T.Float(v[2]))
+
+
+def dirs(n, rng, min_cos=0.05):
+    c = rng.uniform(min_cos, 1, n)
+    phi = rng.uniform(0, 2 * np.pi, n)
+    s = np.sqrt(1 - c * c)
+    return np.stack([s * np.cos(phi), s * np.sin(phi), c])
+
+
+N = 64
+rng = np.random.default_rng(21)
+WI, WO = dirs(N, rng), dirs(N, rng)
+H = WI + WO
+H /= np.linalg.norm(H, axis=0)
+U = rng.uniform(0.02, 0.98, (2, N))
+
+QUANTITIES = {
+    'D': lambda d: d.eval(vec(H)),
+    'lambda': lambda d: d.smith_lambda(vec(WI)),
+    'G1': lambda d: d.smith_g1(vec(WI), vec(H)),
+    'G': lambda d: d.G(vec(WI), vec(WO), vec(H)),
+    'pdf_vis': lambda d: d.pdf(vec(WI), vec(H), True),
+    'pdf': lambda d: d.pdf(vec(WI), vec(H), False),
+}
+
+
+def build(sigma, gamma, which, value):
+    s = T.Float(np.full(N, sigma))
+    g = T.Float(np.full(N, gamma))
+    p = s if which == 'sigma' else g
+    if value is not None:
+        p = T.Float(value)
+    return (p, g) if which == 'sigma' else (s, p)
+
+
+def fd(f, sigma, gamma, which):
+    x0 = sigma if which == 'sigma' else gamma
+    h = 1e-6 * x0
+    vals = []
+    for x in (x0 + h, x0 - h):
+        s, g = (x, gamma) if which == 'sigma' else (sigma, x)
+        vals.append(np.array(f(STD(s, g)), dtype=np.float64))
+    return (vals[0] - vals[1]) / (2 * h)
+
+
+def check(ad, ref, tol=1e-5):
+    ad, ref = np.asarray(ad, np.float64), np.asarray(ref, np.float64)
+    scale = np.maximum(np.abs(ref), 1e-5 * np.abs(ref).max() + 1e-300)
+    err = np.abs(ad - ref) / scale
+    assert err.max() < tol, (err.max(), ad[np.argmax(err)], ref[np.argmax(err)])
+
+
+@pytest.mark.parametrize('sigma,gamma', [(0.3, 1.6), (0.1, 4.0), (0.8, 30.0), (0.5, 2.0)])
+@pytest.mark.parametrize('which', ['sigma', 'gamma'])
+@pytest.mark.parametrize('qty', sorted(QUANTITIES))
+@pytest.mark.parametrize('mode', ['forward', 'backward'])
+def test_parameter_gradients(sigma, gamma, which, qty, mode):
+    f = QUANTITIES[qty]
+    ref = fd(f, sigma, gamma, which)
+    s = T.Float(np.full(N, sigma))
+    g = T.Float(np.full(N, gamma))
+    p = s if which == 'sigma' else g
+    dr.enable_grad(p)
+    out = f(STD(s, g))
+    if mode == 'forward':
+        dr.forward(p)
+        ad = dr.grad(out)
+    else:
+        dr.backward(dr.sum(out))      # per-lane parameters: the gradient is per lane
+        ad = dr.grad(p)
+    check(np.array(ad), ref)
+
+
+@pytest.mark.parametrize('sigma,gamma', [(0.3, 1.6), (0.2, 4.0), ((0.2, 0.5), 8.0)])
+@pytest.mark.parametrize('visible', [True, False])
+@pytest.mark.parametrize('which', ['sigma', 'gamma'])
+def test_sample_gradients(sigma, gamma, visible, which):
+    """d m / dθ of sample() (reparameterisation) against central differences of the sampled m."""
+    wi = vec(WI)
+    u = T.Array2f(T.Float(U[0]), T.Float(U[1]))
+    aniso = isinstance(sigma, tuple)
+
+    def make(sig_scale, gam):
+        su, sv = sigma if aniso else (sigma, sigma)
+        return STD((su * sig_scale, sv * sig_scale) if aniso else su * sig_scale, gam)
+
+    x0 = 1.0 if which == 'sigma' else gamma
+    h = 1e-6 * x0
+    ms = []
+    for x in (x0 + h, x0 - h):
+        d = make(x, gamma) if which == 'sigma' else make(1.0, x)
+        ms.append(np.array(d.sample(wi, u, visible)[0], dtype=np.float64))
+    ref = (ms[0] - ms[1]) / (2 * h)
+    p = T.Float(np.full(N, x0))
+    dr.enable_grad(p)
+    if which == 'sigma':
+        d = STD((sigma[0] * p, sigma[1] * p) if aniso else sigma * p, T.Float(np.full(N, gamma)))
+    else:
+        d = make(1.0, p)
+    m, pdf = d.sample(wi, u, visible)
+    dr.forward(p)
+    ad = np.array(dr.grad(m), dtype=np.float64)
+    scale = np.maximum(np.abs(ref), 1e-5 * np.abs(ref).max())
+    assert (np.abs(ad - ref) / scale).max() < 1e-4

@@ -1,0 +1,164 @@
+"""Sampling: chi² tests (mitsuba.chi2, ires=16) for both modes, and pdf consistency.
+
+The harness's default ``SphericalDomain`` (cos θ, φ) cannot resolve a σ = 0.05
+lobe (it fails for Mitsuba's own GGX at α = 0.05: PDF sum 1.16), nor the
+heavy tails of γ < 2, whose visible normals reach slopes of 1e7 and more.  The
+tests therefore use a log-slope domain, (φ, y) with tan θ = σ·exp(logit(y)/κ),
+and multiply the pdf by its Jacobian (written here, independently of the
+library).  κ ≤ 2γ − 3 keeps the density bounded near the horizon, where D has
+an integrable singularity for γ < 2.
+
+Parameters are made opaque so that one compiled kernel serves every case.
+The grid is run with the Šidák correction over its size (significance 1 %
+for the whole grid).  Sample count: 10^6 per case (the harness default).
+"""
+import math
+
+import drjit as dr
+import mitsuba as mi
+import numpy as np
+import pytest
+
+from conftest import F32, F64
+from ilstd.distributions import STD, GGX, Beckmann
+
+
+class LogSlopeDomain:
+    """(φ, y) ∈ [−π, π] × [0, 1] with tan θ = s·exp(logit(y)/κ)."""
+
+    def __init__(self, s, kappa):
+        self.s, self.k = s, kappa
+
+    def bounds(self):
+        return mi.ScalarBoundingBox2f([-dr.pi, 0], [dr.pi, 1])
+
+    def aspect(self):
+        return 2
+
+    def map_forward(self, p):
+        ell = (dr.log(p.y) - dr.log(1 - p.y)) / self.k
+        t = self.s * dr.exp(ell)
+        big = t > 1
+        it = 1 / t
+        cos_t = dr.select(big, it / dr.sqrt(1 + it * it), 1 / dr.sqrt(1 + t * t))
+        sin_t = dr.select(big, 1 / dr.sqrt(1 + it * it), t / dr.sqrt(1 + t * t))
+        sp, cp = dr.sincos(p.x)
+        return mi.Vector3f(cp * sin_t, sp * sin_t, cos_t)
+
+    def _ell(self, m):
+        rho = dr.maximum(dr.sqrt(m.x * m.x + m.y * m.y), 1e-30)
+        return dr.log(rho) - dr.log(dr.maximum(m.z, 1e-38)) - math.log(self.s), rho
+
+    def map_backward(self, m):
+        ell, _ = self._ell(m)
+        return mi.Vector2f(dr.atan2(m.y, m.x), 1 / (1 + dr.exp(-self.k * ell)))
+
+    def jacobian(self, m):
+        """dω/(dφ dy) = sin²θ cosθ / (κ y (1 − y)),  1/(y(1 − y)) = 2 + 2 cosh(κℓ)."""
+        ell, rho = self._ell(m)
+        return rho * rho * m.z * (2 + 2 * dr.cosh(self.k * ell)) / self.k
+
+
+def opaque(v):
+    return dr.opaque(mi.Float, v)
+
+
+def make(kind, sigma, gamma):
+    sig = tuple(opaque(s) for s in sigma) if isinstance(sigma, tuple) else opaque(sigma)
+    if kind == 'std':
+        return STD(sig, opaque(gamma))
+    return {'ggx': GGX, 'beckmann': Beckmann}[kind](sig)
+
+
+def chi2(dist, theta, phi, visible, gamma, scale, test_count=1, n=1_000_000):
+    th, ph = math.radians(theta), math.radians(phi)
+    wi = mi.Vector3f(opaque(math.sin(th) * math.cos(ph)), opaque(math.sin(th) * math.sin(ph)),
+                     opaque(math.cos(th)))
+    kappa = min(1.0, (2 * gamma - 3) if visible else (2 * gamma - 2))
+    dom = LogSlopeDomain(scale, kappa)
+    test = mi.chi2.ChiSquareTest(
+        domain=dom, sample_func=lambda s: dist.sample(wi, mi.Point2f(s.x, s.y), visible)[0],
+        pdf_func=lambda m: dist.pdf(wi, m, visible) * dom.jacobian(m),
+        sample_dim=2, ires=16, res=101, sample_count=n)
+    ok = test.run(significance_level=0.01, test_count=test_count, quiet=True)
+    return ok, test
+
+
+SIGMAS = (0.05, 0.3, 0.8)
+GAMMAS = (1.6, 2.0, 4.0, 30.0)
+THETAS = (0.0, 45.0, 80.0, 89.0)
+GRID = [(s, g, t, v) for s in SIGMAS for g in GAMMAS for t in THETAS for v in (True, False)]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize('sigma,gamma,theta,visible', GRID)
+def test_chi2_std_grid(sigma, gamma, theta, visible):
+    ok, test = chi2(make('std', sigma, gamma), theta, 30.0, visible, gamma, sigma, test_count=len(GRID))
+    assert ok, test.messages
+
+
+@pytest.mark.parametrize('sigma,gamma,theta,visible', [
+    (0.3, 1.6, 45.0, True), (0.05, 30.0, 80.0, True), (0.8, 4.0, 89.0, True), (0.3, 1.6, 0.0, False)])
+def test_chi2_std_quick(sigma, gamma, theta, visible):
+    ok, test = chi2(make('std', sigma, gamma), theta, 0.0, visible, gamma, sigma)
+    assert ok, test.messages
+
+
+@pytest.mark.parametrize('visible', [True, False])
+@pytest.mark.parametrize('theta', [30.0, 80.0])
+def test_chi2_std_anisotropic(visible, theta):
+    ok, test = chi2(make('std', (0.15, 0.6), 3.0), theta, 35.0, visible, 3.0, math.sqrt(0.15 * 0.6))
+    assert ok, test.messages
+
+
+@pytest.mark.parametrize('kind', ['ggx', 'beckmann'])
+@pytest.mark.parametrize('theta', [0.0, 45.0, 80.0, 89.0])
+@pytest.mark.parametrize('visible', [True, False])
+def test_chi2_ggx_beckmann(kind, theta, visible):
+    gamma = 2.0 if kind == 'ggx' else 1e9
+    ok, test = chi2(make(kind, 0.3, gamma), theta, 10.0, visible, gamma, 0.3, test_count=16)
+    assert ok, test.messages
+
+
+def test_harness_limit_reference():
+    """The log-slope domain passes Mitsuba's own GGX at α = 0.05 (SphericalDomain does not)."""
+    md = mi.MicrofacetDistribution(mi.MicrofacetType.GGX, 0.05, sample_visible=True)
+    wi = mi.Vector3f(math.sin(0.7), 0, math.cos(0.7))
+    dom = LogSlopeDomain(0.05, 1.0)
+    test = mi.chi2.ChiSquareTest(domain=dom, sample_func=lambda s: md.sample(wi, mi.Point2f(s.x, s.y))[0],
+                                 pdf_func=lambda m: md.pdf(wi, m) * dom.jacobian(m),
+                                 sample_dim=2, ires=16, res=101)
+    assert test.run(0.01, quiet=True), test.messages
+
+
+@pytest.mark.parametrize('T', [F32, F64], ids=['float32', 'float64'])
+@pytest.mark.parametrize('kind,sigma,gamma', [('std', 0.3, 1.6), ('std', 0.05, 30.0), ('std', (0.1, 0.5), 4.0),
+                                              ('ggx', 0.2, 2.0), ('beckmann', 0.4, 0.0)])
+def test_returned_pdf_matches_pdf(T, kind, sigma, gamma):
+    rng = np.random.default_rng(11)
+    n = 50000
+    c = 10 ** rng.uniform(-3, 0, n)
+    phi = rng.uniform(0, 2 * np.pi, n)
+    s = np.sqrt(1 - c * c)
+    wi = T.Array3f(T.Float(s * np.cos(phi)), T.Float(s * np.sin(phi)), T.Float(c))
+    u = T.Array2f(T.Float(rng.random(n)), T.Float(rng.random(n)))
+    d = STD(sigma, gamma) if kind == 'std' else (GGX if kind == 'ggx' else Beckmann)(sigma)
+    for vis in (True, False):
+        m, p = d.sample(wi, u, vis)
+        p2 = d.pdf(wi, m, vis)
+        a, b = np.array(p, dtype=np.float64), np.array(p2, dtype=np.float64)
+        assert np.all(np.isfinite(a)) and np.all(a >= 0)
+        assert np.allclose(a, b, rtol=1e-12 if T.double else 1e-5, atol=0)
+        mz = np.array(m.z)
+        assert np.all(mz > 0)
+        if vis:   # visible normals face wi
+            assert np.all(np.array(dr.dot(wi, m)) > -1e-6)
+
+
+def test_sampling_deterministic():
+    d = STD(0.3, 1.6)
+    wi = mi.Vector3f(0.6, 0, 0.8)
+    u = mi.Point2f(mi.Float([0.1, 0.5, 0.9]), mi.Float([0.3, 0.7, 0.2]))
+    a = np.array(d.sample(wi, u, True)[0])
+    b = np.array(d.sample(wi, u, True)[0])
+    assert np.array_equal(a, b)

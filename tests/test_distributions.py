@@ -1,0 +1,405 @@
+"""Distributions: normalisation, Smith Λ, limits, Mitsuba agreement, robustness, validation.
+
+Every reference is computed here, independently of the implementation:
+quadrature in numpy/scipy (float64), the formulas.md §3.8 50-digit table, or
+Mitsuba's C++ ``MicrofacetDistribution``.
+"""
+import math
+
+import drjit as dr
+import mitsuba as mi
+import numpy as np
+import pytest
+from scipy import integrate, special
+
+from conftest import F32, F64
+from ilstd.distributions import STD, GGX, Beckmann, vcavity_g1, vcavity_G
+
+
+def op(T, v):
+    """Opaque parameter(s) of type T: one compiled kernel serves every test case."""
+    if isinstance(v, tuple):
+        return tuple(dr.opaque(T.Float, x) for x in v)
+    return dr.opaque(T.Float, v)
+
+
+def STDo(T, sigma, gamma):
+    return STD(op(T, sigma), op(T, gamma))
+
+
+def GGXo(T, sigma):
+    return GGX(op(T, sigma))
+
+
+def Beckmanno(T, sigma):
+    return Beckmann(op(T, sigma))
+
+
+def vec(T, v):
+    v = np.asarray(v, dtype=np.float64)
+    return T.Array3f(T.Float(v[0]), T.Float(v[1]), T.Float(v[2]))
+
+
+def direction(theta_deg, phi_deg=0.0):
+    th, ph = np.radians(theta_deg), np.radians(phi_deg)
+    return np.array([np.sin(th) * np.cos(ph), np.sin(th) * np.sin(ph), np.cos(th)])
+
+
+def gauss_legendre(a, b, n):
+    x, w = np.polynomial.legendre.leggauss(n)
+    return 0.5 * (b - a) * x + 0.5 * (b + a), 0.5 * (b - a) * w
+
+
+# ----------------------------------------------------------------- 1. normalisation
+NORM_CASES = [(s, g) for s in (0.01, 0.1, 0.5, 1.5) for g in (1.55, 2.0, 4.0, 30.0, 200.0)]
+
+
+def hemisphere_nodes(scale, n_s=3000, n_phi=64):
+    """Nodes on the hemisphere with tanθ = scale·e^s (heavy tails become exponential in s).
+
+    dω = sinθ dθ dφ and dθ = sinθ cosθ ds.  Returns (m, weights), m as 3×N."""
+    s, ws = gauss_legendre(-30.0, 50.0, n_s)
+    phi = np.arange(n_phi) * 2 * np.pi / n_phi
+    S, P = np.meshgrid(s, phi, indexing='ij')
+    W = np.outer(ws, np.full(n_phi, 2 * np.pi / n_phi))
+    t = scale * np.exp(S)
+    cos_t = 1 / np.sqrt(1 + t * t)
+    sin_t = t * cos_t
+    m = np.stack([sin_t * np.cos(P), sin_t * np.sin(P), cos_t]).reshape(3, -1)
+    w = (W * sin_t * sin_t * cos_t).ravel()
+    return m, w
+
+
+@pytest.mark.parametrize('sigma,gamma', NORM_CASES)
+def test_normalisation_isotropic(sigma, gamma):
+    m, w = hemisphere_nodes(sigma, n_phi=4)
+    d = STDo(F64, sigma, gamma)
+    D = np.array(d.eval(vec(F64, m)))
+    assert abs(np.sum(D * m[2] * w) - 1) < 1e-4
+
+
+@pytest.mark.parametrize('sigma,gamma', [((0.01, 0.05), 1.55), ((0.5, 0.1), 4.0), ((1.5, 0.3), 200.0),
+                                         ((0.2, 1.0), 2.0)])
+def test_normalisation_anisotropic(sigma, gamma):
+    m, w = hemisphere_nodes(math.sqrt(sigma[0] * sigma[1]), n_s=4000, n_phi=256)
+    for d in (STDo(F64, sigma, gamma), GGXo(F64, sigma), Beckmanno(F64, sigma)):
+        D = np.array(d.eval(vec(F64, m)))
+        assert abs(np.sum(D * m[2] * w) - 1) < 1e-4, d
+
+
+# ----------------------------------------------------------------- 2. Smith Λ
+def p2_log(q, gamma):
+    """log of the unit-roughness 1-D marginal slope density P2 (formulas.md §2.3)."""
+    a = gamma - 1
+    log_k1 = special.gammaln(gamma - 0.5) - special.gammaln(gamma - 1) - 0.5 * np.log(np.pi * a)
+    return log_k1 + (0.5 - gamma) * np.log1p(q * q / a)
+
+
+def lambda_quad_log(mu, gamma):
+    """log Λ = log[(1/μ) ∫_μ^∞ (q − μ) P2(q) dq] by scipy quad, scaled by P2(μ)."""
+    l0 = p2_log(mu, gamma)
+    f = lambda s: s * np.exp(p2_log(mu + s, gamma) - l0)
+    # the integrand decays on the scale of the distance to the peak; split there
+    scale = max(1.0, mu) / max(1.0, gamma - 1) + 1e-3
+    i1 = integrate.quad(f, 0, scale, epsabs=0, epsrel=1e-12, limit=200)[0]
+    i2 = integrate.quad(f, scale, np.inf, epsabs=0, epsrel=1e-12, limit=400)[0]
+    return l0 + np.log(i1 + i2) - np.log(mu)
+
+
+THETAS = [1.0, 10.0, 30.0, 45.0, 60.0, 75.0, 85.0, 89.0, 89.9]
+LAMBDA_CASES = [(s, g) for s in (0.01, 0.1, 0.5, 1.5) for g in (1.55, 2.0, 4.0, 20.0, 200.0)]
+
+
+@pytest.mark.parametrize('sigma,gamma', LAMBDA_CASES)
+def test_lambda_vs_quadrature(sigma, gamma, ftypes):
+    T = ftypes
+    ws = np.stack([direction(t) for t in THETAS], axis=1)
+    mu = 1 / (sigma * np.tan(np.radians(THETAS)))
+    ref_log = np.array([lambda_quad_log(m_, gamma) for m_ in mu])
+    lam = np.array(STDo(T, sigma, gamma).smith_lambda(vec(T, ws)), dtype=np.float64)
+    floor = np.log(1e-250) if T.double else np.log(1e-30)
+    ok = ref_log > floor
+    rel = np.abs(lam[ok] / np.exp(ref_log[ok]) - 1)
+    assert rel.max() <= (1e-4 if T.double else 1e-3), (rel, lam, np.exp(ref_log))
+    assert np.all(lam[~ok] < 10 * np.exp(floor)) and np.all(lam >= 0)
+    # normal incidence: exactly zero
+    assert np.array(STDo(T, sigma, gamma).smith_lambda(vec(T, [0, 0, 1])))[0] == 0
+
+
+def test_lambda_anisotropic_vs_quadrature(ftypes):
+    T = ftypes
+    su, sv, gamma = 0.2, 0.7, 3.0
+    for th, ph in [(30, 20), (60, 45), (80, 110), (89, 250)]:
+        w = direction(th, ph)
+        s_w = math.hypot(su * math.cos(math.radians(ph)), sv * math.sin(math.radians(ph)))
+        ref = math.exp(lambda_quad_log(1 / (s_w * math.tan(math.radians(th))), gamma))
+        lam = np.array(STDo(T, (su, sv), gamma).smith_lambda(vec(T, w)))[0]
+        assert abs(lam / ref - 1) < (1e-4 if T.double else 1e-3)
+
+
+TABLE_T = [0.1, 0.5, 1.0, 3.0]
+TABLE_LAMBDA = {
+    1.6: [6.972635291036e-02, 4.785471294230e-01, 1.084384392408e+00, 3.762864881583e+00],
+    2.0: [2.493781056045e-03, 5.901699437495e-02, 2.071067811865e-01, 1.081138830084e+00],
+    3.0: [2.450920322053e-05, 1.031036307983e-02, 7.735026918963e-02, 6.470786693528e-01],
+    8.0: [4.514412737765e-11, 1.200586948961e-03, 3.570462567024e-02, 4.858506367079e-01],
+    40: [2.813162267893e-25, 3.477163365550e-04, 2.683013480983e-02, 4.465443048927e-01],
+}
+TABLE_G = [(1.55, 0.1, 30, 0.096530411209, 0.911967410824), (1.55, 0.5, 60, 1.88599727157, 0.346500674083),
+           (1.55, 0.5, 89, 71.7048127753, 0.0137542476464), (2.0, 0.5, 60, 0.161437827766, 0.861001748086),
+           (2.0, 0.1, 89, 2.40780832572, 0.293443734042), (4.0, 0.1, 60, 1.93720492505e-5, 0.999980628326),
+           (4.0, 0.5, 60, 0.0353656941933, 0.965842316013), (4.0, 0.5, 89, 8.81217599686, 0.101914193174),
+           (49.0, 0.1, 30, 2.68699643399e-45, 1.0), (49.0, 0.5, 60, 0.01413530173, 0.986061720062),
+           (49.0, 0.5, 89, 7.65424249466, 0.115550263425)]
+
+
+@pytest.mark.parametrize('gamma', sorted(TABLE_LAMBDA))
+def test_lambda_table(gamma, ftypes):
+    T = ftypes
+    sigma = 0.5
+    ws = np.stack([[sigma * 0 + np.sin(np.arctan(t / sigma)), 0, np.cos(np.arctan(t / sigma))]
+                   for t in TABLE_T], axis=1)
+    lam = np.array(STDo(T, sigma, gamma).smith_lambda(vec(T, ws)), dtype=np.float64)
+    rel = np.abs(lam / np.array(TABLE_LAMBDA[gamma]) - 1)
+    assert rel.max() < (1e-9 if T.double else 1e-4), rel
+
+
+@pytest.mark.parametrize('gamma,sigma,theta,lam_ref,g1_ref', TABLE_G)
+def test_lambda_g1_table(gamma, sigma, theta, lam_ref, g1_ref, ftypes):
+    T = ftypes
+    if not T.double and lam_ref < 1e-30:
+        lam_ref_tol = 1e-30
+    else:
+        lam_ref_tol = 0
+    w = vec(T, direction(theta))
+    d = STDo(T, sigma, gamma)
+    lam = np.array(d.smith_lambda(w))[0]
+    g1 = np.array(d.smith_g1(w, vec(T, [0, 0, 1])))[0]
+    tol = 1e-9 if T.double else 1e-4
+    assert abs(lam - lam_ref) <= tol * lam_ref + lam_ref_tol
+    assert abs(g1 - g1_ref) <= tol * g1_ref
+
+
+def sphere_nodes_around(axis, scale, n_s=1500, n_phi=128):
+    """Full-sphere nodes around ``axis``: tan(θ'/2) = scale·e^s, dω = sin²θ' ds dφ'."""
+    s, ws = gauss_legendre(-25.0, 15.0, n_s)
+    phi = np.arange(n_phi) * 2 * np.pi / n_phi
+    S, P = np.meshgrid(s, phi, indexing='ij')
+    W = np.outer(ws, np.full(n_phi, 2 * np.pi / n_phi))
+    th = 2 * np.arctan(scale * np.exp(S))
+    local = np.stack([np.sin(th) * np.cos(P), np.sin(th) * np.sin(P), np.cos(th)]).reshape(3, -1)
+    z = axis / np.linalg.norm(axis)
+    x = np.cross([0, 1, 0], z) if abs(z[1]) < 0.9 else np.cross([1, 0, 0], z)
+    x /= np.linalg.norm(x)
+    y = np.cross(z, x)
+    dirs = x[:, None] * local[0] + y[:, None] * local[1] + z[:, None] * local[2]
+    return dirs, (W * np.sin(th) ** 2).ravel()
+
+
+@pytest.mark.parametrize('sigma', [0.1, 0.5, 1.0])
+@pytest.mark.parametrize('gamma', [1.6, 4.0, 30.0])
+@pytest.mark.parametrize('theta_o', [0.0, 45.0, 80.0])
+def test_weak_white_furnace(sigma, gamma, theta_o):
+    """∫ D(h) G1(wo, h) / (4 |cos θo|) dωi = 1 over the whole sphere of wi."""
+    wo = direction(theta_o)
+    mirror = np.array([-wo[0], -wo[1], wo[2]])
+    wi, w = sphere_nodes_around(mirror, sigma)
+    h = wi + wo[:, None]
+    h /= np.linalg.norm(h, axis=0)
+    d = STD(sigma, gamma)
+    d = STDo(F64, sigma, gamma)
+    hm = vec(F64, h)
+    val = np.array(d.eval(hm)) * np.array(d.smith_g1(vec(F64, np.repeat(wo[:, None], h.shape[1], 1)), hm))
+    total = np.sum(val * w) / (4 * abs(wo[2]))
+    assert abs(total - 1) < 1e-3
+
+
+# ----------------------------------------------------------------- 3. limits
+def random_dirs(n, rng, upper=True, min_cos=1e-3):
+    c = rng.uniform(min_cos, 1, n)
+    phi = rng.uniform(0, 2 * np.pi, n)
+    s = np.sqrt(1 - c * c)
+    v = np.stack([s * np.cos(phi), s * np.sin(phi), c])
+    return v if upper else v * np.array([[1], [1], [-1]])
+
+
+def evaluate_all(d, T, wi, wo, m):
+    Wi, Wo, M = vec(T, wi), vec(T, wo), vec(T, m)
+    out = {'D': d.eval(M), 'lambda': d.smith_lambda(Wi), 'G1': d.smith_g1(Wi, M),
+           'G': d.G(Wi, Wo, M), 'Gsep': d.G(Wi, Wo, M, correlated=False),
+           'pdf_vis': d.pdf(Wi, M, True), 'pdf': d.pdf(Wi, M, False)}
+    return {k: np.array(v, dtype=np.float64) for k, v in out.items()}
+
+
+@pytest.mark.parametrize('sigma', [0.05, 0.3, (0.2, 0.6)])
+def test_std_gamma2_is_ggx(sigma, ftypes):
+    T = ftypes
+    rng = np.random.default_rng(3)
+    wi, wo, m = (random_dirs(20000, rng) for _ in range(3))
+    a = evaluate_all(STDo(T, sigma, 2.0), T, wi, wo, m)
+    b = evaluate_all(GGXo(T, sigma), T, wi, wo, m)
+    tol = 1e-6 if T.double else 1e-5
+    for k in a:
+        scale = np.maximum(np.abs(b[k]), 1e-30)
+        assert np.max(np.abs(a[k] - b[k]) / scale) < tol, k
+
+
+def test_std_large_gamma_is_beckmann():
+    T = F64
+    rng = np.random.default_rng(4)
+    sigma = 0.3
+    wi, wo, m = (random_dirs(20000, rng, min_cos=0.05) for _ in range(3))
+    b = evaluate_all(Beckmann(sigma), T, wi, wo, m)
+    d_n = np.array(Beckmann(sigma).eval(vec(T, [0, 0, 1])))[0]
+    errs = {}
+    for g in (1e3, 1e4, 1e6):
+        a = evaluate_all(STDo(T, sigma, g), T, wi, wo, m)
+        sel_d = b['D'] >= 1e-6 * d_n
+        sel_l = b['lambda'] >= 1e-6
+        e_d = np.max(np.abs(a['D'][sel_d] / b['D'][sel_d] - 1))
+        e_l = np.max(np.abs(a['lambda'][sel_l] / b['lambda'][sel_l] - 1))
+        errs[g] = (e_d, e_l)
+    assert errs[1e6][0] < 1e-3 and errs[1e6][1] < 1e-3, errs
+    for i in range(2):     # the difference shrinks like 1/γ
+        for g1, g2 in ((1e3, 1e4), (1e4, 1e6)):
+            ratio = errs[g1][i] / errs[g2][i]
+            assert 0.5 * (g2 / g1) < ratio < 2 * (g2 / g1), errs
+
+
+def test_gamma49_tails_differ_from_beckmann():
+    """'γ > 40 is Beckmann' holds near the peak only: several-fold apart at tanθ = 4σ."""
+    sigma = 0.3
+    m = direction(math.degrees(math.atan(4 * sigma)))
+    ratio = np.array(STD(sigma, 49.0).eval(vec(F64, m)))[0] / np.array(Beckmann(sigma).eval(vec(F64, m)))[0]
+    assert ratio > 3
+
+
+@pytest.mark.parametrize('kind', ['ggx', 'beckmann'])
+@pytest.mark.parametrize('alpha', [0.05, 0.3, 0.8, (0.2, 0.5)])
+def test_against_mitsuba(kind, alpha):
+    rng = np.random.default_rng(5)
+    n = 20000
+    wi, wo = random_dirs(n, rng, min_cos=0.02), random_dirs(n, rng, min_cos=0.02)
+    h = wi + wo
+    h /= np.linalg.norm(h, axis=0)
+    m = np.concatenate([h, random_dirs(n, rng, min_cos=0.02)], axis=1)
+    wi2, wo2 = np.concatenate([wi, wi], 1), np.concatenate([wo, wo], 1)
+    mt = mi.MicrofacetType.GGX if kind == 'ggx' else mi.MicrofacetType.Beckmann
+    au, av = (alpha, alpha) if not isinstance(alpha, tuple) else alpha
+    md = mi.MicrofacetDistribution(mt, au, av, sample_visible=True)
+    mdn = mi.MicrofacetDistribution(mt, au, av, sample_visible=False)
+    ours = (GGXo if kind == 'ggx' else Beckmanno)(F32, alpha)
+    Wi, Wo, M = vec(F32, wi2), vec(F32, wo2), vec(F32, m)
+    pairs = {'eval': (ours.eval(M), md.eval(M)),
+             'pdf_vis': (ours.pdf(Wi, M, True), md.pdf(Wi, M)),
+             'pdf': (ours.pdf(Wi, M, False), mdn.pdf(Wi, M)),
+             'smith_g1': (ours.smith_g1(Wi, M), md.smith_g1(Wi, M)),
+             'G': (ours.G(Wi, Wo, M, correlated=False), md.G(Wi, Wo, M))}
+    for k, (a, b) in pairs.items():
+        a, b = np.array(a, dtype=np.float64), np.array(b, dtype=np.float64)
+        # Mitsuba's Beckmann G1 is Walter's rational approximation (< 0.35 % error),
+        # which also enters its visible pdf and G; ours is exact (checked against quadrature).
+        approx = kind == 'beckmann' and k in ('smith_g1', 'G', 'pdf_vis')
+        tol = 4e-3 * (2 if k == 'G' else 1) if approx else 1e-5
+        big = b > 1e-30 * b.max()
+        assert np.max(np.abs(a[big] - b[big]) / np.abs(b[big])) < tol, k
+
+
+def test_beckmann_lambda_vs_quadrature():
+    """Our exact Beckmann Λ against (1/μ) ∫_μ^∞ (q − μ) e^{−q²}/√π dq."""
+    sigma = 0.4
+    for th in (10, 45, 70, 85, 89.9):
+        mu = 1 / (sigma * math.tan(math.radians(th)))
+        ref = integrate.quad(lambda s: s * math.exp(-(mu + s) ** 2) / math.sqrt(math.pi), 0, np.inf,
+                             epsabs=0, epsrel=1e-12)[0] / mu
+        lam = np.array(Beckmanno(F64, sigma).smith_lambda(vec(F64, direction(th))))[0]
+        if ref > 1e-250:
+            assert abs(lam / ref - 1) < 1e-8
+
+
+def test_vcavity():
+    rng = np.random.default_rng(6)
+    v, m = random_dirs(1000, rng), random_dirs(1000, rng)
+    g1 = np.array(vcavity_g1(vec(F64, v), vec(F64, m)))
+    vm = np.sum(v * m, axis=0)
+    ref = np.where(vm > 0, np.minimum(1, 2 * m[2] * v[2] / np.where(vm > 0, vm, 1)), 0)
+    assert np.allclose(g1, ref, rtol=1e-12, atol=0)
+    g2 = np.array(vcavity_G(vec(F64, v), vec(F64, v[::-1] * [[1], [1], [1]]), vec(F64, m)))
+    assert np.all((g2 >= 0) & (g2 <= 1))
+
+
+# ----------------------------------------------------------------- 6. robustness
+def robust_inputs(n, rng):
+    def dirs(upper):
+        c = 10 ** rng.uniform(-7, 0, n)
+        c = np.where(rng.random(n) < 0.1, rng.uniform(0, 1, n), c)
+        phi = rng.uniform(0, 2 * np.pi, n)
+        s = np.sqrt(1 - c * c)
+        z = c if upper else np.where(rng.random(n) < 0.2, -c, c)
+        return np.stack([s * np.cos(phi), s * np.sin(phi), z])
+    sigma = 10 ** rng.uniform(-4, np.log10(1.5), n)
+    gamma = 1.5 + 10 ** rng.uniform(-6, 6, n)
+    return dirs(False), dirs(False), dirs(True), sigma, gamma, rng.random((2, n))
+
+
+@pytest.mark.parametrize('aniso', [False, True])
+def test_no_nan_or_inf(ftypes, aniso):
+    T = ftypes
+    n = 1_000_000 if not aniso else 200_000
+    rng = np.random.default_rng(7 + aniso)
+    wi, wo, m, sigma, gamma, u = robust_inputs(n, rng)
+    sig = T.Float(sigma)
+    gam = T.Float(gamma)
+    dr.enable_grad(sig, gam)
+    sv = T.Float(sigma * 10 ** rng.uniform(-1, 1, n)) if aniso else None
+    if aniso:
+        dr.enable_grad(sv)
+    d = STD((sig, sv) if aniso else sig, gam)
+    Wi, Wo, M = vec(T, wi), vec(T, wo), vec(T, m)
+    U = T.Array2f(T.Float(u[0]), T.Float(u[1]))
+    outs = [d.eval(M), d.smith_lambda(Wi), d.smith_g1(Wi, M), d.G(Wi, Wo, M), d.G(Wi, Wo, M, correlated=False),
+            d.pdf(Wi, M, True), d.pdf(Wi, M, False)]
+    for vis in (True, False):
+        ms, p = d.sample(Wi, U, vis)
+        outs += [ms.x, ms.y, ms.z, p]
+    total = 0
+    for k, o in enumerate(outs):
+        a = np.array(dr.detach(o))
+        assert np.all(np.isfinite(a)), (k, np.sum(~np.isfinite(a)))
+        # scale down to keep the sum finite; what matters is finite gradients
+        total = total + dr.select(dr.isfinite(o), o / (1 + dr.abs(dr.detach(o))), 0)
+    dr.backward(dr.sum(total))
+    for p in ([sig, gam] + ([sv] if aniso else [])):
+        g = np.array(dr.grad(p))
+        assert np.all(np.isfinite(g)), np.sum(~np.isfinite(g))
+
+
+# ----------------------------------------------------------------- 7. validation
+@pytest.mark.parametrize('kwargs,match', [
+    (dict(sigma=0.3, gamma=1.5), 'gamma.*> 1.5'),
+    (dict(sigma=0.3, gamma=1.2), 'gamma.*> 1.5'),
+    (dict(sigma=0.0, gamma=3.0), 'sigma.*> 0'),
+    (dict(sigma=-0.1, gamma=3.0), 'sigma.*> 0'),
+    (dict(sigma=float('nan'), gamma=3.0), 'sigma.*finite'),
+    (dict(sigma=0.3, gamma=float('inf')), 'gamma.*finite'),
+    (dict(sigma=(0.3, 0.2, 0.1), gamma=3.0), 'sigma.*pair'),
+    (dict(sigma=(0.3, -0.2), gamma=3.0), 'sigma_v.*> 0'),
+])
+def test_bad_parameters(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        STD(**kwargs)
+
+
+def test_bad_parameter_arrays():
+    Float = F32.Float
+    with pytest.raises(ValueError, match='gamma.*> 1.5'):
+        STD(Float([0.3, 0.4]), Float([3.0, 1.4]))
+    with pytest.raises(ValueError, match='mismatched shapes'):
+        STD(Float([0.3, 0.4]), Float([3.0, 4.0, 5.0]))
+    with pytest.raises(ValueError, match='mismatched shapes'):
+        GGX((Float([0.3, 0.4]), Float([0.3, 0.4, 0.5])))
+    for cls in (GGX, Beckmann):
+        with pytest.raises(ValueError, match='sigma.*> 0'):
+            cls(0.0)
+        with pytest.raises(ValueError, match='sigma.*pair'):
+            cls((0.1,))
