@@ -228,8 +228,16 @@ Inputs: `wi` uniform on the upper hemisphere, `m` cosine-distributed (eval), the
 is listed against ilstd's `smith_lambda` because C++ has no separate Λ; G1 costs Λ plus a
 division.
 """
+    # Other benchmarks append their own "## ..." sections to the same file: keep them.
+    tail = ""
+    if os.path.exists(path):
+        with open(path, encoding="utf-8") as f:
+            old = f.read()
+        i = old.find("\n## ")
+        if i >= 0:
+            tail = "\n" + old[i + 1:]
     with open(path, "w", encoding="utf-8") as f:
-        f.write(body)
+        f.write(body + tail)
 
 
 README_START = "<!-- benchmark table: written by benchmarks/bench_distributions.py --readme -->"

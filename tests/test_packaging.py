@@ -54,17 +54,23 @@ def test_readme_python_example_runs():
 
 
 def test_readme_benchmark_table_is_the_recorded_one():
+    """The distribution table in the README is the one in benchmarks/RESULTS.md (its first
+    section; other benchmarks append their own sections after it)."""
     results_path = os.path.join(ROOT, "benchmarks", "RESULTS.md")
     if not os.path.exists(results_path):
         pytest.skip("no benchmark recorded yet")
 
-    def tables(text):
-        return ["\n".join(t) for t in re.findall(r"((?:^\|.*\|$\n?)+)", text, flags=re.M)
-                for t in [t.strip().splitlines()]]
+    def first_table(text):
+        rows = re.findall(r"^\|.*\|$", text, flags=re.M)
+        return rows
 
-    recorded = tables(_read("benchmarks", "RESULTS.md"))
-    readme = tables(_read("README.md"))
-    assert recorded and all(t in readme for t in recorded)
+    results = _read("benchmarks", "RESULTS.md")
+    own = results.split("\n## ")[0]
+    readme = _read("README.md")
+    start = readme.index("<!-- benchmark table: written by")
+    end = readme.index("<!-- end of benchmark table -->")
+    recorded = first_table(own)
+    assert recorded and first_table(readme[start:end]) == recorded
 
 
 def test_drjit_uses_llvm_16_or_newer():
