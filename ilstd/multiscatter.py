@@ -365,7 +365,7 @@ class EnergyCompensation:
     def single_albedo(self, model, mu, *, n_spec=None, n_body=None):
         """Single-scattering directional albedo of ``model`` at the Python cosines ``mu``.
 
-        Returns an array of width ``len(mu)`` (RGB if ``model.kd`` is).
+        Returns a list of width-1 arrays, one per ``mu`` (RGB if ``model.kd`` is).
         """
         t, v3 = self._types()
         dist = model.distribution
@@ -404,28 +404,32 @@ class EnergyCompensation:
         so = dr.sqrt(dr.maximum(1 - co * co, 0))
         wo = v3(so * t(np.cos(ph)), so * t(np.sin(ph)), co)
         body = model.body(wib, wo) * co * t(wb)
-        s = dr.block_reduce(dr.ReduceOp.Add, spec, ns)
-        b = dr.block_reduce(dr.ReduceOp.Add, body, nb)
-        total = s + b
-        return total
+        # per-μ sums as separate width-1 arrays (a list): block_reduce/gather are
+        # avoided because their reverse-mode derivative was pathologically slow here
+        out = []
+        for j in range(n_mu):
+            sj = dr.sum(dr.gather(type(spec), spec, dr.arange(dr.uint32_array_t(t), j * ns, (j + 1) * ns)))
+            bj = dr.sum(dr.gather(type(body), body, dr.arange(dr.uint32_array_t(t), j * nb, (j + 1) * nb)))
+            out.append(sj + bj)
+        return out
 
     def table(self):
         """``(E₁ at the μ nodes, E₁,avg)`` (cached)."""
         if self._table is None:
             e = self.single_albedo(self.white, self.mu_nodes)
-            t = type(e)
-            e_avg = 2 * dr.sum(e * t(self.mu_nodes) * t(self.mu_weights))
+            e_avg = 0
+            for ej, xj, wj in zip(e, self.mu_nodes, self.mu_weights):
+                e_avg = e_avg + 2 * xj * wj * ej
             self._table = (e, e_avg)
         return self._table
 
     def E1(self, mu):
         """White single-scattering albedo ``E₁(μ)`` interpolated at an array ``mu``."""
         e, _ = self.table()
-        t = type(e)
         x = dr.clip(mu, self.mu_nodes[0], self.mu_nodes[-1])
         res = 0
-        for j, lj in enumerate(_lagrange_weights(x, self.mu_nodes)):
-            res = res + lj * dr.gather(t, e, j)
+        for ej, lj in zip(e, _lagrange_weights(x, self.mu_nodes)):
+            res = res + lj * ej
         return dr.clip(res, 0, 1)
 
     def rho_ms(self):

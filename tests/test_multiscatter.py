@@ -18,7 +18,7 @@ from ilstd.distributions import STD
 from ilstd.il import InterfacedLambertian
 from ilstd.multiscatter import EnergyCompensation, RandomWalkIL
 
-BOUNCES = 16
+BOUNCES = 64   # gamma = 1.6, sigma = 1 loses 8.6 % of the paths after 16 collisions, 0.08 % after 64
 
 # formulas.md §8.3 validation table: sigma, gamma, n, kd, theta_i, total, single (walk)
 TABLE = [(0.5, 3.0, 1.0, 1.0, 45, 1.0000, 0.8569),
@@ -231,6 +231,7 @@ def test_compensation_coloured_kd():
     assert abs(total - total_ref) < 0.03 * total_ref, (single, total, total_ref)
 
 
+@pytest.mark.slow
 def test_compensation_gradient_matches_finite_differences():
     """d f_ms / dσ by AD vs central differences, within 3 %."""
     wi, wo = Array3f(*_dir(40, 0)), Array3f(*_dir(65, 120))
