@@ -432,25 +432,28 @@ class EnergyCompensation:
             res = res + lj * ej
         return dr.clip(res, 0, 1)
 
-    def rho_ms(self):
-        """Coloured factor ``ρ̄² E_avg / (1 − ρ̄ (1 − E_avg))`` (1 for ``Kd = 1``)."""
+    def rho_ms(self, kd=None):
+        """Coloured factor ``ρ̄² E_avg / (1 − ρ̄ (1 − E_avg))`` (1 for ``Kd = 1``).
+
+        ``kd`` overrides the model's albedo (e.g. a texture value per lane)."""
         model = self.model
+        kd = model.kd if kd is None else kd
         _, e_avg = self.table()
         r_e = diffuse_reflectance_external(model.ni)
-        kk = model.kd * (1 - model.r_i) / (1 - model.kd * model.r_i)
+        kk = kd * (1 - model.r_i) / (1 - kd * model.r_i)
         rho = r_e + (1 - r_e) * kk
         return rho * rho * e_avg / (1 - rho * (1 - e_avg))
 
-    def eval(self, wi, wo):
-        """``f_ms(wi, wo) · cos θo`` (zero below the horizon)."""
+    def eval(self, wi, wo, kd=None):
+        """``f_ms(wi, wo) · cos θo`` (zero below the horizon); ``kd`` as in :meth:`rho_ms`."""
         _, e_avg = self.table()
         ci, co = wi.z, wo.z
         val = (1 - self.E1(ci)) * (1 - self.E1(co)) / (math.pi * dr.maximum(1 - e_avg, 1e-6)) * co
-        return dr.select((ci > 0) & (co > 0), val * self.rho_ms(), 0)
+        return dr.select((ci > 0) & (co > 0), val * self.rho_ms(kd), 0)
 
-    def albedo(self, mu):
+    def albedo(self, mu, kd=None):
         """Directional albedo of ``f_ms`` alone: ``(1 − E₁(μ)) ρ_ms`` (exact for the GL table)."""
-        return (1 - self.E1(mu)) * self.rho_ms()
+        return (1 - self.E1(mu)) * self.rho_ms(kd)
 
 
 def energy_compensation(sigma, gamma, ni, kd, wi, wo, **kw):

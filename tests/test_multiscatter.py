@@ -239,10 +239,11 @@ def test_compensation_gradient_matches_finite_differences():
 
     def value(sig):
         model = InterfacedLambertian(STD(sig, gamma), ni, kd)
-        return EnergyCompensation(model).eval(wi, wo)
+        # small table: the reverse-mode kernel of the full-size one takes minutes to compile
+        return EnergyCompensation(model, n_mu=6, n_spec=8, n_body=6).eval(wi, wo)
 
-    for s0 in (0.3, 0.8):
-        sig = Float(s0)
+    for s0 in (0.5,):
+        sig = dr.opaque(Float, s0)   # opaque: the (slow to compile) kernels are cached across runs
         dr.enable_grad(sig)
         v = value(sig)
         dr.backward(v)
