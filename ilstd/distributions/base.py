@@ -78,6 +78,13 @@ class MicrofacetDistribution:
         """``log P22`` at slope radius ``r`` (overflow-safe for huge ``r``)."""
         return self._log_p22(r * r)
 
+    def _log_radial_tail(self, r):
+        """``log(1 − CDF(r))`` of the unit-roughness slope radius (closed form)."""
+        raise NotImplementedError
+
+    #: Tail index ν of the slope radius, ``1 − CDF(r) ~ r^(−ν)`` (∞ if lighter).
+    _tail_index = math.inf
+
     def _excess(self, c, s):
         """Projected-area excess ``A = cos θ · Λ`` at ``c = cos θ ≥ 0`` and stretched
         ``s = sqrt(σu² ωx² + σv² ωy²) ≥ 0`` (homogeneous of degree one)."""

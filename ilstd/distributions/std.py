@@ -87,6 +87,14 @@ class STD(MicrofacetDistribution):
         """``log P22`` at slope radius ``r``, overflow-free for huge ``r``."""
         return -_LOG_PI - self._g * log1p_sq(r, dr.sqrt(self._a))
 
+    def _log_radial_tail(self, r):
+        """``log(1 − CDF) = (1 − γ) log(1 + r²/(γ − 1))`` (formulas.md §2.2)."""
+        return (1 - self._g) * log1p_sq(r, dr.sqrt(self._a))
+
+    @property
+    def _tail_index(self):
+        return 2 * self._a
+
     def _sample_r(self, u):
         """``r = sqrt((γ − 1) expm1(L))``, ``L = −ln(u)/(γ − 1)``, overflow-free."""
         from .._array import expm1
