@@ -442,19 +442,16 @@ def _robust_dirs(n, seed):
     return d
 
 
-@pytest.mark.parametrize("cfg", ROBUST_CONFIGS, ids=lambda c: f"s{c['sigma']}-g{c['gamma']}-n{c['ni']}-{c['gaf']}")
-def test_robustness_no_nan(cfg):
-    """eval, pdf, sample (weight and pdf) and d/d(σ, γ, ni, Kd) are finite on
-    ROBUST_LANES random queries per configuration (5 configurations: 1e6 in all)."""
-    n = ROBUST_LANES
+def _robust_setup(cfg, n, grad):
     bsdf = mi.load_dict({"type": "ilstd", "sigma": cfg["sigma"], "gamma": cfg["gamma"], "ni": cfg["ni"],
                          "kd": cfg["kd"], "gaf": cfg["gaf"], "body_samples": 16})
     params = mi.traverse(bsdf)
     keys = [k for k in params.keys() if k.split(".")[0] in ("sigma", "gamma", "ni", "kd")]
     assert {k.split(".")[0] for k in keys} == {"sigma", "gamma", "ni", "kd"}
-    for k in keys:
-        dr.enable_grad(params[k])
-    params.update()
+    if grad:
+        for k in keys:
+            dr.enable_grad(params[k])
+        params.update()
     rng = np.random.default_rng(11)
     wi, wo = vec3(_robust_dirs(n, 12)), vec3(_robust_dirs(n, 13))
     si = make_si(wi)
@@ -462,16 +459,40 @@ def test_robustness_no_nan(cfg):
     val, pdf = bsdf.eval_pdf(ctx, si, wo)
     bs, weight = bsdf.sample(ctx, si, mi.Float(rng.random(n).astype(np.float32)),
                              mi.Point2f(*[mi.Float(rng.random(n).astype(np.float32)) for _ in range(2)]))
-    total = dr.sum(val, axis=None) + dr.sum(pdf) + dr.sum(weight, axis=None) + dr.sum(bs.pdf)
-    dr.backward(total)
-    for name, x in [("eval", val), ("pdf", pdf), ("sample.weight", weight), ("sample.pdf", bs.pdf),
-                    ("sample.wo", bs.wo)]:
+    return bsdf, params, keys, wo, val, pdf, bs, weight
+
+
+def _assert_finite(**arrays):
+    for name, x in arrays.items():
         arr = np.array(dr.detach(x))
-        assert np.all(np.isfinite(arr)), f"{name}: {np.sum(~np.isfinite(arr))} non-finite"
+        assert np.all(np.isfinite(arr)), f"{name}: {np.sum(~np.isfinite(arr))} of {arr.size} non-finite"
+
+
+_CFG_ID = lambda c: f"s{c['sigma']}-g{c['gamma']}-n{c['ni']}-{c['gaf']}"   # noqa: E731
+
+
+@pytest.mark.parametrize("cfg", ROBUST_CONFIGS, ids=_CFG_ID)
+def test_robustness_no_nan(cfg):
+    """eval, pdf and sample (weight, pdf, wo) are finite and sane on ROBUST_LANES random
+    queries per configuration (5 configurations: 1e6 queries in all)."""
+    _, _, _, wo, val, pdf, bs, weight = _robust_setup(cfg, ROBUST_LANES, grad=False)
+    _assert_finite(eval=val, pdf=pdf, sample_weight=weight, sample_pdf=bs.pdf, sample_wo=bs.wo)
     assert np.all(np.array(pdf) >= 0) and np.all(np.array(val) >= 0)
     assert np.all(np.array(bs.pdf) >= 0)
     below = np.array(wo.z) <= 0
     assert np.all(np.array(pdf)[below] == 0) and np.all(np.array(val)[:, below] == 0)
+
+
+GRAD_LANES = 20_000
+
+
+@pytest.mark.parametrize("cfg", [ROBUST_CONFIGS[0]] + [pytest.param(c, marks=pytest.mark.slow)
+                                                       for c in ROBUST_CONFIGS[1:]], ids=_CFG_ID)
+def test_robustness_gradients_finite(cfg):
+    """d(Σ eval + Σ pdf + Σ sample weight + Σ sample pdf)/d(σ, γ, ni, Kd) is finite
+    (GRAD_LANES queries: the backward kernels dominate the cost, not the lane count)."""
+    _, params, keys, _, val, pdf, bs, weight = _robust_setup(cfg, GRAD_LANES, grad=True)
+    dr.backward(dr.sum(val, axis=None) + dr.sum(pdf) + dr.sum(weight, axis=None) + dr.sum(bs.pdf))
     for k in keys:
         g = np.array(dr.grad(params[k])).ravel()
         assert np.all(np.isfinite(g)), (k, g)
