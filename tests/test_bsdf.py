@@ -65,13 +65,32 @@ def lanes(values):
     return mi.Float(np.asarray(values, np.float32))
 
 
-def kernel(cases, gaf, body_samples=64):
-    """Evaluate (fs, fb) of the kernel class for ``cases`` = [(σ, γ, ni, kd, i, o)]."""
-    col = lambda j: lanes([c[j] for c in cases])    # noqa: E731
-    model = InterfacedLambertian(STD(col(0), col(1)), col(2), col(3), gaf=gaf,
-                                 body_samples=body_samples)
-    wi, wo = vec3([c[4] for c in cases]), vec3([c[5] for c in cases])
-    return np.array(model.specular(wi, wo), np.float64), np.array(model.body(wi, wo), np.float64)
+def kernel(cases, gaf, body_samples=64, per_lane_gamma=False):
+    """Evaluate (fs, fb) of the kernel class for ``cases`` = [(σ, γ, ni, kd, i, o)].
+
+    σ, ni and Kd are per-lane arrays; γ is one opaque value per group of cases
+    (``per_lane_gamma=True``: a per-lane array too, see test_per_lane_gamma)."""
+    fs, fb = np.zeros(len(cases)), np.zeros(len(cases))
+    groups = [list(range(len(cases)))] if per_lane_gamma else \
+        [[j for j, c in enumerate(cases) if c[1] == g] for g in sorted({c[1] for c in cases})]
+    for idx in groups:
+        sub = [cases[j] for j in idx]
+        col = lambda j: lanes([c[j] for c in sub])    # noqa: E731
+        gamma = col(1) if per_lane_gamma else dr.opaque(mi.Float, sub[0][1])
+        model = InterfacedLambertian(STD(col(0), gamma), col(2), col(3), gaf=gaf,
+                                     body_samples=body_samples)
+        wi, wo = vec3([c[4] for c in sub]), vec3([c[5] for c in sub])
+        fs[idx] = np.array(model.specular(wi, wo), np.float64)
+        fb[idx] = np.array(model.body(wi, wo), np.float64)
+    return fs, fb
+
+
+def test_per_lane_gamma():
+    """γ may vary per lane (a γ texture does this in the plugin): same values as grouped."""
+    cases = [(0.3, g, 1.5, 0.5, *dir_pair(30, 60, 0)) for g in (1.6, 2.0, 4.0, 40.0)]
+    fs1, fb1 = kernel(cases, "smith", per_lane_gamma=True)
+    fs2, fb2 = kernel(cases, "smith")
+    assert np.allclose(fs1, fs2, rtol=1e-6) and np.allclose(fb1, fb2, rtol=1e-6)
 
 
 def dir_pair(ti, to, dphi):
