@@ -120,7 +120,7 @@ def test_first_order_matches_single_scattering_model(furnace):
     for i in sub:
         s, g, ni, kd, th = GRID[i]
         ec = EnergyCompensation(_single_model(s, g, ni, kd))
-        ref = ec.single_albedo(ec.model, [math.cos(math.radians(th))]).numpy()[0]
+        ref = ec.single_albedo(ec.model, [math.cos(math.radians(th))])[0].numpy()[0]
         single = w[i] * (order[i] == 1)
         tol = 4 * single.std() / math.sqrt(n) + 0.01 * ref
         assert abs(single.mean() - ref) < tol, (GRID[i], single.mean(), ref)
@@ -212,7 +212,7 @@ def test_compensation_albedo_matches_walk(furnace):
         ec = EnergyCompensation(_single_model(s, g, ni, 1.0))
         for th in (0.0, 60.0, 80.0):
             mu = math.cos(math.radians(th))
-            single = ec.single_albedo(ec.model, [mu], n_body=24, n_spec=48).numpy()[0]
+            single = ec.single_albedo(ec.model, [mu], n_body=24, n_spec=48)[0].numpy()[0]
             total = single + ec.albedo(Float(mu)).numpy()[0]
             ref = walk_alb[(s, g, ni, 1.0, th)]
             worst = max(worst, abs(total - ref) / ref)
@@ -226,7 +226,7 @@ def test_compensation_coloured_kd():
     s, g, ni, kd, th, total_ref, _ = TABLE[3]
     ec = EnergyCompensation(_single_model(s, g, ni, kd))
     mu = math.cos(math.radians(th))
-    single = ec.single_albedo(ec.model, [mu]).numpy()[0]
+    single = ec.single_albedo(ec.model, [mu])[0].numpy()[0]
     total = single + ec.albedo(Float(mu)).numpy()[0]
     assert abs(total - total_ref) < 0.03 * total_ref, (single, total, total_ref)
 
