@@ -27,7 +27,7 @@ import math
 
 import drjit as dr
 
-from ._array import float_t, is_double, tiny
+from ._array import float_t, tiny
 from ._validate import check_range
 from .distributions import GGX, vcavity_G
 from .fresnel import diffuse_reflectance_internal, fresnel_dielectric
@@ -98,9 +98,7 @@ class InterfacedLambertian:
         self.gaf = gaf
         self.body_samples = body_samples
         self.r_i = diffuse_reflectance_internal(ni) if r_i is None else r_i
-        n_s, n_phi = body_rule(body_samples)
-        self._s_rule = _gauss_legendre(n_s)
-        self._phi_rule = _gauss_legendre(n_phi)
+        self._nodes = fibonacci_nodes(body_samples)
 
     def __repr__(self):
         return (f"InterfacedLambertian({self.distribution!r}, ni={self.ni}, kd={self.kd}, "
@@ -129,78 +127,39 @@ class InterfacedLambertian:
     def body_integral(self, wi, wo):
         """``(1/(cos θi cos θo)) ∫ T(i·m) T(o·m) ⟨i, m⟩⁺ ⟨o, m⟩⁺ D(m) G(i, o, m) dω_m``.
 
-        ``f_b = body_factor() · body_integral()``.  A fixed product rule over the
-        unit-roughness slope plane in polar coordinates (ρ, φ):
+        ``f_b = body_factor() · body_integral()``.  With ``h = (i + o)/|i + o|``
+        and the visible-normal density ``p(m) = ⟨h, m⟩⁺ D(m)/σ_t(h)``,
 
-        * ``D(m) dω_m = P22 ρ dρ dφ / m_z = −d(1 − CDF(ρ)) dφ / (2π m_z)``: the radius
-          is parameterised by ``s ∈ [0, 1]`` with tail probability
-          ``1 − CDF(ρ) = (1 − s)^p`` (closed-form inverse), ``p`` chosen from the
-          tail index so that the ``1/m_z ~ ρ`` growth of the heavy STD tails
-          becomes a smooth ``(1 − s)^½`` (formulas.md §2.2, §5.1);
-        * on each circle the integrand is non-zero on the intersection of the arcs
-          where ``i·m > 0`` and ``o·m > 0``, known in closed form; its (up to two)
-          pieces get Gauss–Legendre nodes, so the masks create no kinks;
-        * the radius panels break where those arcs appear (``ρ = cot θ`` of ``i``
-          and ``o`` after stretching).
+            ∫ … dω_m = σ_t(h) · E_p[T_i T_o ⟨i, m⟩⁺ ⟨o, m⟩⁺ G / ⟨h, m⟩],
 
-        Nodes move smoothly with σ, γ and the directions: the result is
-        deterministic, differentiable, reciprocal and exact for σ → 0.
+        and ``E_p`` is estimated on nodes drawn from the GGX visible normals of
+        ``h`` with the normalised weights ``D(m)/D_GGX(m)`` (the ``⟨h, m⟩`` and
+        ``m_z⁴`` factors cancel).  The integrand is bounded, and the estimate is
+        exact as σ → 0.
         """
         t = float_t(wi)
         eps = tiny(t)
         dist = self.distribution
-        su, sv = dist.sigma_u, dist.sigma_v
         ci, co = wi.z, wo.z
-        vec_t = type(wi)
-
-        def stretched(v):      # i·m > 0  ⇔  ρ s_v cos(φ − φ_v) < c_v
-            x, y = su * v.x, sv * v.y
-            return dr.atan2(y, x), dr.sqrt(x * x + y * y), dr.maximum(v.z, 0)
-
-        phi_i, s_i, c_i = stretched(wi)
-        phi_o, s_o, c_o = stretched(wo)
-        nu = dist._tail_index
-        p = 1.5 if nu == math.inf else dr.clip(1.5 / (1 - 1 / nu), 1.5, 20.0)
-        inv_p = 1 / p
-
-        def s_break(s_v, c_v):  # s where the forbidden arc of v appears
-            rho = c_v / dr.maximum(s_v, eps)
-            return dr.select(s_v > 0, 1 - dr.exp(dist._log_radial_tail(rho) * inv_p), 1.0)
-
-        k_i, k_o = s_break(s_i, c_i), s_break(s_o, c_o)
-        b1, b2 = dr.minimum(k_i, k_o), dr.maximum(k_i, k_o)
+        h = dr.normalize(wi + wo)
+        ggx = GGX((dist.sigma_u, dist.sigma_v), validate=False)
         per_node_g = self.gaf == "vcavity"
-        s_max = 1 - (1e-12 if is_double(t) else 1e-6)
-        total = 0.0
-        for lo, hi in ((0.0, b1), (b1, b2), (b2, 1.0)):
-            for x_k, w_k in self._s_rule:
-                sk = dr.minimum(lo + (hi - lo) * x_k, s_max)     # empty panels: weight 0
-                log_q = p * dr.log(1 - sk)                  # tail probability (1 − s)^p
-                rho = dr.maximum(dist._sample_r(dr.exp(log_q)), eps)
-                w_rad = (hi - lo) * w_k * p * dr.exp(log_q - dr.log(1 - sk)) / (2 * math.pi)
-                a0, la = _allowed_arc(phi_i, s_i * rho, c_i)
-                b0, lb = _allowed_arc(phi_o, s_o * rho, c_o)
-                d = _wrap(b0 - a0)
-                len1 = dr.maximum(dr.minimum(la, d + lb) - d, 0)
-                len2 = dr.maximum(dr.minimum(la, d + lb - 2 * math.pi), 0)
-                inv_rho = 1 / rho
-                for start, length in ((a0 + d, len1), (a0, len2)):
-                    for x_j, w_j in self._phi_rule:
-                        sp, cp = dr.sincos(start + length * x_j)
-                        v = vec_t(su * cp, sv * sp, inv_rho)     # slope direction, 1/ρ
-                        nv = dr.norm(v)
-                        m = vec_t(-v.x, -v.y, v.z) / nv          # 1/m_z = ρ |v|
-                        c_im = dr.maximum(dr.dot(wi, m), 0)
-                        c_om = dr.maximum(dr.dot(wo, m), 0)
-                        trans = (1 - fresnel_dielectric(c_im, self.ni)) * \
-                            (1 - fresnel_dielectric(c_om, self.ni))
-                        val = trans * c_im * c_om * (rho * nv) * (w_rad * w_j * length)
-                        if per_node_g:
-                            val = val * self._masking(wi, wo, m)
-                        total = total + val
-        res = total / dr.maximum(ci * co, eps)
+        num, den = 0.0, 0.0
+        for u1, u2 in self._nodes:
+            m, _ = ggx.sample(h, _Node(u1, u2), True)
+            cz2 = dr.maximum(m.z * m.z, eps)
+            r2 = (dr.square(m.x / dist.sigma_u) + dr.square(m.y / dist.sigma_v)) / cz2
+            rho = dr.exp(dist._log_p22(r2) - ggx._log_p22(r2))       # D / D_GGX
+            c_im, c_om = dr.dot(wi, m), dr.dot(wo, m)
+            trans = (1 - fresnel_dielectric(c_im, self.ni)) * (1 - fresnel_dielectric(c_om, self.ni))
+            val = trans * dr.maximum(c_im, 0) * dr.maximum(c_om, 0) / dr.maximum(dr.dot(h, m), eps)
+            if per_node_g:
+                val = val * self._masking(wi, wo, m)
+            num = num + rho * val
+            den = den + rho
+        res = dist.projected_area(h) * num / dr.maximum(den, eps) / dr.maximum(ci * co, eps)
         if not per_node_g:   # Smith: G depends on m only through χ⁺(i·m) χ⁺(o·m)
-            res = res * self._masking(wi, wo, vec_t(0, 0, 1))
+            res = res * self._masking(wi, wo, type(wi)(0, 0, 1))
         return dr.select((ci > 0) & (co > 0), res, 0)
 
     def body(self, wi, wo):
@@ -210,46 +169,6 @@ class InterfacedLambertian:
     def eval(self, wi, wo):
         """``f = f_s + f_b`` (without the cosine)."""
         return self.body(wi, wo) + self.specular(wi, wo)
-
-
-def _gauss_legendre(n):
-    """Gauss–Legendre nodes and weights on [0, 1]."""
-    import numpy as np
-    x, w = np.polynomial.legendre.leggauss(n)
-    return [(0.5 * (xi + 1), 0.5 * wi) for xi, wi in zip(x.tolist(), w.tolist())]
-
-
-def _asinh(x):
-    return dr.log(x + dr.sqrt(x * x + 1))
-
-
-def _wrap(x):
-    """Reduce an angle to [0, 2π)."""
-    two_pi = 2 * math.pi
-    return x - two_pi * dr.floor(x / two_pi)
-
-
-def _allowed_arc(phi_v, k, c):
-    """Arc of φ where ``k cos(φ − φ_v) < c`` (k, c ≥ 0), as (start, length).
-
-    Full circle when ``k ≤ c``; else the complement of the arc of half-width
-    ``acos(c/k)`` centred on ``φ_v``.
-    """
-    t = float_t(k)
-    ratio = c / dr.maximum(k, tiny(t))
-    half = dr.acos(dr.clip(ratio, -1, 1))
-    full = ratio >= 1
-    start = dr.select(full, 0.0, _wrap(phi_v + half))
-    length = dr.select(full, 2 * math.pi, 2 * math.pi - 2 * half)
-    return start, length
-
-
-def body_rule(n):
-    """``(n_s, n_φ)`` for a nominal ``body_samples = n``: the rule evaluates
-    ``3 n_s`` radii (three panels) times ``2 n_φ`` angles (two arc pieces)."""
-    n_s = max(1, round((n / 6) ** 0.5 * 0.9))
-    n_phi = max(1, round(n / (6 * n_s)))
-    return n_s, n_phi
 
 
 class _Node:
