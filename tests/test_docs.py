@@ -25,8 +25,7 @@ def test_public_api_has_docstrings(name):
             if inspect.isclass(obj):
                 for m, meth in vars(obj).items():
                     if not m.startswith("_") and inspect.isfunction(meth) and not (meth.__doc__ or "").strip():
-                        if m not in ("is_anisotropic",):
-                            missing.append(f"{n}.{m}")
+                        missing.append(f"{n}.{m}")
     assert not missing, f"{name}: public objects without a docstring: {missing}"
 
 

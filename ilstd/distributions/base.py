@@ -67,6 +67,7 @@ class MicrofacetDistribution:
         return f"{type(self).__name__}({self._params_repr()})"
 
     def is_anisotropic(self) -> bool:
+        """True when ``sigma_u`` and ``sigma_v`` are distinct parameters."""
         return self.sigma_u is not self.sigma_v
 
     # ------------------------------------------------- unit-roughness pieces
