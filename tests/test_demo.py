@@ -103,3 +103,24 @@ def test_demo_rejects_bad_arguments():
     proc = subprocess.run([sys.executable, os.path.join(EXAMPLES, "demo.py"), "--quick", "--hq"],
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2 and "not allowed with" in proc.stderr
+
+
+def test_rendered_figures_differ_between_parameters(demo_run):
+    """Issue 6: the renders are not blank and change with σ, γ, ni and the GAF."""
+    _, _, _, results = demo_run
+    imgs = results["fig1_fig4_spheres"].images
+    for img in imgs.values():
+        assert np.isfinite(img).all() and img.std() > 1e-3
+    keys = list(imgs)
+    g2, g49 = (imgs[k] for k in (keys[0], keys[3]))          # specular row: γ = 2 vs γ = 49
+    assert np.abs(g2 - g49).mean() > 1e-4
+    s01, s05 = (imgs[k] for k in (keys[4], keys[6]))         # specular row: σ = 0.1 vs 0.5
+    assert np.abs(s01 - s05).mean() > 1e-4
+    flat = results["fig3_flat_body"]
+    # the flat body BRDF falls off towards grazing angles, more so as ni grows (paper Fig. 3)
+    c1, c15 = flat.curves[1.0], flat.curves[1.5]
+    assert np.allclose(c1, c1[0]) and c15[-1] < 0.2 * c15[0]
+    assert c15[0] < flat.curves[1.33][0] < flat.curves[1.2][0] < c1[0]
+    gaf = results["fig5_smith_vs_vcavity"]
+    assert np.abs(gaf.images["smith"] - gaf.images["vcavity"]).mean() > 1e-4
+    assert not np.allclose(gaf.curves["smith"], gaf.curves["vcavity"])
