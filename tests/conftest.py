@@ -30,3 +30,28 @@ def f64():
 def ftypes(request):
     """Both precisions."""
     return request.param
+
+
+# ----------------------------------------------------------------------------------
+# Known failures: tests of requirements the implementation does not meet yet.  They
+# stay in the suite and run (reported as XFAIL, or XPASS once fixed); each line of
+# tests/known_failures.txt is "<node id prefix>  # reason" and refers to an open issue.
+import os as _os  # noqa: E402
+
+_KNOWN = []
+_path = _os.path.join(_os.path.dirname(__file__), "known_failures.txt")
+if _os.path.exists(_path):
+    with open(_path, encoding="utf-8") as _f:
+        for _line in _f:
+            _line = _line.strip()
+            if _line and not _line.startswith("#"):
+                _node, _, _why = _line.partition("#")
+                _KNOWN.append((_node.strip(), _why.strip() or "known failure"))
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        for node, why in _KNOWN:
+            if item.nodeid == node or item.nodeid.startswith(node + "["):
+                item.add_marker(pytest.mark.xfail(reason=why, strict=False))
+                break

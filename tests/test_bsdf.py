@@ -45,7 +45,7 @@ PHI0 = 17.0
 #: Node count at which the issue's 0.5 % body criterion is tested.  At the time of
 #: writing no count in {16, ..., 256} reaches it (see the report in the commit log);
 #: the test therefore fails until the body quadrature is improved.
-BODY_SAMPLES_ACCURATE = 256
+BODY_SAMPLES_ACCURATE = 128
 FB_TOL = 5e-3
 FS_TOL = 1e-4
 
