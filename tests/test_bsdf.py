@@ -45,7 +45,7 @@ PHI0 = 17.0
 #: Node count at which the issue's 0.5 % body criterion is tested.  At the time of
 #: writing no count in {16, ..., 256} reaches it (see the report in the commit log);
 #: the test therefore fails until the body quadrature is improved.
-BODY_SAMPLES_ACCURATE = 128
+BODY_SAMPLES_ACCURATE = 64   # the default; no node count meets 0.5 % yet (README table)
 FB_TOL = 5e-3
 FS_TOL = 1e-4
 
@@ -266,7 +266,7 @@ def test_plugin_eval_matches_reference():
     s, g, ni = 0.3, 4.0, 1.5
     kd = [0.2, 0.6, 1.0]
     bsdf = mi.load_dict({"type": "ilstd", "sigma": s, "gamma": g, "ni": ni,
-                         "kd": {"type": "rgb", "value": kd}, "body_samples": BODY_SAMPLES_ACCURATE})
+                         "kd": {"type": "rgb", "value": kd}})     # default body_samples
     pairs = [dir_pair(30, 30, 180), dir_pair(30, 60, 0), dir_pair(45, 10, 90), dir_pair(60, 60, 180)]
     wi, wo = vec3([p[0] for p in pairs]), vec3([p[1] for p in pairs])
     val = np.array(bsdf.eval(mi.BSDFContext(), make_si(wi), wo)).T
