@@ -50,6 +50,17 @@ def to_float(t, value):
     return value if type(value) is t else t(value)
 
 
+def as_type(t, value):
+    """``value`` as an array of type ``t`` unless it already is a Dr.Jit array.
+
+    ``dr.select(mask, a, b)`` with two Python floats yields a float32 array even
+    in float64 kernels, so parameters given as Python floats are lifted first.
+    """
+    if t is float or dr.is_array_v(value):
+        return value
+    return t(value)
+
+
 def to_float64(t, value):
     """Convert ``value`` to the float64 type of the same backend as ``t``."""
     t64 = float64_t(t)

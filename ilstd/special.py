@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import drjit as dr
 
-from ._array import float_t, is_double, lgamma64, tiny
+from ._array import as_type, float_t, is_double, lgamma64, tiny
 
 __all__ = ["betacf", "betainc", "log_beta", "DEFAULT_CF_STEPS"]
 
@@ -80,6 +80,7 @@ def betainc(a, b, x, y=None, steps=None, log_beta_ab=None, log_x=None, log_y=Non
         y = 1 - x
     if log_beta_ab is None:
         log_beta_ab = log_beta(t, a, b)
+    a, b = as_type(t, a), as_type(t, b)
     lo = x < (a + 1) / (a + b + 2)
     xs = dr.select(lo, x, y)
     A = dr.select(lo, a, b)

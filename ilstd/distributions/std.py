@@ -23,7 +23,7 @@ import math
 
 import drjit as dr
 
-from .._array import float_t, is_double, lgamma64, log1p, log1p_sq, hypot, tiny, to_float
+from .._array import as_type, float_t, is_double, lgamma64, log1p, log1p_sq, hypot, tiny, to_float
 from .._validate import as_values, check_range, check_width
 from ..special import betacf, betainc
 from .base import MicrofacetDistribution, _NEWTON_STEPS
@@ -123,7 +123,7 @@ class STD(MicrofacetDistribution):
 
     def _excess_exact(self, c, s):
         t = float_t(c, s)
-        g, a, C = self._g, self._a, self._c
+        g, a, C = as_type(t, self._g), as_type(t, self._a), self._c
         s2, c2 = s * s, c * c
         den = dr.maximum(c2 + a * s2, tiny(t))
         w, v = a * s2 / den, c2 / den
@@ -188,7 +188,7 @@ class STD(MicrofacetDistribution):
         if self._regime != "exact":
             return super()._visible_cdf_log(x, mu, log_phi)
         t = float_t(x)
-        g, a = self._g, self._a
+        g, a = as_type(t, self._g), as_type(t, self._a)
         sa = dr.sqrt(a)
         log_b = -(self._log_r + dr.log(a) - 0.5 * _LOG_PI)
         l1p = log1p_sq(x, sa)
