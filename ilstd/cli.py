@@ -119,7 +119,6 @@ def inplane_lobes(args, thetas_i, n=361):
     the mirror side.
     """
     import drjit as dr
-    import mitsuba as mi
     import numpy as np
     mi_ = _set_variant(args.variant)
     from .distributions import STD

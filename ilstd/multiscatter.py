@@ -142,7 +142,6 @@ class RandomWalkIL:
     def _sample_facet(self, omega, rng):
         t = type(omega.x)
         u1, u2 = rng.next2(t)
-        u2t = dr.value_t(type(omega))  # noqa: F841  (keeps the type family explicit)
         arr2 = _array2_t(type(omega))
         m, _ = self.model.distribution.sample(omega, arr2(u1, u2), True)
         return m

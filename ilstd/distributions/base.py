@@ -35,7 +35,7 @@ class MicrofacetDistribution:
     Concrete subclasses (:class:`~ilstd.distributions.GGX`,
     :class:`~ilstd.distributions.Beckmann`, :class:`~ilstd.distributions.STD`)
     are final; they only provide the unit-roughness pieces named ``_log_p22``,
-    ``_excess``, ``_sample_r2`` and the visible-slope pieces.
+    ``_excess``, ``_sample_r2`` (or ``_sample_r``) and the visible-slope pieces.
 
     **Arguments:**
 
@@ -78,13 +78,6 @@ class MicrofacetDistribution:
     def _log_p22_r(self, r):
         """``log P22`` at slope radius ``r`` (overflow-safe for huge ``r``)."""
         return self._log_p22(r * r)
-
-    def _log_radial_tail(self, r):
-        """``log(1 − CDF(r))`` of the unit-roughness slope radius (closed form)."""
-        raise NotImplementedError
-
-    #: Tail index ν of the slope radius, ``1 − CDF(r) ~ r^(−ν)`` (∞ if lighter).
-    _tail_index = math.inf
 
     def _excess(self, c, s):
         """Projected-area excess ``A = cos θ · Λ`` at ``c = cos θ ≥ 0`` and stretched

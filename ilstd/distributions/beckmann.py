@@ -30,9 +30,6 @@ class Beckmann(MicrofacetDistribution):
     def _log_p22(self, r2):
         return -math.log(math.pi) - r2
 
-    def _log_radial_tail(self, r):
-        return -r * r
-
     def _excess(self, c, s):
         t = float_t(c, s)
         big = 1e150 if is_double(t) else 1e7

@@ -30,11 +30,6 @@ class GGX(MicrofacetDistribution):
     def _log_p22_r(self, r):
         return -math.log(math.pi) - 2 * log1p_sq(r)
 
-    def _log_radial_tail(self, r):
-        return -log1p_sq(r)
-
-    _tail_index = 2.0
-
     def _excess(self, c, s):
         t = float_t(c, s)
         s2 = s * s

@@ -87,14 +87,6 @@ class STD(MicrofacetDistribution):
         """``log P22`` at slope radius ``r``, overflow-free for huge ``r``."""
         return -_LOG_PI - self._g * log1p_sq(r, dr.sqrt(self._a))
 
-    def _log_radial_tail(self, r):
-        """``log(1 − CDF) = (1 − γ) log(1 + r²/(γ − 1))`` (formulas.md §2.2)."""
-        return (1 - self._g) * log1p_sq(r, dr.sqrt(self._a))
-
-    @property
-    def _tail_index(self):
-        return 2 * self._a
-
     def _sample_r(self, u):
         """``r = sqrt((γ − 1) expm1(L))``, ``L = −ln(u)/(γ − 1)``, overflow-free."""
         from .._array import expm1
@@ -105,11 +97,6 @@ class STD(MicrofacetDistribution):
         r_large = dr.exp(0.5 * (dr.log(self._a) + dr.minimum(big_l, 600)))
         from .base import _slope_max
         return dr.minimum(dr.select(large, r_large, r_small), _slope_max(t))
-
-    def _sample_r2(self, u):
-        """Radial inverse CDF (§5.1): ``r² = (γ − 1) expm1(−ln(u)/(γ − 1))``."""
-        from .._array import expm1
-        return self._a * expm1(-dr.log(u) / self._a)
 
     # ------------------------------------------------------------- Smith Λ
     def _excess(self, c, s):
