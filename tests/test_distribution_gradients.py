@@ -116,7 +116,9 @@ def test_sample_gradients(sigma, gamma, visible, which):
     else:
         d = make(1.0, p)
     m, pdf = d.sample(wi, u, visible)
-    dr.forward(p)
+    # pdf depends on m, so m is an interior node of the AD graph: plain dr.forward(p)
+    # (ADFlag.Default includes ClearInterior) would zero its gradient.  Keep it.
+    dr.forward(p, flags=dr.ADFlag.ClearEdges)
     ad = np.array(dr.grad(m), dtype=np.float64)
     scale = np.maximum(np.abs(ref), 1e-5 * np.abs(ref).max())
     assert (np.abs(ad - ref) / scale).max() < 1e-4
