@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import drjit as dr
 
-__all__ = ["pcg_hash", "hash_floats", "CounterRNG"]
+__all__ = ["pcg_hash", "hash_floats", "CounterRNG", "uniform_at"]
 
 _M32 = 0xFFFFFFFF
 
@@ -89,3 +89,18 @@ class CounterRNG:
 
     def next2(self, t):
         return self.next(t), self.next(t)
+
+
+def uniform_at(key, counter, t):
+    """``u`` of :class:`CounterRNG` for a per-lane ``UInt32`` ``counter`` array.
+
+    ``uniform_at(key, UInt32(k), t)`` equals the ``k``-th draw of
+    ``CounterRNG(key)``: usable as loop state inside ``dr.while_loop``.
+    Returns ``(u, counter + 1)``.
+    """
+    u_t = type(key)
+    c = pcg_hash(counter + u_t(0x9E3779B9))
+    bits = pcg_hash(pcg_hash(key ^ c))
+    f32 = dr.float32_array_t(t)
+    u = f32(bits >> 8) * (1.0 / 16777216.0)
+    return (u if t is f32 else t(u)), counter + u_t(1)

@@ -33,6 +33,17 @@
      - integer
      - Quadrature nodes of the body term (default 64; see the README for the
        accuracy and speed trade-off).
+   * - ``multiscatter``
+     - string
+     - Light bouncing between microfacets: ``none`` (single scattering,
+       default), ``walk`` (stochastic Smith random walk, or V-groove walk for
+       ``gaf='vcavity'``: unbiased but noisy eval, gradients of the single
+       scattering only) or ``compensate`` (deterministic, differentiable
+       energy compensation; uniform σ and γ).  See :mod:`ilstd.multiscatter`.
+   * - ``max_bounces``
+     - integer
+     - Collisions followed by ``multiscatter='walk'`` (default 64; γ < 2 needs
+       that many, larger γ stops earlier by itself).
 
 Example::
 
@@ -54,13 +65,13 @@ import mitsuba as mi
 from .distributions import STD
 from .fresnel import diffuse_reflectance_internal
 from .il import DEFAULT_BODY_SAMPLES, GAF_OPTIONS, InterfacedLambertian
-from . import sampling
+from . import multiscatter, sampling
 
 __all__ = ["bsdf_class", "register", "PLUGIN_NAME"]
 
 PLUGIN_NAME = "ilstd"
 
-_KNOWN = {"sigma", "sigma_u", "sigma_v", "gamma", "ni", "kd", "gaf", "body_samples"}
+_KNOWN = {"sigma", "sigma_u", "sigma_v", "gamma", "ni", "kd", "gaf", "body_samples"} | multiscatter.PLUGIN_KEYS
 # Floors applied while rendering (an optimiser may step a parameter out of range).
 _SIGMA_MIN, _GAMMA_MIN = 1e-4, 1.5 + 1e-4
 
@@ -153,6 +164,8 @@ def _define_class():
             if isinstance(self.body_samples, bool) or not isinstance(self.body_samples, int) \
                     or not 1 <= self.body_samples <= 4096:
                 raise ValueError(f"ilstd: 'body_samples' must be an integer in [1, 4096], got {self.body_samples!r}")
+            self._ms = multiscatter.plugin_options(props, gaf=self.gaf, textured=any(
+                isinstance(getattr(self, n), mi.Texture) for n in self._roughness_params() + ("gamma",)))
 
             glossy = mi.BSDFFlags.GlossyReflection | mi.BSDFFlags.FrontSide
             diffuse = mi.BSDFFlags.DiffuseReflection | mi.BSDFFlags.FrontSide
@@ -193,6 +206,8 @@ def _define_class():
             if not any(isinstance(getattr(self, n), mi.Texture)
                        for n in self._roughness_params() + ("gamma",)):
                 self._uniform_dist = self._distribution(None, True)
+            if self._ms is not None:
+                self._ms.update(self._uniform_dist, self._ni, self._r_i, self.gaf, self.body_samples)
 
         def _value(self, name, si, active):
             v = getattr(self, name)
@@ -234,6 +249,8 @@ def _define_class():
             if has_s:
                 value += model.specular(wi, wo)
             value *= mi.Frame3f.cos_theta(wo)
+            if self._ms is not None and has_s and has_b:
+                value += self._ms.eval(model, si, wo)
             pdf = sampling.mixture_pdf(model, wi, wo, self._p_spec(model, wi, has_s, has_b))
             return dr.select(active, value, 0.0), dr.select(active, pdf, 0.0)
 
@@ -258,6 +275,8 @@ def _define_class():
             if not (has_s or has_b):
                 return bs, mi.Color3f(0.0)
             model = self._model(si, active)
+            if self._ms is not None and self._ms.samples and has_s and has_b:
+                return self._ms.sample(self, ctx, model, si, sample1, sample2, active)
             p_spec = self._p_spec(model, wi, has_s, has_b)
             wo, pick_s = sampling.sample_direction(model, wi, sample1, sample2, p_spec)
             value, pdf = self.eval_pdf(ctx, si, wo, active)

@@ -54,7 +54,7 @@ import math
 import drjit as dr
 
 from ._array import float_t, tiny
-from ._rng import CounterRNG, hash_floats
+from ._rng import hash_floats, uniform_at
 from .fresnel import diffuse_reflectance_external, fresnel_dielectric
 
 __all__ = ["RandomWalkIL", "EnergyCompensation", "energy_compensation", "C1", "invC1",
@@ -103,22 +103,25 @@ class RandomWalkIL:
       the walk produces the height-correlated Smith masking by itself).
     - ``max_bounces``: collisions followed (paths still inside after that are
       dropped: a small, positive bias in the lost energy).
-    - ``wavefront``: call ``dr.eval`` after each bounce (only outside symbolic
-      Mitsuba calls).  The per-bounce kernels are then identical and compiled
-      once; without it the whole walk is one (large) kernel.
+    - ``wavefront``: run the walk as an *evaluated* ``dr.while_loop`` (one
+      kernel launch per bounce, only outside symbolic Mitsuba calls).  The
+      default is a *symbolic* ``dr.while_loop``: one kernel whose size does not
+      grow with ``max_bounces``, usable inside Mitsuba's ``sample``/``eval``.
+
+    The walk is always detached from AD (a symbolic loop cannot carry
+    reverse-mode derivatives inside Mitsuba's PRB, mitsuba-notes G8; and the
+    derivative of a stochastic estimate with frozen paths is not the gradient
+    of the BSDF anyway).  Use :class:`EnergyCompensation` for gradients.
     """
 
-    def __init__(self, model, max_bounces=16, *, wavefront=False):
-        if not isinstance(max_bounces, int) or max_bounces < 1:
+    def __init__(self, model, max_bounces=64, *, wavefront=False):
+        if isinstance(max_bounces, bool) or not isinstance(max_bounces, int) or max_bounces < 1:
             raise ValueError(f"'max_bounces' must be a positive integer, got {max_bounces!r}")
         self.model = model
         self.max_bounces = max_bounces
         self.wavefront = wavefront
 
     # ------------------------------------------------------------ pieces
-    def _rng(self, key):
-        return CounterRNG(key, opaque=self.wavefront)
-
     def _height(self, wr, hr, u):
         """One free flight (formulas.md §8.2): ``(new height, escaped)``."""
         dist = self.model.distribution
@@ -139,9 +142,7 @@ class RandomWalkIL:
         """``G1(wo, h) = C1(h)^Λ(wo)`` for ``wo.z > 0``, else 0."""
         return dr.select(wo.z > 0, dr.power(C1(hr), dr.select(wo.z > 0, lam_o, 1)), 0)
 
-    def _sample_facet(self, omega, rng):
-        t = type(omega.x)
-        u1, u2 = rng.next2(t)
+    def _sample_facet(self, omega, u1, u2):
         arr2 = _array2_t(type(omega))
         m, _ = self.model.distribution.sample(omega, arr2(u1, u2), True)
         return m
@@ -157,30 +158,15 @@ class RandomWalkIL:
         area = dist.projected_area(omega)
         spec = fresnel_dielectric(c_wh, model.ni) * dist.eval(h) / dr.maximum(4 * area, eps)
         spec = dr.select((c_wh > 0) & (area > 0), spec, 0)
-        c_om = dr.dot(wo, m)
-        c_wm = dr.dot(omega, m)
-        body = (1 - fresnel_dielectric(c_wm, model.ni)) * (1 - fresnel_dielectric(c_om, model.ni)) * \
-            dr.maximum(c_om, 0)
-        return spec + model.body_factor() * dr.select(c_om > 0, body, 0)
+        return spec + _facet_body(model, omega, wo, m)
 
-    def _phase_sample(self, omega, m, rng):
-        """``(o, weight factor)`` of the IL facet phase function, given the facet ``m``."""
-        model = self.model
-        t = type(omega.x)
-        u_choice = rng.next(t)
-        u1, u2 = rng.next2(t)
-        c_wm = dr.dot(omega, m)
-        f = fresnel_dielectric(c_wm, model.ni)
-        spec = u_choice < f
-        o_spec = 2 * c_wm * m - omega
-        r = dr.sqrt(u1)
-        s, c = dr.sincos(2 * math.pi * u2)
-        tx, ty = _frame(m)
-        o_body = dr.normalize(tx * (r * c) + ty * (r * s) + m * dr.sqrt(dr.maximum(1 - u1, 0)))
-        c_om = dr.maximum(dr.dot(o_body, m), 0)
-        fac_body = (math.pi * model.body_factor()) * (1 - fresnel_dielectric(c_om, model.ni))
-        o = dr.select(spec, o_spec, o_body)
-        return o, spec, fac_body
+    def _phase_sample(self, omega, m, u_choice, u1, u2):
+        """``(o, is_specular, body weight factor)`` of the IL facet phase function."""
+        return _facet_sample(self.model, omega, m, u_choice, u1, u2)
+
+    def _loop(self, state, cond, body, name):
+        mode = "evaluated" if self.wavefront else "symbolic"
+        return dr.while_loop(state, cond, body, mode=mode, label=f"ilstd_{name}")
 
     # ------------------------------------------------------------ walks
     def sample(self, wi, key, *, return_order=False):
@@ -194,90 +180,131 @@ class RandomWalkIL:
         ``return_order=True`` also the number of collisions (``UInt32``).
         """
         t = float_t(wi)
-        vec_t = type(wi)
         spec_t = _spec_type(self.model, t)
         u_t = dr.uint32_array_t(t)
-        rng = self._rng(key)
-        wr = -wi
-        hr = t(_H_START) + 0 * wi.z
-        weight = spec_t(1) + 0 * wi.z
-        alive = wi.z > 0
-        out_w = dr.zeros(spec_t, dr.width(wi))
-        out_o = vec_t(0, 0, 1) + 0 * wi
-        order = dr.zeros(u_t, dr.width(wi))
+        n = dr.width(wi)
+        kmax = u_t(self.max_bounces)
         with dr.suspend_grad():
-            for k in range(self.max_bounces + 1):
-                u = rng.next(t)
+            wi = dr.detach(wi)
+            wr = -wi
+            hr = dr.full(t, _H_START, n)
+            weight = dr.full(spec_t, 1, n)
+            alive = wi.z > 0
+            out_w = dr.zeros(spec_t, n)
+            out_o = type(wi)(0, 0, 1) + 0 * wi
+            order = dr.zeros(u_t, n)
+            ctr = dr.zeros(u_t, n)
+            k = dr.zeros(u_t, n)
+
+            def cond(wr, hr, weight, alive, out_w, out_o, order, ctr, k):
+                return alive & (k <= kmax)
+
+            def body(wr, hr, weight, alive, out_w, out_o, order, ctr, k):
+                u, ctr = uniform_at(key, ctr, t)
                 hr, escape = self._height(wr, hr, u)
                 esc = alive & escape
                 out_w = dr.select(esc, weight, out_w)
                 out_o = dr.select(esc, wr, out_o)
-                order = dr.select(esc, u_t(k), order)
-                alive &= ~escape
-                if k == self.max_bounces:
-                    break
+                order = dr.select(esc, k, order)
+                alive = alive & ~escape
                 omega = -wr
-                m = self._sample_facet(omega, rng)
-                o, spec, fac = self._phase_sample(omega, m, rng)
+                u1, ctr = uniform_at(key, ctr, t)
+                u2, ctr = uniform_at(key, ctr, t)
+                m = self._sample_facet(omega, u1, u2)
+                uc, ctr = uniform_at(key, ctr, t)
+                u1, ctr = uniform_at(key, ctr, t)
+                u2, ctr = uniform_at(key, ctr, t)
+                o, spec, fac = self._phase_sample(omega, m, uc, u1, u2)
                 weight = dr.select(spec, weight, weight * fac)
                 wr = dr.select(alive, o, wr)
-                bad = ~dr.isfinite(hr) | ~dr.isfinite(wr.z)
-                alive &= ~bad
-                if self.wavefront:
-                    dr.eval(wr, hr, weight, alive, out_w, out_o, order)
-        out_w = dr.select(dr.isfinite(out_w), out_w, 0)
+                alive = alive & dr.isfinite(hr) & dr.isfinite(wr.z)
+                return wr, hr, weight, alive, out_w, out_o, order, ctr, k + 1
+
+            state = self._loop((wr, hr, weight, alive, out_w, out_o, order, ctr, k), cond, body, "walk_sample")
+            out_o, out_w, order = state[5], state[4], state[6]
+            out_w = dr.select(dr.isfinite(out_w), out_w, 0)
         if return_order:
             return out_o, out_w, order
         return out_o, out_w
 
-    def eval(self, wi, wo, key=None, *, min_order=1, max_order=None, grad=False):
-        """Unbiased estimate of ``f(wi, wo) cos θo`` by NEE at every collision.
+    def eval(self, wi, wo, key=None, *, min_order=1, max_order=None):
+        """Unbiased estimate of ``f(wi, wo) cos θo`` by NEE at every collision (detached).
 
         - ``key``: ``UInt32`` array; default :func:`key_from_directions` (``wi``, ``wo``).
         - ``min_order`` / ``max_order``: keep only scattering orders in that
           range (``min_order=2``: the multiple-scattering part alone).
-        - ``grad``: keep derivatives of the NEE terms with respect to the
-          parameters (the path sampling itself is detached, so this is the
-          derivative of the estimator with frozen paths, not an unbiased
-          gradient); by default the result is detached.
         """
         t = float_t(wi)
         spec_t = _spec_type(self.model, t)
+        u_t = dr.uint32_array_t(t)
         if key is None:
             key = key_from_directions(wi, wo)
         max_order = self.max_bounces if max_order is None else min(max_order, self.max_bounces)
-        rng = self._rng(key)
         dist = self.model.distribution
+        n = max(dr.width(wi), dr.width(wo))
+        kmax, kmin = u_t(max_order), u_t(min_order)
         with dr.suspend_grad():
-            wr = -dr.detach(wi)
-            hr = t(_H_START) + 0 * wi.z
-            weight = spec_t(1) + 0 * wi.z
+            wi, wo = dr.detach(wi), dr.detach(wo)
+            lam_o = dist.smith_lambda(wo)
+            wr = -wi + 0 * wo
+            hr = dr.full(t, _H_START, n)
+            weight = dr.full(spec_t, 1, n)
             alive = (wi.z > 0) & (wo.z > 0)
-        total = dr.zeros(spec_t, dr.width(wi))
-        for k in range(max_order):
-            with dr.suspend_grad():
-                u = rng.next(t)
+            total = dr.zeros(spec_t, n)
+            ctr = dr.zeros(u_t, n)
+            k = dr.zeros(u_t, n)
+
+            def cond(wr, hr, weight, alive, total, ctr, k):
+                return alive & (k < kmax)
+
+            def body(wr, hr, weight, alive, total, ctr, k):
+                u, ctr = uniform_at(key, ctr, t)
                 hr, escape = self._height(wr, hr, u)
-                alive &= ~escape
+                alive = alive & ~escape
                 omega = -wr
-                m = self._sample_facet(omega, rng)
-            order = k + 1
-            if order >= min_order:
-                ctx = dr.resume_grad() if grad else dr.suspend_grad()
-                with ctx:
-                    lam_o = dist.smith_lambda(wo)
-                    nee = weight * self._phase_eval(omega, wo, m) * self._masking_at(wo, hr, lam_o)
-                    total = total + dr.select(alive & dr.isfinite(nee), nee, 0)
-            if order == max_order:
-                break
-            with dr.suspend_grad():
-                o, spec, fac = self._phase_sample(omega, m, rng)
+                u1, ctr = uniform_at(key, ctr, t)
+                u2, ctr = uniform_at(key, ctr, t)
+                m = self._sample_facet(omega, u1, u2)
+                nee = weight * self._phase_eval(omega, wo, m) * self._masking_at(wo, hr, lam_o)
+                total = total + dr.select(alive & (k + 1 >= kmin) & dr.isfinite(nee), nee, 0)
+                uc, ctr = uniform_at(key, ctr, t)
+                u1, ctr = uniform_at(key, ctr, t)
+                u2, ctr = uniform_at(key, ctr, t)
+                o, spec, fac = self._phase_sample(omega, m, uc, u1, u2)
                 weight = dr.select(spec, weight, weight * fac)
                 wr = dr.select(alive, o, wr)
-                alive &= dr.isfinite(hr) & dr.isfinite(wr.z)
-                if self.wavefront:
-                    dr.eval(wr, hr, weight, alive, total)
-        return total
+                alive = alive & dr.isfinite(hr) & dr.isfinite(wr.z)
+                return wr, hr, weight, alive, total, ctr, k + 1
+
+            state = self._loop((wr, hr, weight, alive, total, ctr, k), cond, body, "walk_eval")
+        return state[4]
+
+
+def _facet_body(model, omega, wo, m):
+    """``f_b^μ(ω, wo, m) ⟨wo, m⟩⁺`` of one IL facet (formulas.md §7.1)."""
+    c_om = dr.dot(wo, m)
+    c_wm = dr.dot(omega, m)
+    body = (1 - fresnel_dielectric(c_wm, model.ni)) * (1 - fresnel_dielectric(c_om, model.ni)) * \
+        dr.maximum(c_om, 0)
+    return model.body_factor() * dr.select((c_om > 0) & (c_wm > 0), body, 0)
+
+
+def _facet_sample(model, omega, m, u_choice, u1, u2):
+    """Scatter ``ω`` at the facet ``m`` (formulas.md §8.3): specular with
+    probability ``F(ω·m)``, else cosine about ``m`` with the weight factor
+    ``Kd T(o·m) / (ni² (1 − Kd r_i))``.  Returns ``(o, is_specular, factor)``."""
+    c_wm = dr.dot(omega, m)
+    f = fresnel_dielectric(c_wm, model.ni)
+    spec = u_choice < f
+    o_spec = 2 * c_wm * m - omega
+    r = dr.sqrt(u1)
+    s, c = dr.sincos(2 * math.pi * u2)
+    tx, ty = _frame(m)
+    o_body = dr.normalize(tx * (r * c) + ty * (r * s) + m * dr.sqrt(dr.maximum(1 - u1, 0)))
+    c_om = dr.maximum(dr.dot(o_body, m), 0)
+    fac_body = (math.pi * model.body_factor()) * (1 - fresnel_dielectric(c_om, model.ni))
+    o = dr.select(spec, o_spec, o_body)
+    return o, spec, fac_body
 
 
 def _array2_t(vec3_t):
@@ -461,3 +488,119 @@ def energy_compensation(sigma, gamma, ni, kd, wi, wo, **kw):
     from .il import InterfacedLambertian
     model = InterfacedLambertian(STD(sigma, gamma, validate=False), ni, kd, validate=False)
     return EnergyCompensation(model, **kw).eval(wi, wo)
+
+
+# ------------------------------------------------------------ plugin options
+#: Values of the plugin option ``multiscatter``.
+MULTISCATTER_OPTIONS = ("none", "walk", "compensate")
+#: Plugin property names read by :func:`plugin_options`.
+PLUGIN_KEYS = frozenset({"multiscatter", "max_bounces"})
+#: Default ``max_bounces``: γ = 1.6, σ = 1 loses 8.6 % of the paths after 16
+#: collisions and 0.08 % after 64 (tests/test_multiscatter.py).
+DEFAULT_MAX_BOUNCES = 64
+
+
+def plugin_options(props, *, textured=False, gaf="smith"):
+    """Read and check ``multiscatter`` and ``max_bounces`` from Mitsuba ``props``.
+
+    Returns ``None`` for ``multiscatter='none'`` (single scattering), else a
+    :class:`PluginMultiscatter`.  ``textured``: σ or γ is a texture (not
+    supported by ``'compensate'``, whose table is built per parameter set).
+    Raises ``ValueError`` with the allowed values for bad input.
+    """
+    mode = props.get("multiscatter", "none") if props.has_property("multiscatter") else "none"
+    if not isinstance(mode, str) or mode not in MULTISCATTER_OPTIONS:
+        raise ValueError(f"ilstd: 'multiscatter' must be one of {MULTISCATTER_OPTIONS}, got {mode!r}")
+    bounces = props.get("max_bounces", DEFAULT_MAX_BOUNCES) if props.has_property("max_bounces") \
+        else DEFAULT_MAX_BOUNCES
+    if isinstance(bounces, bool) or not isinstance(bounces, int) or not 1 <= bounces <= 4096:
+        raise ValueError(f"ilstd: 'max_bounces' must be an integer in [1, 4096], got {bounces!r}")
+    if mode == "none":
+        return None
+    import mitsuba as mi
+    if not dr.is_jit_v(mi.Float):
+        raise ValueError(f"ilstd: multiscatter={mode!r} needs a JIT variant (llvm_* or cuda_*), "
+                         f"not {mi.variant()!r}")
+    if mode == "compensate" and textured:
+        raise ValueError("ilstd: multiscatter='compensate' needs uniform 'sigma' and 'gamma' "
+                         "(its albedo table is built per parameter set); use 'walk' with textures")
+    return PluginMultiscatter(mode, bounces, gaf)
+
+
+class PluginMultiscatter:
+    """The multiple-scattering part of the ``ilstd`` plugin (what ``bsdf.py`` calls).
+
+    - ``'walk'``: ``eval`` adds the orders ≥ 2 of the random walk
+      (:class:`RandomWalkIL`, or :class:`VGrooveWalkIL` for ``gaf='vcavity'``)
+      to the deterministic single scattering: an unbiased *stochastic*
+      estimate, keyed from the bits of ``(wi, wo, si.p)`` (the same query
+      gives the same value).  ``sample`` follows one full walk keyed from
+      ``(sample1, sample2)``; its weight is the path throughput (mean ≤ 1).
+      ``pdf`` stays the single-scattering mixture pdf: a *proxy* density used
+      consistently by both MIS strategies, so MIS weights still sum to one and
+      the estimator stays unbiased (only less efficient than with the walk's
+      true, unknown density).  Derivatives: the walk is detached, so gradients
+      see only the single-scattering part, and ``weight ≠ eval/pdf`` per sample
+      (PRB's assumption), so PRB gradients are biased in this mode.
+    - ``'compensate'``: ``eval`` adds the deterministic, differentiable lobe of
+      :class:`EnergyCompensation` (built in ``update`` with AD through σ, γ,
+      ni; Kd enters per lane); ``sample``/``pdf`` are the single-scattering ones
+      (their cosine lobe covers the compensation lobe), weight = eval/pdf.
+
+    The multiple-scattering light is added only when both lobes are enabled
+    in the BSDF context (all of Mitsuba's integrators do so).
+    """
+
+    def __init__(self, mode, max_bounces, gaf="smith"):
+        self.mode = mode
+        self.max_bounces = max_bounces
+        self.gaf = gaf
+        self.compensation = None
+
+    def __repr__(self):
+        return f"PluginMultiscatter({self.mode!r}, max_bounces={self.max_bounces})"
+
+    @property
+    def samples(self):
+        """True when ``sample`` must follow the walk (mode ``'walk'``)."""
+        return self.mode == "walk"
+
+    def update(self, dist, ni, r_i, gaf, body_samples):
+        """Rebuild the compensation table (``'compensate'``, uniform σ and γ)."""
+        if self.mode != "compensate":
+            return
+        from .il import InterfacedLambertian
+        white = InterfacedLambertian(dist, ni, 1.0, gaf=gaf, body_samples=body_samples,
+                                     r_i=r_i, validate=False)
+        ec = EnergyCompensation(white)
+        e, e_avg = ec.table()
+        dr.make_opaque(*e, e_avg)
+        self.compensation = ec
+
+    def walk(self, model):
+        if self.gaf == "vcavity":
+            return VGrooveWalkIL(model, self.max_bounces)
+        return RandomWalkIL(model, self.max_bounces)
+
+    def eval(self, model, si, wo):
+        """The multiple-scattering ``f_ms · cos θo`` to add to the single scattering."""
+        wi = si.wi
+        if self.mode == "compensate":
+            return self.compensation.eval(wi, wo, kd=model.kd)
+        key = hash_floats(wi.x, wi.y, wi.z, wo.x, wo.y, wo.z, si.p.x, si.p.y, si.p.z, seed=1)
+        return self.walk(model).eval(wi, wo, key, min_order=2)
+
+    def sample(self, plugin, ctx, model, si, sample1, sample2, active):
+        """``(BSDFSample3f, weight)`` of one walk (mode ``'walk'``), pdf = ``plugin.pdf``."""
+        import mitsuba as mi
+        wo, weight = self.walk(model).sample(si.wi, key_from_samples(sample1, sample2))
+        active = mi.Bool(active) & (wo.z > 0)
+        pdf = plugin.pdf(ctx, si, wo, active)
+        active &= pdf > 0
+        bs = dr.zeros(mi.BSDFSample3f)
+        bs.wo = wo
+        bs.pdf = dr.select(active, pdf, 0.0)
+        bs.eta = 1.0
+        bs.sampled_component = mi.UInt32(1)
+        bs.sampled_type = mi.UInt32(+mi.BSDFFlags.DiffuseReflection)
+        return bs, dr.select(active, mi.Color3f(weight), 0.0)
