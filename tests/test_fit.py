@@ -1,4 +1,5 @@
-"""ilstd.fit: recovery of synthetic IL-STD parameters (issue 4, point 1), fixed γ, bad inputs."""
+"""ilstd.fit: recovery of synthetic IL-STD parameters (issue 4, point 1: seeds 0–9, noise-free
+within 1e-3, 1 % noise within 5 %), fixed γ, other solvers, bad inputs."""
 import math
 
 import numpy as np
@@ -66,14 +67,18 @@ def test_recovery_noise_free(dirs, seed):
 
 
 @pytest.mark.slow
-def test_recovery_noisy(dirs):
+@pytest.mark.parametrize("seed", range(N_TOTAL))
+def test_recovery_noisy(dirs, seed):
+    """1 % multiplicative Gaussian noise: every parameter within 5 % (issue 4, point 1)."""
     wi, wo = dirs
-    rng = np.random.default_rng(77)
-    truth = {"sigma": 0.25, "gamma": 3.5, "ni": 1.55, "kd": (0.2, 0.45, 0.7)}
-    f = synth(wi, wo, truth) * (1 + 0.01 * rng.standard_normal((wi.shape[0], 3)))
+    truth = random_params(np.random.default_rng(seed))
+    noise = np.random.default_rng(100 + seed).standard_normal((wi.shape[0], 3))
+    f = synth(wi, wo, truth) * (1 + 0.01 * noise)
     res = fit_brdf(wi, wo, f, body_samples=BODY)
+    assert res.success, res.message
     err = rel_errors(res.params, truth)
-    assert max(err.values()) < 0.05, (res.params, err)
+    assert max(err.values()) < 0.05, (truth, res.params, err)
+    assert res.loss < res.history[0]
 
 
 @pytest.mark.slow
