@@ -1,7 +1,7 @@
 """Gradients of D, Λ, G1, pdf and sample() with respect to σ and γ (float64).
 
-Forward (dr.forward) and reverse (dr.backward) mode against central differences
-with a relative step of 1e-6; tolerance 1e-5 relative (with a floor of 1e-5 of
+Forward (dr.forward) and reverse (dr.backward) mode against Richardson-extrapolated
+central differences (relative step 1e-3, see :func:`fd`); tolerance 1e-5 relative (with a floor of 1e-5 of
 the largest derivative of the batch, where a derivative crosses zero).
 """
 import drjit as dr
@@ -52,13 +52,24 @@ def build(sigma, gamma, which, value):
 
 
 def fd(f, sigma, gamma, which):
+    """Central differences with one Richardson step: (4 D(h/2) − D(h)) / 3, error O(h⁴).
+
+    A plain central difference with a tiny step (1e-6 relative) is dominated by
+    rounding where the value is ≈ 1 and its derivative small (G, G1 at σ = 0.1,
+    γ = 4 or σ = 0.8, γ = 30: ~1e-16/1e-7 absolute, 1e-4 relative); with
+    h = 1e-3 x₀ and extrapolation both truncation and rounding stay below 1e-8.
+    """
     x0 = sigma if which == 'sigma' else gamma
-    h = 1e-6 * x0
-    vals = []
-    for x in (x0 + h, x0 - h):
-        s, g = (x, gamma) if which == 'sigma' else (sigma, x)
-        vals.append(np.array(f(STD(s, g)), dtype=np.float64))
-    return (vals[0] - vals[1]) / (2 * h)
+
+    def central(h):
+        vals = []
+        for x in (x0 + h, x0 - h):
+            s, g = (x, gamma) if which == 'sigma' else (sigma, x)
+            vals.append(np.array(f(STD(T.Float(np.full(N, s)), T.Float(np.full(N, g)))), dtype=np.float64))
+        return (vals[0] - vals[1]) / (2 * h)
+
+    h = 1e-3 * x0
+    return (4 * central(h / 2) - central(h)) / 3
 
 
 def check(ad, ref, tol=1e-5):
@@ -99,8 +110,10 @@ def test_sample_gradients(sigma, gamma, visible, which):
     aniso = isinstance(sigma, tuple)
 
     def make(sig_scale, gam):
+        # per-lane arrays (not Python floats): one compiled kernel serves both FD points
         su, sv = sigma if aniso else (sigma, sigma)
-        return STD((su * sig_scale, sv * sig_scale) if aniso else su * sig_scale, gam)
+        arr = lambda v: T.Float(np.full(N, v))
+        return STD((arr(su * sig_scale), arr(sv * sig_scale)) if aniso else arr(su * sig_scale), arr(gam))
 
     x0 = 1.0 if which == 'sigma' else gamma
     h = 1e-6 * x0
