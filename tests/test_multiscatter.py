@@ -253,3 +253,171 @@ def test_compensation_gradient_matches_finite_differences():
         h = 1e-2 * s0
         fd = (value(dr.opaque(Float, s0 + h)).numpy()[0] - value(dr.opaque(Float, s0 - h)).numpy()[0]) / (2 * h)
         assert abs(ad - fd) < 0.03 * abs(fd) + 1e-5, (s0, ad, fd)
+
+
+# ------------------------------------------------------- the plugin options (issue 5)
+import mitsuba as mi  # noqa: E402
+import ilstd  # noqa: E402,F401  (registers 'ilstd')
+
+ilstd.register()
+
+
+def _plugin(**kw):
+    d = {"type": "ilstd", "kd": {"type": "rgb", "value": kw.pop("kd", 1.0)}}
+    d.update(kw)
+    return mi.load_dict(d)
+
+
+def _si(wi_np, seed=0):
+    n = wi_np.shape[0]
+    si = dr.zeros(mi.SurfaceInteraction3f, n)
+    si.wi = mi.Vector3f(*[mi.Float(wi_np[:, k]) for k in range(3)])
+    si.p = mi.Point3f(mi.Float(np.arange(n, dtype=np.float64) + seed), 0, 0)   # decorrelates eval keys
+    return si
+
+
+def _plugin_sample(bsdf, theta, n, seed=0):
+    """Weights and directions of ``n`` samples of the plugin at incidence ``theta`` (degrees)."""
+    wi_np = np.repeat(np.array([_dir(theta)]), n, axis=0)
+    si = _si(wi_np)
+    rng = np.random.default_rng(seed)
+    s1 = mi.Float(rng.random(n))
+    s2 = mi.Point2f(mi.Float(rng.random(n)), mi.Float(rng.random(n)))
+    bs, w = bsdf.sample(mi.BSDFContext(), si, s1, s2)
+    return bs, np.asarray(w.numpy()).T, si
+
+
+def test_plugin_multiscatter_options():
+    """Load-time validation of multiscatter and max_bounces (clear ValueErrors)."""
+    assert _plugin(sigma=0.5)._ms is None                                   # default: single scattering
+    assert _plugin(sigma=0.5, multiscatter="none")._ms is None
+    assert _plugin(sigma=0.5, multiscatter="walk", max_bounces=8)._ms.max_bounces == 8
+    for bad in ({"multiscatter": "random"}, {"multiscatter": 1}, {"max_bounces": 0},
+                {"max_bounces": 2.5}, {"max_bounces": True}, {"max_bounces": 10 ** 6}):
+        with pytest.raises(Exception, match="multiscatter|max_bounces"):
+            _plugin(sigma=0.5, **bad)
+    def tex():
+        return {"type": "bitmap", "data": mi.TensorXf(np.full((2, 2, 1), 0.4, dtype=np.float32)), "raw": True}
+    with pytest.raises(Exception, match="compensate"):
+        _plugin(sigma=tex(), multiscatter="compensate")
+    _plugin(sigma=tex(), multiscatter="walk")                                  # textures: fine for the walk
+
+
+# σ, γ, ni, θi: a representative subset of the issue's point-1 grid (the full grid is below, slow)
+FURNACE_SUBSET = [(1.0, 1.6, 1.5, 80.0), (0.5, 2.0, 1.0, 60.0), (0.1, 8.0, 1.5, 0.0), (1.0, 8.0, 1.0, 80.0)]
+
+
+def _plugin_furnace(configs, n):
+    out = []
+    for s, g, ni, th in configs:
+        bsdf = _plugin(sigma=s, gamma=g, ni=ni, multiscatter="walk")
+        bs, w, _ = _plugin_sample(bsdf, th, n, seed=int(100 * s + g + th))
+        assert np.all(np.isfinite(w)) and w.min() >= 0
+        assert np.all(bs.wo.z.numpy()[w[:, 0] > 0] > 0)
+        out.append((w[:, 0].mean(), w[:, 0].std() / math.sqrt(n)))
+    return out
+
+
+def test_plugin_walk_white_furnace_subset():
+    """Issue 5 point 1 through the plugin's sample: Kd = 1 ⇒ mean weight 1 within 1 %."""
+    for c, (a, e) in zip(FURNACE_SUBSET, _plugin_furnace(FURNACE_SUBSET, 20000)):
+        assert abs(a - 1) < 0.01, (c, a, e)
+
+
+@pytest.mark.slow
+def test_plugin_walk_white_furnace_full_grid():
+    grid = [(s, g, ni, th) for s in (0.1, 0.5, 1.0) for g in (1.6, 2.0, 8.0)
+            for ni in (1.0, 1.5) for th in (0.0, 60.0, 80.0)]
+    res = _plugin_furnace(grid, 8000)
+    bad = [(c, a, e) for c, (a, e) in zip(grid, res) if abs(a - 1) > 0.01]
+    assert not bad, bad
+
+
+def _eval_albedo(bsdf, theta, n, seed=0):
+    """Directional albedo of the plugin's eval by cosine sampling of wo (independent of its sampler)."""
+    wi_np = np.repeat(np.array([_dir(theta)]), n, axis=0)
+    si = _si(wi_np, seed)
+    rng = np.random.default_rng(seed + 1)
+    u1, u2 = rng.random(n), rng.random(n)
+    r = np.sqrt(u1)
+    wo = mi.Vector3f(mi.Float(r * np.cos(2 * np.pi * u2)), mi.Float(r * np.sin(2 * np.pi * u2)),
+                     mi.Float(np.sqrt(1 - u1)))
+    v = np.asarray(bsdf.eval(mi.BSDFContext(), si, wo).numpy())[0] * math.pi / wo.z.numpy()
+    assert np.all(np.isfinite(v))
+    return v.mean(), v.std() / math.sqrt(n)
+
+
+@pytest.mark.slow
+def test_plugin_walk_eval_albedo():
+    """eval = deterministic single scattering + walk orders ≥ 2: its albedo is ≈ 1 for Kd = 1
+    (γ ≥ 2, where the single-scattering quadrature is accurate) and above the single scattering."""
+    for s, g, ni, th in [(0.5, 2.0, 1.0, 60.0), (1.0, 8.0, 1.5, 30.0)]:
+        a, e = _eval_albedo(_plugin(sigma=s, gamma=g, ni=ni, multiscatter="walk"), th, 40000)
+        a1, _ = _eval_albedo(_plugin(sigma=s, gamma=g, ni=ni), th, 40000)
+        assert abs(a - 1) < 0.02 + 4 * e, (s, g, ni, th, a, e)
+        assert a > a1 + 0.03, (a, a1)
+
+
+@pytest.mark.slow
+def test_plugin_walk_reciprocity():
+    """eval(wi, wo)/cos θo = eval(wo, wi)/cos θi within MC error at 8 pairs, through the plugin."""
+    n = 4000
+    bsdf = _plugin(sigma=0.5, gamma=2.0, ni=1.5, kd=0.8, multiscatter="walk")
+    a = np.array([_dir(*p[0]) for p in PAIRS])
+    b = np.array([_dir(*p[1]) for p in PAIRS])
+    wi_np = np.repeat(np.concatenate([a, b]), n, axis=0)
+    wo_np = np.repeat(np.concatenate([b, a]), n, axis=0)
+    si = _si(wi_np)
+    wo = mi.Vector3f(*[mi.Float(wo_np[:, k]) for k in range(3)])
+    v = (np.asarray(bsdf.eval(mi.BSDFContext(), si, wo).numpy())[0] / wo_np[:, 2]).reshape(2, len(PAIRS), n)
+    m, e = v.mean(axis=2), v.std(axis=2) / math.sqrt(n)
+    for k in range(len(PAIRS)):
+        assert abs(m[0, k] - m[1, k]) < 4 * math.hypot(e[0, k], e[1, k]) + 1e-3 * m[0, k], \
+            (PAIRS[k], m[:, k], e[:, k])
+
+
+@pytest.mark.slow
+def test_plugin_walk_sample_histogram_matches_eval():
+    """Issue 5 point 4 through the plugin: weighted histogram of sample() against ∫_bin eval."""
+    cfg = dict(sigma=0.6, gamma=4.0, ni=1.5, kd=0.8, multiscatter="walk")
+    bsdf, th, n, nb = _plugin(**cfg), 50.0, 100000, 4
+    bs, w, _ = _plugin_sample(bsdf, th, n, seed=5)
+    w = w[:, 0]
+    wo_np = np.stack([bs.wo.x.numpy(), bs.wo.y.numpy(), bs.wo.z.numpy()], axis=1)
+    ib = np.minimum((wo_np[:, 2] * nb).astype(int), nb - 1)
+    jb = np.minimum(((np.arctan2(wo_np[:, 1], wo_np[:, 0]) % (2 * np.pi)) / (2 * np.pi) * nb)
+                    .astype(int), nb - 1)
+    hist, hvar = np.zeros((nb, nb)), np.zeros((nb, nb))
+    np.add.at(hist, (ib, jb), w)
+    np.add.at(hvar, (ib, jb), w * w)
+    hist /= n
+    herr = np.sqrt(np.maximum(hvar / n - hist ** 2, 0) / n)
+    m = 2000
+    rng = np.random.default_rng(7)
+    u1 = (np.arange(nb)[:, None, None] + rng.random((nb, nb, m))) / nb
+    u2 = (np.arange(nb)[None, :, None] + rng.random((nb, nb, m))) / nb
+    so = np.sqrt(1 - u1 ** 2)
+    dirs = np.stack([so * np.cos(2 * np.pi * u2), so * np.sin(2 * np.pi * u2), u1], -1).reshape(-1, 3)
+    si = _si(np.repeat(np.array([_dir(th)]), dirs.shape[0], axis=0), seed=3)
+    v = np.asarray(bsdf.eval(mi.BSDFContext(), si, mi.Vector3f(*[mi.Float(dirs[:, k]) for k in range(3)]))
+                   .numpy())[0].reshape(nb, nb, m)
+    area = 2 * np.pi / (nb * nb)
+    ref, rerr = v.mean(axis=2) * area, v.std(axis=2) / math.sqrt(m) * area
+    # 1 % systematic allowance: eval's order 1 is the deterministic quadrature, sample's the walk's
+    z = (hist - ref) / np.sqrt(herr ** 2 + rerr ** 2 + (1e-2 * ref) ** 2)
+    assert float(np.sum(z ** 2)) < 2 * nb * nb + 20, (z, hist, ref)
+    assert np.all(np.abs(z) < 5), z
+    assert w.mean() <= 1.0 and w.max() < 10                                  # bounded weights
+
+
+def test_plugin_no_nan_in_render():
+    """A small render in both modes: finite, and multiple bounces brighten a rough white-ish sphere."""
+    from ilstd.preview import preview_scene
+    means = {}
+    for ms in ("none", "walk", "compensate"):
+        bsdf = {"type": "ilstd", "sigma": 0.7, "gamma": 8.0, "ni": 1.0,
+                "kd": {"type": "rgb", "value": 0.8}, "multiscatter": ms}
+        img = np.asarray(mi.render(mi.load_dict(preview_scene(bsdf, 16, 4, floor=False)), seed=2))
+        assert np.all(np.isfinite(img))
+        means[ms] = img.mean()
+    assert means["walk"] > means["none"] and means["compensate"] > means["none"]
