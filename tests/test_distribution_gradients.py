@@ -127,7 +127,8 @@ def test_sample_gradients(sigma, gamma, visible, which):
     if which == 'sigma':
         d = STD((sigma[0] * p, sigma[1] * p) if aniso else sigma * p, T.Float(np.full(N, gamma)))
     else:
-        d = make(1.0, p)
+        d = STD((T.Float(np.full(N, sigma[0])), T.Float(np.full(N, sigma[1]))) if aniso
+                else T.Float(np.full(N, sigma)), p)
     m, pdf = d.sample(wi, u, visible)
     # pdf depends on m, so m is an interior node of the AD graph: plain dr.forward(p)
     # (ADFlag.Default includes ClearInterior) would zero its gradient.  Keep it.
