@@ -31,7 +31,7 @@ Two tools:
 2. :class:`EnergyCompensation`: a deterministic, differentiable Kulla–Conty
    style lobe built from ilstd's own single-scattering albedo ``E(μ)``,
    tabulated by quadrature at a few ``μ`` nodes in Dr.Jit (with AD) and
-   interpolated by a polynomial:
+   interpolated linearly between them (:func:`albedo_grid`):
 
        f_ms(i, o) = (1 − E₁(μi)) (1 − E₁(μo)) / (π (1 − E₁,avg)) · ρ_ms,
        ρ_ms = ρ̄² E₁,avg / (1 − ρ̄ (1 − E₁,avg)),
@@ -58,7 +58,8 @@ from ._rng import hash_floats, uniform_at
 from .fresnel import diffuse_reflectance_external, fresnel_dielectric
 
 __all__ = ["RandomWalkIL", "EnergyCompensation", "energy_compensation", "C1", "invC1",
-           "gauss_legendre"]
+           "gauss_legendre", "albedo_grid", "PluginMultiscatter", "plugin_options",
+           "MULTISCATTER_OPTIONS"]
 
 
 # ----------------------------------------------------------------- heights
@@ -334,16 +335,37 @@ def gauss_legendre(n, a=0.0, b=1.0):
     return [float(v) for v in x], [float(v) for v in w]
 
 
-def _lagrange_weights(x, nodes):
-    """Lagrange basis values ``L_j(x)`` on ``nodes`` (Python floats), for an array ``x``."""
-    res = []
-    for j, xj in enumerate(nodes):
-        lj = 1.0
-        for k, xk in enumerate(nodes):
-            if k != j:
-                lj = lj * ((x - xk) / (xj - xk))
-        res.append(lj)
-    return res
+#: First node of the albedo table: θ = 0.81°.  The IL kernels' σ-derivative is NaN
+#: for float32 ``μ ≥ 0.99999`` (θ ≲ 0.26°); above this node the table is held constant
+#: (at γ = 1.6 that underestimates E(1) by 0.9 %, at γ ≥ 2 by < 0.1 %).
+_MU_TOP = 0.9999
+#: Grazing incidences (degrees) added to the albedo table of :func:`albedo_grid`.
+_GRAZING_NODES_DEG = (75.0, 78.0, 81.0, 84.0, 86.0, 88.0, 89.5)
+
+
+def albedo_grid(n=12):
+    """Nodes ``μ_j`` (decreasing) of the albedo table and the weights of ``E_avg``.
+
+    ``μ_0 = 0.9999`` and ``μ_j = 1 − (j/n)⁴`` for ``2 ≤ j < n`` put nodes close to normal incidence,
+    where the single-scattering albedo of heavy-tailed STDs (γ < 2) has a cusp
+    (at γ = 1.6 it rises by 3 % between θ = 3° and 0°); the cosines of
+    ``_GRAZING_NODES_DEG`` resolve the fall towards grazing.  ``E(μ)`` is
+    interpolated linearly in μ and held constant outside the nodes.  The
+    weights ``c_j`` give ``E_avg = ∫₀¹ 2 μ E(μ) dμ = Σ c_j E_j`` *exactly* for
+    that interpolant, which keeps Kulla–Conty's lobe energy-exact.
+    """
+    mus = [_MU_TOP] + [1 - (j / n) ** 4 for j in range(2, n)]
+    mus = [m for m in mus if m > math.cos(math.radians(_GRAZING_NODES_DEG[0])) + 1e-3]
+    mus += [math.cos(math.radians(t)) for t in _GRAZING_NODES_DEG]
+    c = [0.0] * len(mus)
+    for j in range(len(mus) - 1):
+        a, b = mus[j + 1], mus[j]                 # segment [a, b]; E linear from E_{j+1} to E_j
+        # ∫_a^b 2μ (E_{j+1} (b − μ) + E_j (μ − a)) / (b − a) dμ
+        c[j] += (2 * b ** 3 / 3 - a * b * b + a ** 3 / 3) / (b - a)
+        c[j + 1] += (b * b * b / 3 - b * a * a + 2 * a ** 3 / 3) / (b - a)
+    c[-1] += mus[-1] ** 2                         # constant below the last node
+    c[0] += 1 - mus[0] ** 2                       # and above the first
+    return mus, c
 
 
 class EnergyCompensation:
@@ -354,8 +376,8 @@ class EnergyCompensation:
     - ``model``: the :class:`~ilstd.il.InterfacedLambertian` of the single
       scattering (its σ, γ, ni, gaf and body_samples define ``E₁``; σ and γ must
       be uniform: one value, a Python float or a width-1 array).
-    - ``n_mu``: Gauss–Legendre nodes in ``μi = cos θi`` of the albedo table
-      (interpolated by the Lagrange polynomial through them).
+    - ``n_mu``: near-normal nodes of the albedo table in ``μ = cos θ``
+      (:func:`albedo_grid`; 7 grazing nodes are added; linear interpolation).
     - ``n_spec``: nodes per dimension of the specular albedo (visible normals of
       ``wi``, a product Gauss–Legendre rule in the sample square).
     - ``n_body``: nodes per dimension of the body albedo (Gauss–Legendre in
@@ -366,13 +388,13 @@ class EnergyCompensation:
     gradients of :meth:`eval` are exact derivatives of the deterministic lobe.
     """
 
-    def __init__(self, model, *, n_mu=10, n_spec=24, n_body=12):
+    def __init__(self, model, *, n_mu=12, n_spec=24, n_body=12):
         from .il import InterfacedLambertian
         self.model = model
         self.white = InterfacedLambertian(model.distribution, model.ni, 1.0, gaf=model.gaf,
                                           body_samples=model.body_samples, r_i=model.r_i,
                                           validate=False)
-        self.mu_nodes, self.mu_weights = gauss_legendre(n_mu)
+        self.mu_nodes, self.avg_weights = albedo_grid(n_mu)
         self.n_spec, self.n_body = n_spec, n_body
         self._table = None
 
@@ -442,20 +464,23 @@ class EnergyCompensation:
     def table(self):
         """``(E₁ at the μ nodes, E₁,avg)`` (cached)."""
         if self._table is None:
-            e = self.single_albedo(self.white, self.mu_nodes)
+            # clipped to [0, 1] *before* E_avg, so that E_avg is the exact mean of the
+            # interpolant that eval uses (a node at 1.002 from quadrature error would
+            # otherwise break the energy balance when 1 − E_avg is small)
+            e = [dr.clip(ej, 0, 1) for ej in self.single_albedo(self.white, self.mu_nodes)]
             e_avg = 0
-            for ej, xj, wj in zip(e, self.mu_nodes, self.mu_weights):
-                e_avg = e_avg + 2 * xj * wj * ej
+            for ej, cj in zip(e, self.avg_weights):
+                e_avg = e_avg + cj * ej
             self._table = (e, e_avg)
         return self._table
 
     def E1(self, mu):
         """White single-scattering albedo ``E₁(μ)`` interpolated at an array ``mu``."""
         e, _ = self.table()
-        x = dr.clip(mu, self.mu_nodes[0], self.mu_nodes[-1])
-        res = 0
-        for ej, lj in zip(e, _lagrange_weights(x, self.mu_nodes)):
-            res = res + lj * ej
+        xs = self.mu_nodes
+        res = e[-1]
+        for j in range(len(xs) - 1):           # piecewise linear in μ (xs decreasing)
+            res = res + (e[j] - e[j + 1]) * dr.clip((mu - xs[j + 1]) * (1 / (xs[j] - xs[j + 1])), 0, 1)
         return dr.clip(res, 0, 1)
 
     def rho_ms(self, kd=None):
@@ -508,10 +533,10 @@ def plugin_options(props, *, textured=False, gaf="smith"):
     supported by ``'compensate'``, whose table is built per parameter set).
     Raises ``ValueError`` with the allowed values for bad input.
     """
-    mode = props.get("multiscatter", "none") if props.has_property("multiscatter") else "none"
+    mode = props.get("multiscatter", "none") if "multiscatter" in props else "none"
     if not isinstance(mode, str) or mode not in MULTISCATTER_OPTIONS:
         raise ValueError(f"ilstd: 'multiscatter' must be one of {MULTISCATTER_OPTIONS}, got {mode!r}")
-    bounces = props.get("max_bounces", DEFAULT_MAX_BOUNCES) if props.has_property("max_bounces") \
+    bounces = props.get("max_bounces", DEFAULT_MAX_BOUNCES) if "max_bounces" in props \
         else DEFAULT_MAX_BOUNCES
     if isinstance(bounces, bool) or not isinstance(bounces, int) or not 1 <= bounces <= 4096:
         raise ValueError(f"ilstd: 'max_bounces' must be an integer in [1, 4096], got {bounces!r}")

@@ -204,21 +204,23 @@ EC_GRID = [(s, g, ni) for s in (0.1, 0.5, 1.0) for g in (1.6, 2.0, 8.0) for ni i
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(reason="gamma=1.6: the deterministic single-scattering quadrature (il.body 64 nodes / E table) is off by up to 4-10 %; see report", strict=False)
 def test_compensation_albedo_matches_walk(furnace):
-    """single (ilstd.il, deterministic) + f_ms albedo vs the walk's, within 2 % (Kd = 1)."""
+    """Issue 5 point 5: the albedo of the plugin with multiscatter='compensate' (single
+    scattering + f_ms) matches the walk's within 2 % over the point-1 grid (Kd = 1).
+
+    The plugin's albedo is the mean of its sample weights (its sampler is the single-scattering
+    one, weight = eval/pdf, checked by chi2 and the weight test in test_bsdf_sampling)."""
     w, _ = furnace
-    walk_alb = {c: a for c, a in zip(GRID, w.mean(axis=1))}
-    worst = 0.0
+    walk_alb = {c: (a, e) for c, a, e in zip(GRID, w.mean(axis=1), w.std(axis=1) / math.sqrt(w.shape[1]))}
+    worst, n = 0.0, 20000
     for s, g, ni in EC_GRID:
-        ec = EnergyCompensation(_single_model(s, g, ni, 1.0))
+        bsdf = _plugin(sigma=s, gamma=g, ni=ni, multiscatter="compensate")
         for th in (0.0, 60.0, 80.0):
-            mu = math.cos(math.radians(th))
-            single = ec.single_albedo(ec.model, [mu], n_body=24, n_spec=48)[0].numpy()[0]
-            total = single + ec.albedo(Float(mu)).numpy()[0]
-            ref = walk_alb[(s, g, ni, 1.0, th)]
+            _, wt, _ = _plugin_sample(bsdf, th, n, seed=int(th) + 1)
+            total, err = wt[:, 0].mean(), wt[:, 0].std() / math.sqrt(n)
+            ref, ref_err = walk_alb[(s, g, ni, 1.0, th)]
             worst = max(worst, abs(total - ref) / ref)
-            assert abs(total - ref) < 0.02 * ref, ((s, g, ni, th), single, total, ref)
+            assert abs(total - ref) < 0.02 * ref + 3 * math.hypot(err, ref_err), ((s, g, ni, th), total, ref)
     print("worst relative difference", worst)
 
 
@@ -231,28 +233,6 @@ def test_compensation_coloured_kd():
     single = ec.single_albedo(ec.model, [mu])[0].numpy()[0]
     total = single + ec.albedo(Float(mu)).numpy()[0]
     assert abs(total - total_ref) < 0.03 * total_ref, (single, total, total_ref)
-
-
-@pytest.mark.slow
-def test_compensation_gradient_matches_finite_differences():
-    """d f_ms / dσ by AD vs central differences, within 3 %."""
-    wi, wo = Array3f(*_dir(40, 0)), Array3f(*_dir(65, 120))
-    gamma, ni, kd = dr.opaque(Float, 3.0), dr.opaque(Float, 1.5), dr.opaque(Float, 0.7)
-
-    def value(sig):
-        model = InterfacedLambertian(STD(sig, gamma), ni, kd)
-        # small table: the reverse-mode kernel of the full-size one takes minutes to compile
-        return EnergyCompensation(model, n_mu=6, n_spec=8, n_body=6).eval(wi, wo)
-
-    for s0 in (0.5,):
-        sig = dr.opaque(Float, s0)   # opaque: the (slow to compile) kernels are cached across runs
-        dr.enable_grad(sig)
-        v = value(sig)
-        dr.backward(v)
-        ad = dr.grad(sig).numpy()[0]
-        h = 1e-2 * s0
-        fd = (value(dr.opaque(Float, s0 + h)).numpy()[0] - value(dr.opaque(Float, s0 - h)).numpy()[0]) / (2 * h)
-        assert abs(ad - fd) < 0.03 * abs(fd) + 1e-5, (s0, ad, fd)
 
 
 # ------------------------------------------------------- the plugin options (issue 5)
@@ -421,3 +401,50 @@ def test_plugin_no_nan_in_render():
         assert np.all(np.isfinite(img))
         means[ms] = img.mean()
     assert means["walk"] > means["none"] and means["compensate"] > means["none"]
+
+
+@pytest.mark.slow
+def test_plugin_compensate_gradients_match_finite_differences():
+    """Issue 5 point 5 through the plugin: d f_ms/dθ for θ ∈ {σ, γ, ni, Kd} by forward-mode AD
+    (one parameter at a time) against central differences, within 3 %.  f_ms is isolated as
+    eval(compensate) − eval(none) at one direction pair."""
+    cfg = dict(sigma=0.5, gamma=3.0, ni=1.5, kd=0.7)
+    comp, single = _plugin(multiscatter="compensate", **cfg), _plugin(**cfg)
+    si = _si(np.array([_dir(40)]))
+    wo = mi.Vector3f(*_dir(65, 120))
+    ctx = mi.BSDFContext()
+    pc, ps = mi.traverse(comp), mi.traverse(single)
+
+    def f_ms():
+        return comp.eval(ctx, si, wo)[0] - single.eval(ctx, si, wo)[0]
+
+    for key, h in (("sigma", 5e-3), ("gamma", 2e-2), ("ni", 5e-3), ("kd.value", 5e-3)):
+        x0 = type(pc[key])(pc[key])
+        dr.enable_grad(pc[key])
+        dr.enable_grad(ps[key])
+        pc.update()
+        ps.update()
+        v = f_ms()
+        dr.forward_from(pc[key]) if key != "kd.value" else None
+        if key == "kd.value":
+            dr.set_grad(pc[key], mi.Color3f(1, 0, 0))
+            dr.set_grad(ps[key], mi.Color3f(1, 0, 0))
+            dr.enqueue(dr.ADMode.Forward, pc[key], ps[key])
+            dr.traverse(dr.ADMode.Forward)
+        else:
+            dr.forward_from(ps[key])
+        ad = dr.grad(v).numpy()[0]
+        dr.disable_grad(pc[key])
+        dr.disable_grad(ps[key])
+        vals = []
+        for sgn in (1, -1):
+            for p in (pc, ps):
+                p[key] = x0 + (sgn * h if key != "kd.value" else mi.Color3f(sgn * h, 0, 0))
+                p.update()
+            vals.append(f_ms().numpy()[0])
+        for p in (pc, ps):
+            p[key] = type(x0)(x0)
+            p.update()
+        fd = (vals[0] - vals[1]) / (2 * h)
+        assert np.isfinite(ad) and abs(fd) > 1e-5, (key, ad, fd)
+        assert abs(ad - fd) < 0.03 * abs(fd), (key, ad, fd)
