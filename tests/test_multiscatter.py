@@ -448,3 +448,107 @@ def test_plugin_compensate_gradients_match_finite_differences():
         fd = (vals[0] - vals[1]) / (2 * h)
         assert np.isfinite(ad) and abs(fd) > 1e-5, (key, ad, fd)
         assert abs(ad - fd) < 0.03 * abs(fd), (key, ad, fd)
+
+
+# ------------------------------------------------------- V-groove multiple bounces (gaf='vcavity')
+from ilstd.distributions import vcavity_G  # noqa: E402
+from ilstd.multiscatter import VGrooveWalkIL, _frame  # noqa: E402
+
+
+def _vcavity_single_mc(s, g, th, n=1000000, seed=0):
+    """Independent MC of the V-cavity single-scattering albedo for ni = 1, Kd = 1:
+    E = E[⟨i, m⟩ G_V(i, o, m) / (cos θi cos θm)], m ~ D cos θm, o cosine about m."""
+    rng = np.random.default_rng(seed)
+    dist = STD(dr.opaque(Float, s), dr.opaque(Float, g))
+    from drjit.llvm.ad import Array2f
+    m, _ = dist.sample(Array3f(0, 0, 1), Array2f(Float(rng.random(n)), Float(rng.random(n))), False)
+    wi = Array3f(*_dir(th))
+    u1, u2 = Float(rng.random(n)), Float(rng.random(n))
+    tx, ty = _frame(m)
+    r = dr.sqrt(u1)
+    sn, cs = dr.sincos(2 * math.pi * u2)
+    o = dr.normalize(tx * (r * cs) + ty * (r * sn) + m * dr.sqrt(1 - u1))
+    w = (dr.maximum(dr.dot(wi, m), 0) * vcavity_G(wi, o, m) / (wi.z * m.z)).numpy()
+    return w.mean(), w.std() / math.sqrt(n)
+
+
+def _vgroove(s, g, ni, kd=1.0):
+    model = InterfacedLambertian(STD(dr.opaque(Float, s), dr.opaque(Float, g)), dr.opaque(Float, ni),
+                                 dr.opaque(Float, kd) if kd != 1.0 else 1.0, gaf="vcavity")
+    return VGrooveWalkIL(model, BOUNCES)
+
+
+@pytest.mark.slow
+def test_vgroove_first_order_is_vcavity_single_scattering():
+    """The groove walk's first bounce reproduces Torrance–Sparrow's V-cavity masking (ni = 1):
+    its order-1 albedo equals an independent MC of ⟨i,m⟩ G_V / (cos θi cos θm)."""
+    n = 40000
+    for s, g, th in [(0.5, 2.0, 60.0), (0.7, 8.0, 0.0)]:
+        walk = _vgroove(s, g, 1.0)
+        wi = Array3f(*_dir(th)) + Array3f(Float(np.zeros(n)), 0, 0)
+        _, w, order = walk.sample(wi, hash_floats(Float(np.arange(n, dtype=np.float64)), seed=3),
+                                  return_order=True)
+        single = (w * (order == 1)).numpy()
+        ref, ref_err = _vcavity_single_mc(s, g, th)
+        assert abs(single.mean() - ref) < 4 * math.hypot(single.std() / math.sqrt(n), ref_err), \
+            (s, g, th, single.mean(), ref)
+
+
+@pytest.mark.slow
+def test_vgroove_energy_through_plugin():
+    """gaf='vcavity' + multiscatter='walk', Kd = 1, ni = 1: single ≤ albedo ≤ 1, and ≈ 1
+    (the groove is closed and its facets lossless); ni = 1.5 keeps all but ~F² of it."""
+    n = 20000
+    for s, g, ni, th in [(0.7, 8.0, 1.0, 0.0), (1.0, 2.0, 1.0, 60.0), (0.5, 2.0, 1.5, 45.0)]:
+        _, w1, _ = _plugin_sample(_plugin(sigma=s, gamma=g, ni=ni, gaf="vcavity"), th, n, seed=1)
+        _, wm, _ = _plugin_sample(_plugin(sigma=s, gamma=g, ni=ni, gaf="vcavity", multiscatter="walk"),
+                                  th, n, seed=2)
+        a1, am = w1[:, 0].mean(), wm[:, 0].mean()
+        err = wm[:, 0].std() / math.sqrt(n)
+        assert np.all(np.isfinite(wm)) and wm.min() >= 0
+        assert a1 + 0.05 < am <= 1 + 4 * err, (s, g, ni, th, a1, am)
+        assert abs(am - 1) < (0.005 if ni == 1.0 else 0.01) + 4 * err, (s, g, ni, th, am)
+        assert abs(am - 1) < abs(a1 - 1)                                   # closer to 1
+
+
+@pytest.mark.slow
+def test_vgroove_eval_reciprocity_and_albedo():
+    """The groove walk's eval: reciprocal within MC error at 8 pairs, and its albedo
+    (cosine-sampled wo, independent of its sampler) equals the mean sample weight."""
+    n = 8000
+    walk = _vgroove(0.5, 2.0, 1.5, 0.8)
+    a = np.array([_dir(*p[0]) for p in PAIRS])
+    b = np.array([_dir(*p[1]) for p in PAIRS])
+    wi_np = np.repeat(np.concatenate([a, b]), n, axis=0)
+    wo_np = np.repeat(np.concatenate([b, a]), n, axis=0)
+    wi = Array3f(*[Float(wi_np[:, k]) for k in range(3)])
+    wo = Array3f(*[Float(wo_np[:, k]) for k in range(3)])
+    key = hash_floats(Float(np.arange(wi_np.shape[0], dtype=np.float64)), seed=11)
+    v = (walk.eval(wi, wo, key) / wo.z).numpy().reshape(2, len(PAIRS), n)
+    m, e = v.mean(axis=2), v.std(axis=2) / math.sqrt(n)
+    for k in range(len(PAIRS)):
+        assert abs(m[0, k] - m[1, k]) < 4 * math.hypot(e[0, k], e[1, k]) + 1e-3 * m[0, k], \
+            (PAIRS[k], m[:, k], e[:, k])
+    # albedo: eval by cosine sampling vs sample weights, at 45°
+    n2 = 100000
+    rng = np.random.default_rng(4)
+    u1, u2 = rng.random(n2), rng.random(n2)
+    r = np.sqrt(u1)
+    wo2 = Array3f(Float(r * np.cos(2 * np.pi * u2)), Float(r * np.sin(2 * np.pi * u2)), Float(np.sqrt(1 - u1)))
+    wi2 = Array3f(*_dir(45)) + 0 * wo2
+    ev = (walk.eval(wi2, wo2, hash_floats(Float(np.arange(n2, dtype=np.float64)), seed=12)) * math.pi / wo2.z).numpy()
+    _, ws = walk.sample(wi2, hash_floats(Float(np.arange(n2, dtype=np.float64)), seed=13))
+    # the order-1 specular part is not connected by eval (it is the deterministic f_s in the plugin)
+    _, ws1, order = walk.sample(wi2, hash_floats(Float(np.arange(n2, dtype=np.float64)), seed=14),
+                                return_order=True)
+    ws, ws1, order = ws.numpy(), ws1.numpy(), order.numpy()
+    spec1 = _vgroove_spec1(walk, 45.0)
+    tol = 4 * math.hypot(ev.std(), ws.std()) / math.sqrt(n2)
+    assert abs(ev.mean() + spec1 - ws.mean()) < tol + 2e-3, (ev.mean(), spec1, ws.mean())
+
+
+def _vgroove_spec1(walk, th):
+    """Specular single-scattering albedo of the V-cavity model (deterministic quadrature)."""
+    spec_only = InterfacedLambertian(walk.model.distribution, walk.model.ni, 0.0, gaf="vcavity")
+    return EnergyCompensation(spec_only).single_albedo(spec_only, [math.cos(math.radians(th))],
+                                                       n_spec=48, n_body=4)[0].numpy()[0]
