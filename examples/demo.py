@@ -24,6 +24,7 @@ if _HERE not in sys.path:
 
 from plot_std_slopes import figure_std_slopes  # noqa: E402
 from figures_render import figure_flat_body, figure_gaf, figure_spheres  # noqa: E402
+from figure_multiscatter import figure_multiple_scattering  # noqa: E402
 
 #: (name, function, caption): the figures, in the order of the paper.
 FIGURES = [
@@ -41,6 +42,11 @@ FIGURES = [
     ("fig5_smith_vs_vcavity", figure_gaf,
      "Figure 5: Smith (height-correlated) against Torrance–Sparrow V-cavities at γ = 1.75, "
      "σ = 0.5, ni = 1.5; V-cavities are brighter at grazing angles and retro-reflect."),
+    ("fig6_multiple_scattering", figure_multiple_scattering,
+     "Figure 6: rough Lambertian microfacets (ni = 1, γ = 8, σ = 0.7, Smith), single scattering "
+     "against multiple bounces (the plugin's multiscatter='walk' and 'compensate'). Single "
+     "scattering loses the light that would bounce between facets, so the rough sphere looks "
+     "darker, most at grazing angles; both multiple-bounce modes give it back (albedo 1 for Kd = 1)."),
 ]
 
 

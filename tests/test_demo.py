@@ -124,3 +124,23 @@ def test_rendered_figures_differ_between_parameters(demo_run):
     gaf = results["fig5_smith_vs_vcavity"]
     assert np.abs(gaf.images["smith"] - gaf.images["vcavity"]).mean() > 1e-4
     assert not np.allclose(gaf.curves["smith"], gaf.curves["vcavity"])
+
+
+def test_multiple_scattering_figure(demo_run):
+    """Figure 6 (issue 5 point 6): the renders exist and are not blank, and multiple
+    bounces make the rough Lambertian sphere brighter than single scattering."""
+    _, out, index, results = demo_run
+    fig = results["fig6_multiple_scattering"]
+    assert os.path.isfile(os.path.join(str(out), "fig6_multiple_scattering.png"))
+    assert "fig6_multiple_scattering.png" in open(index, encoding="utf-8").read()
+    imgs = fig.images
+    assert set(imgs) == {"none", "walk", "compensate"}
+    for img in imgs.values():
+        assert np.isfinite(img).all() and img.std() > 1e-3
+    single = imgs["none"].mean()
+    assert imgs["walk"].mean() > 1.03 * single
+    assert imgs["compensate"].mean() > 1.03 * single
+    # the albedo curves (Kd = 1): single scattering loses light, both multiple-bounce modes keep it
+    c = fig.curves
+    assert np.all(c["none"] < 0.9)
+    assert np.all(np.abs(c["walk"] - 1) < 0.03) and np.all(np.abs(c["compensate"] - 1) < 0.03)   # 4000 samples
