@@ -102,7 +102,15 @@ def lambda_quad_log(mu, gamma):
     # the integrand decays on the scale of the distance to the peak; split there
     scale = max(1.0, mu) / max(1.0, gamma - 1) + 1e-3
     i1 = integrate.quad(f, 0, scale, epsabs=0, epsrel=1e-12, limit=200)[0]
-    i2 = integrate.quad(f, scale, np.inf, epsabs=0, epsrel=1e-12, limit=400)[0]
+    # Beyond, the power-law tail (q − μ) P2 ~ q^(2 − 2γ) decays as slowly as q^(−1.1) at
+    # γ = 1.55 (quad on [scale, ∞) then misses half of Λ at μ = 5700): integrate in
+    # u = log s, where it decays like e^(−(2γ − 3) u), up to where that is below 1e-17.
+    u0 = np.log(scale)
+    u1 = u0 + 40 / (2 * gamma - 3) + 5
+    g = lambda u: f(np.exp(u)) * np.exp(u)
+    edges = np.linspace(u0, u1, 9)
+    i2 = sum(integrate.quad(g, lo, hi, epsabs=0, epsrel=1e-12, limit=200)[0]
+             for lo, hi in zip(edges[:-1], edges[1:]))
     return l0 + np.log(i1 + i2) - np.log(mu)
 
 
@@ -342,6 +350,7 @@ def robust_inputs(n, rng):
     return dirs(False), dirs(False), dirs(True), sigma, gamma, rng.random((2, n))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize('aniso', [False, True])
 def test_no_nan_or_inf(ftypes, aniso):
     T = ftypes

@@ -79,6 +79,10 @@ class MicrofacetDistribution:
         """``log P22`` at slope radius ``r`` (overflow-safe for huge ``r``)."""
         return self._log_p22(r * r)
 
+    def _log_p22_log(self, log_r2):
+        """``log P22`` from ``log r²`` (derivative-safe for slopes up to 1e30)."""
+        return self._log_p22(dr.exp(dr.minimum(log_r2, 2 * math.log(_slope_max(float_t(log_r2))))))
+
     def _excess(self, c, s):
         """Projected-area excess ``A = cos θ · Λ`` at ``c = cos θ ≥ 0`` and stretched
         ``s = sqrt(σu² ωx² + σv² ωy²) ≥ 0`` (homogeneous of degree one)."""
@@ -107,11 +111,20 @@ class MicrofacetDistribution:
         evaluated in log space so that it stays finite (and consistent with what
         :meth:`sample` returns) down to ``m_z`` = 1e-30 (float32) / 1e-200 (float64).
         """
+        return dr.select(m.z > 0, dr.exp(self._log_eval(m)), 0)
+
+    def _log_eval(self, m):
+        """``log D(m)`` for ``m_z > 0`` (``m_z`` floored at 1e-30 / 1e-200).
+
+        Works with ``log r²`` = ``log((m_x/σu)² + (m_y/σv)²) − 2 log m_z``: the slope
+        radius itself reaches 1e30 (float32) near the horizon, where the derivative
+        of ``ρ/m_z`` would overflow.
+        """
         t = float_t(m)
-        cz = dr.maximum(m.z, _mz_floor(t))
-        rho = _hypot(m.x / self.sigma_u, m.y / self.sigma_v)
-        log_d = self._log_p22_r(rho / cz) - dr.log(self.sigma_u * self.sigma_v) - 4 * dr.log(cz)
-        return dr.select(m.z > 0, dr.exp(log_d), 0)
+        log_cz = dr.log(dr.maximum(m.z, _mz_floor(t)))
+        rho2 = dr.square(m.x / self.sigma_u) + dr.square(m.y / self.sigma_v)
+        log_r2 = dr.log(dr.maximum(rho2, tiny(t))) - 2 * log_cz
+        return self._log_p22_log(log_r2) - dr.log(self.sigma_u * self.sigma_v) - 4 * log_cz
 
     def projected_area(self, v):
         """Cross section ``σ_t(ω) = ∫ ⟨ω, m⟩⁺ D(m) dω_m`` for either hemisphere (§3.1)."""
@@ -161,12 +174,15 @@ class MicrofacetDistribution:
         for ``wi`` in either hemisphere.  ``visible=False``: ``D(m) cos θm`` (§5.1).
         """
         t = float_t(m)
-        d = self.eval(m)
         if not visible:
-            return d * dr.maximum(m.z, 0)
+            return self.eval(m) * dr.maximum(m.z, 0)
         area = self.projected_area(wi)
-        res = d * dr.maximum(dr.dot(wi, m), 0) / dr.maximum(area, tiny(t))
-        return dr.select(area > 0, res, 0)
+        # D/σ_t in log space: both underflow together for wi far below the horizon
+        # (σ_t ~ 1e-300), where the quotient's derivative would overflow.
+        dot = dr.dot(wi, m)
+        ok = (m.z > 0) & (dot > 0) & (area > 0)
+        log_q = self._log_eval(m) - dr.log(dr.maximum(area, tiny(t)))
+        return dr.select(ok, dr.exp(dr.minimum(log_q, _log_max(t))) * dot, 0)
 
     # -------------------------------------------------------------- sampling
     def sample(self, wi, sample2, visible=True):
@@ -265,7 +281,8 @@ class MicrofacetDistribution:
         xi = xi0
         if self._needs_grad():
             f, df = residual(xi0)
-            xi = xi0 - f / dr.maximum(dr.detach(df), tiny(t)) * dr.select(df > 0, 1, 0)
+            # where σ_t underflows (wi far below the horizon) the CDF is noise: no derivative
+            xi = _implicit_step(xi0, f, df, area > (1e-280 if is_double(t) else 1e-30))
         x = dr.sinh(xi)
         return x, self._conditional_slope(x, u2)
 
@@ -280,9 +297,29 @@ class MicrofacetDistribution:
         return (self.sigma_u, self.sigma_v)
 
 
+def _implicit_step(x_star, f, df, active=True):
+    """Attach the implicit-function derivative to a root ``x*`` of ``f(x, θ) = 0``.
+
+    Returns ``x* − (f − detach(f)) / detach(∂f/∂x)``: the primal value is exactly
+    ``x*`` (whatever the residual left by the solver), and the derivative is
+    ``dx*/dθ = −(∂f/∂θ)/(∂f/∂x)``.  Lanes where ``∂f/∂x`` is not a positive finite
+    number, or ``f`` is not finite, get no derivative (instead of NaN).
+    """
+    t = float_t(x_star)
+    df = dr.detach(df)
+    ok = (df > 0) & dr.isfinite(df) & dr.isfinite(dr.detach(f)) & active
+    inv = dr.select(ok, 1 / dr.maximum(df, tiny(t)), 0)
+    return x_star - dr.select(ok, f - dr.detach(f), 0) * inv
+
+
 def _mz_floor(t):
     """Smallest ``m_z`` used by :meth:`MicrofacetDistribution.eval` (then D stays finite)."""
     return 1e-200 if is_double(t) else 1e-30
+
+
+def _log_max(t):
+    """log of a large but safely finite value of type ``t``."""
+    return 600.0 if is_double(t) else 80.0
 
 
 def _slope_max(t):
@@ -293,6 +330,11 @@ def _slope_max(t):
 def _log1p_exp_neg(y):
     """``log(1 + exp(−y))`` for ``y ≥ 0``."""
     return log1p(dr.exp(-y))
+
+
+def softplus(y):
+    """``log(1 + exp(y))`` without overflow: ``max(y, 0) + log1p(exp(−|y|))``."""
+    return dr.maximum(y, 0) + log1p(dr.exp(-dr.abs(y)))
 
 
 def _ggx_visible_slope_x(mu, u):

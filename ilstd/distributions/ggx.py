@@ -10,7 +10,7 @@ import math
 import drjit as dr
 
 from .._array import float_t, is_double, log1p, log1p_sq, tiny
-from .base import MicrofacetDistribution
+from .base import MicrofacetDistribution, softplus
 
 __all__ = ["GGX"]
 
@@ -26,6 +26,9 @@ class GGX(MicrofacetDistribution):
 
     def _log_p22(self, r2):
         return -math.log(math.pi) - 2 * log1p(r2)
+
+    def _log_p22_log(self, log_r2):
+        return -math.log(math.pi) - 2 * softplus(log_r2)
 
     def _log_p22_r(self, r):
         return -math.log(math.pi) - 2 * log1p_sq(r)

@@ -26,7 +26,7 @@ import drjit as dr
 from .._array import as_type, float_t, is_double, lgamma64, log1p, log1p_sq, hypot, tiny, to_float
 from .._validate import as_values, check_range, check_width
 from ..special import betacf, betainc
-from .base import MicrofacetDistribution, _NEWTON_STEPS
+from .base import MicrofacetDistribution, _NEWTON_STEPS, _implicit_step, softplus
 
 __all__ = ["STD", "GAMMA_ASYMPTOTIC"]
 
@@ -86,6 +86,10 @@ class STD(MicrofacetDistribution):
     def _log_p22_r(self, r):
         """``log P22`` at slope radius ``r``, overflow-free for huge ``r``."""
         return -_LOG_PI - self._g * log1p_sq(r, dr.sqrt(self._a))
+
+    def _log_p22_log(self, log_r2):
+        """``log P22 = −log π − γ log(1 + r²/(γ − 1))`` from ``log r²`` (softplus form)."""
+        return -_LOG_PI - self._g * softplus(log_r2 - dr.log(self._a))
 
     def _sample_r(self, u):
         """``r = sqrt((γ − 1) expm1(L))``, ``L = −ln(u)/(γ − 1)``, overflow-free."""
@@ -253,8 +257,9 @@ class STD(MicrofacetDistribution):
                 z_star = dr.tan(s)
             z = z_star
             if self._needs_grad():
+                # implicit step in s = atan z, where ∂f/∂s = −dens (1 + z²) stays representable
                 f, dens = residual(z_star)
-                z = z_star + f / dr.maximum(dr.detach(dens), tiny(t))
+                z = dr.tan(_implicit_step(s, -f, dens * (1 + z_star * z_star)))
             if self._regime == "mixed":
                 z = dr.select(g > GAMMA_ASYMPTOTIC, z0, z)
         return sign * z * (hypot(dr.sqrt(self._a), x) / dr.sqrt(nu))
