@@ -26,7 +26,7 @@ import pytest
 mi.set_variant("llvm_ad_rgb")
 import ilstd  # noqa: E402  (registers the plugin for the variant)
 from ilstd.distributions import STD  # noqa: E402
-from ilstd.il import InterfacedLambertian  # noqa: E402
+from ilstd.il import DEFAULT_BODY_SAMPLES, InterfacedLambertian  # noqa: E402
 
 import bsdf_reference as R  # noqa: E402
 
@@ -42,10 +42,10 @@ DIRS = [(0, 0, 0), (30, 30, 180), (30, 60, 0), (45, 10, 90), (60, 60, 180), (60,
         (70, 20, 90), (80, 70, 180), (85, 85, 180), (85, 40, 45), (20, 85, 135), (85, 85, 0)]
 PHI0 = 17.0
 
-#: Node count at which the issue's 0.5 % body criterion is tested.  At the time of
-#: writing no count in {16, ..., 256} reaches it (see the report in the commit log);
-#: the test therefore fails until the body quadrature is improved.
-BODY_SAMPLES_ACCURATE = 64   # the default; no node count meets 0.5 % yet (README table)
+#: Node count at which the issue's 0.5 % body criterion is tested: the plugin option
+#: documented to meet it (README table; the default, 180, misses it at a few grazing
+#: pairs: max 1.7 %).
+BODY_SAMPLES_ACCURATE = 480
 FB_TOL = 5e-3
 FS_TOL = 1e-4
 
@@ -65,7 +65,7 @@ def lanes(values):
     return mi.Float(np.asarray(values, np.float32))
 
 
-def kernel(cases, gaf, body_samples=64, per_lane_gamma=False):
+def kernel(cases, gaf, body_samples=DEFAULT_BODY_SAMPLES, per_lane_gamma=False):
     """Evaluate (fs, fb) of the kernel class for ``cases`` = [(σ, γ, ni, kd, i, o)].
 
     σ, ni and Kd are per-lane arrays; γ is one opaque value per group of cases
