@@ -31,7 +31,7 @@
        ``smith_separable`` or ``vcavity`` (Torrance–Sparrow).
    * - ``body_samples``
      - integer
-     - Quadrature nodes of the body term (default 64; see the README for the
+     - Quadrature nodes of the body term (default 180; 480 for 0.5 % accuracy; see the README for the
        accuracy and speed trade-off).
    * - ``multiscatter``
      - string
