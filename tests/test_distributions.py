@@ -104,9 +104,10 @@ def lambda_quad_log(mu, gamma):
     i1 = integrate.quad(f, 0, scale, epsabs=0, epsrel=1e-12, limit=200)[0]
     # Beyond, the power-law tail (q − μ) P2 ~ q^(2 − 2γ) decays as slowly as q^(−1.1) at
     # γ = 1.55 (quad on [scale, ∞) then misses half of Λ at μ = 5700): integrate in
-    # u = log s, where it decays like e^(−(2γ − 3) u), up to where that is below 1e-17.
+    # u = log s, where it decays like e^(−(2γ − 3) u) once q ≫ μ + √(γ − 1), up to where
+    # that is below 1e-17 (a Gaussian-like decay, large γ, ends much earlier).
     u0 = np.log(scale)
-    u1 = u0 + 40 / (2 * gamma - 3) + 5
+    u1 = np.log(scale + mu + np.sqrt(gamma - 1) + 60) + 40 / (2 * gamma - 3) + 5
     g = lambda u: f(np.exp(u)) * np.exp(u)
     edges = np.linspace(u0, u1, 9)
     i2 = sum(integrate.quad(g, lo, hi, epsabs=0, epsrel=1e-12, limit=200)[0]
@@ -303,14 +304,23 @@ def test_against_mitsuba(kind, alpha):
              'pdf': (ours.pdf(Wi, M, False), mdn.pdf(Wi, M)),
              'smith_g1': (ours.smith_g1(Wi, M), md.smith_g1(Wi, M)),
              'G': (ours.G(Wi, Wo, M, correlated=False), md.G(Wi, Wo, M))}
+    # float32 conditioning of D: a relative rounding ε of r² = tan²θm/α² becomes r² ε in
+    # e^{−r²} (Beckmann), so two correct float32 evaluations differ by up to ~r² ε.
+    mm = np.array(M, dtype=np.float64)
+    r2 = (mm[0] ** 2 / au ** 2 + mm[1] ** 2 / av ** 2) / mm[2] ** 2
+    cond = 2 * 2.0 ** -23 * r2 if kind == 'beckmann' else 0 * r2
     for k, (a, b) in pairs.items():
         a, b = np.array(a, dtype=np.float64), np.array(b, dtype=np.float64)
-        # Mitsuba's Beckmann G1 is Walter's rational approximation (< 0.35 % error),
-        # which also enters its visible pdf and G; ours is exact (checked against quadrature).
+        # Mitsuba's Beckmann smith_g1 is Walter et al. (2007)'s rational approximation,
+        # G1 ≈ (3.535 a + 2.181 a²)/(1 + 2.276 a + 2.577 a²) for a = 1/(α tanθ) < 1.6, else 1,
+        # documented as < 0.35 % relative error; it also enters Mitsuba's visible pdf and G.
+        # Ours is exact (test_beckmann_lambda_vs_quadrature), so these three agree only to
+        # the approximation's accuracy (twice for G = G1·G1).
         approx = kind == 'beckmann' and k in ('smith_g1', 'G', 'pdf_vis')
-        tol = 4e-3 * (2 if k == 'G' else 1) if approx else 1e-5
+        tol = 3.5e-3 * (2 if k == 'G' else 1) if approx else 1e-5 + cond
         big = b > 1e-30 * b.max()
-        assert np.max(np.abs(a[big] - b[big]) / np.abs(b[big])) < tol, k
+        err = np.abs(a[big] - b[big]) / np.abs(b[big])
+        assert np.all(err < (tol[big] if np.ndim(tol) else tol)), (k, err.max())
 
 
 def test_beckmann_lambda_vs_quadrature():

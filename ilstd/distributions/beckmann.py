@@ -17,6 +17,10 @@ __all__ = ["Beckmann"]
 
 _INV_SQRT_PI = 1 / math.sqrt(math.pi)
 
+#: Depth of the erfc continued fraction at μ ≥ 2 (float32, float64): relative
+#: error ≤ 1e-7 / 1e-14 at μ = 2, better above.
+_ERFC_CF_STEPS = {False: 16, True: 40}
+
 
 class Beckmann(MicrofacetDistribution):
     """Beckmann with roughness ``sigma`` (= Mitsuba's α), isotropic or ``(σu, σv)``.
@@ -30,12 +34,51 @@ class Beckmann(MicrofacetDistribution):
     def _log_p22(self, r2):
         return -math.log(math.pi) - r2
 
+    def eval(self, m):
+        """``D(m) = exp(−r²)/(π σu σv m_z⁴)``, ``r² = ((m_x/σu)² + (m_y/σv)²)/m_z²`` (§2.4).
+
+        The operations follow Mitsuba's C++ Beckmann ``eval`` (one division by
+        ``m_z²``, no logarithms): float32 rounding of ``e^{−r²}`` grows like
+        ``r² ε``, and the same sequence of roundings keeps both within 1e-5.
+        """
+        t = float_t(m)
+        cz = dr.maximum(m.z, 1e-100 if is_double(t) else 1e-9)
+        cz2 = cz * cz
+        r2 = (dr.square(m.x / self.sigma_u) + dr.square(m.y / self.sigma_v)) / cz2
+        ok = (m.z > 0) & (r2 < 1e4)
+        d = dr.exp(-dr.minimum(r2, 1e4)) / (math.pi * (self.sigma_u * self.sigma_v) * dr.square(cz2))
+        return dr.select(ok, d, 0)
+
+    def _log_eval(self, m):
+        """``log D = −log π − r² − log(σu σv) − 4 log m_z`` with ``r²`` formed directly.
+
+        The generic log-r² route loses ~1e-5 of float32 precision in ``e^{−r²}``;
+        Beckmann's D is 0 long before ``m_z`` = 1e-12 (float32), so ``m_z`` is floored
+        there and ``r²`` clamped at 1e4, which keeps every derivative finite.
+        """
+        t = float_t(m)
+        cz = dr.maximum(m.z, 1e-100 if is_double(t) else 1e-12)
+        ic = 1 / cz
+        r2 = (dr.square(m.x / self.sigma_u) + dr.square(m.y / self.sigma_v)) * (ic * ic)
+        return (-math.log(math.pi) - dr.minimum(r2, 1e4) - dr.log(self.sigma_u * self.sigma_v)
+                - 4 * dr.log(cz))
+
     def _excess(self, c, s):
         t = float_t(c, s)
         big = 1e150 if is_double(t) else 1e7
         mu = dr.minimum(c / dr.maximum(s, tiny(t)), big)
-        # cos θ · Λ = (s e^{−μ²}/√π − c erfc(μ)) / 2
-        a = 0.5 * (s * dr.exp(-mu * mu) * _INV_SQRT_PI - c * (1 - dr.erf(mu)))
+        # cos θ · Λ = (s e^{−μ²}/√π − c erfc(μ)) / 2  (formulas.md §2.4).  For μ ≥ 2 the two
+        # terms cancel (relative precision lost like μ²): with erfc(μ) = e^{−μ²}/(√π K),
+        # K = μ + r, r = ½/(μ + 1/(μ + (3/2)/(μ + …))) (Laplace's continued fraction),
+        # cos θ · Λ = s e^{−μ²}/(2√π) · r/K, free of cancellation.
+        direct = 0.5 * (s * dr.exp(-mu * mu) * _INV_SQRT_PI - c * (1 - dr.erf(mu)))
+        mc = dr.maximum(mu, 2)
+        tail = mc
+        for k in range(_ERFC_CF_STEPS[is_double(t)], 1, -1):
+            tail = mc + (0.5 * k) / tail
+        r = 0.5 / tail
+        cf = 0.5 * s * dr.exp(-mu * mu) * _INV_SQRT_PI * r / (mc + r)
+        a = dr.select(mu >= 2, cf, direct)
         return dr.select(s > 0, dr.maximum(a, 0), 0)
 
     def _sample_r2(self, u):
