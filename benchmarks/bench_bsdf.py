@@ -8,7 +8,7 @@ process, one after the other:
 * ``roughplastic`` (C++, GGX, α = 0.3, int_ior 1.5)  — the reference;
 * ``ilstd`` with Kd = 0 (specular only; σ = 0.3, γ = 2, ni = 1.5);
 * ``ilstd`` with Kd = (0.6, 0.45, 0.3) and the default ``body_samples``;
-* ``ilstd`` with ``body_samples`` ∈ {16, 32, 128};
+* ``ilstd`` with ``body_samples`` ∈ {80, 320, 480} (480 meets the 0.5 % body accuracy);
 * eval throughput: ``bsdf.eval`` on a ``SurfaceInteraction3f`` with 2^22 lanes
   (random wi, wo in the upper hemisphere), ilstd vs roughplastic;
 * a ``prb`` forward+backward pass (d mean / d all parameters), ilstd vs roughplastic.
@@ -57,9 +57,9 @@ def materials():
                          "diffuse_reflectance": {"type": "rgb", "value": KD}},
         "ilstd_kd0": {**base, "kd": {"type": "rgb", "value": 0.0}},
         "ilstd_default": {**base, "kd": {"type": "rgb", "value": KD}},
-        "ilstd_bs16": {**base, "kd": {"type": "rgb", "value": KD}, "body_samples": 16},
-        "ilstd_bs32": {**base, "kd": {"type": "rgb", "value": KD}, "body_samples": 32},
-        "ilstd_bs128": {**base, "kd": {"type": "rgb", "value": KD}, "body_samples": 128},
+        "ilstd_bs80": {**base, "kd": {"type": "rgb", "value": KD}, "body_samples": 80},
+        "ilstd_bs320": {**base, "kd": {"type": "rgb", "value": KD}, "body_samples": 320},
+        "ilstd_bs480": {**base, "kd": {"type": "rgb", "value": KD}, "body_samples": 480},
     }
 
 
@@ -199,7 +199,7 @@ def main(argv=None):
     ap.add_argument("--prb-res", type=int, default=128)
     ap.add_argument("--prb-spp", type=int, default=16)
     ap.add_argument("--variant", default="llvm_ad_rgb")
-    ap.add_argument("--cases", default="roughplastic,ilstd_kd0,ilstd_default,ilstd_bs16,ilstd_bs32,ilstd_bs128")
+    ap.add_argument("--cases", default="roughplastic,ilstd_kd0,ilstd_default,ilstd_bs80,ilstd_bs320,ilstd_bs480")
     ap.add_argument("--no-accuracy", action="store_true")
     ap.add_argument("--quick", action="store_true", help="64x64, 8 spp, 2^18 eval queries, 2 reps")
     args = ap.parse_args(argv)
@@ -241,7 +241,7 @@ def main(argv=None):
     print("| bsdf | first (s) | median (s) | min (s) | Mqueries/s | ratio vs roughplastic |")
     print("|---|---|---|---|---|---|")
     ev = {}
-    for name in ("roughplastic", "ilstd_kd0", "ilstd_default", "ilstd_bs16"):
+    for name in ("roughplastic", "ilstd_kd0", "ilstd_default", "ilstd_bs80"):
         r = bench_eval(mats[name], n, args.reps)
         ev[name] = r
         ratio = f"{r['median'] / ev['roughplastic']['median']:.1f}x"
@@ -264,7 +264,7 @@ def main(argv=None):
               "σ ∈ {0.05, 0.2, 0.5, 0.9}, γ ∈ {1.6, 2, 8}, 5 direction pairs up to 85°)\n")
         print("| body_samples | median rel. err | 95th pct | max |")
         print("|---|---|---|---|")
-        acc = body_accuracy([16, 32, 64, 128, 256])
+        acc = body_accuracy([80, 180, 320, 480])
         for nb, a in acc.items():
             print(f"| {nb} | {a['median']:.2e} | {a['p95']:.2e} | {a['max']:.2e} |", flush=True)
 

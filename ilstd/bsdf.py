@@ -111,6 +111,19 @@ def _check_texture_range(name, tex, lo, hi=None, strict=True):
             raise ValueError(f"ilstd: '{name}' must be {bound} everywhere (texture '{key}')")
 
 
+def _is_constant_zero(tex):
+    """True for a uniform ``kd`` texture whose value is exactly 0 and carries no
+    gradient: the body term is then skipped (checked again on every update)."""
+    if tex.is_spatially_varying():
+        return False
+    params = mi.traverse(tex)
+    for key in params.keys():
+        v = params[key]
+        if dr.is_array_v(v) and (dr.grad_enabled(v) or bool(dr.any(dr.ravel(v) != 0, axis=None))):
+            return False
+    return len(params.keys()) > 0
+
+
 _CLASSES = {}
 
 
@@ -206,6 +219,7 @@ def _define_class():
             if not any(isinstance(getattr(self, n), mi.Texture)
                        for n in self._roughness_params() + ("gamma",)):
                 self._uniform_dist = self._distribution(None, True)
+            self._kd_zero = _is_constant_zero(self.kd)
             if self._ms is not None:
                 self._ms.update(self._uniform_dist, self._ni, self._r_i, self.gaf, self.body_samples)
 
@@ -244,7 +258,7 @@ def _define_class():
                 return mi.Color3f(0.0), mi.Float(0.0)
             model = self._model(si, active)
             value = mi.Color3f(0.0)
-            if has_b:
+            if has_b and not self._kd_zero:     # Kd ≡ 0 (not differentiated): f_b = 0
                 value += model.body(wi, wo)
             if has_s:
                 value += model.specular(wi, wo)
