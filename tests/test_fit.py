@@ -106,6 +106,24 @@ def test_other_solvers_reduce_loss(dirs):
         assert res.loss < 1e-2 * res.history[0], (solver, res.history[0], res.loss, res.message)
 
 
+@pytest.mark.slow
+def test_adam_recovers(dirs):
+    """``solver="adam"`` (mi.ad.Adam): same result object, parameters within 5 % (γ 10 %)."""
+    wi, wo = dirs
+    wi, wo = wi[::8], wo[::8]
+    truth = {"sigma": 0.3, "gamma": 3.5, "ni": 1.6, "kd": (0.25, 0.45, 0.65)}
+    res = fit_brdf(wi, wo, synth(wi, wo, truth), solver="adam", body_samples=BODY,
+                   max_steps=600, lr={"gamma": 0.1})
+    assert isinstance(res, FitResult) and res.solver == "adam"
+    assert res.status in ("successful", "max_steps_reached") and res.message
+    assert 0 < res.steps <= 600 and len(res.history) == res.steps + 1
+    assert res.loss < 1e-3 * res.history[0]
+    assert math.isclose(sum(res.loss_per_channel), res.loss, rel_tol=1e-9)
+    err = rel_errors(res.params, truth)
+    assert err.pop("gamma") < 0.10, res.params
+    assert max(err.values()) < 0.05, (res.params, err)
+
+
 def test_bad_inputs(dirs):
     wi, wo = dirs
     f = np.ones_like(wi) * 0.1
@@ -115,6 +133,8 @@ def test_bad_inputs(dirs):
         dict(init={"roughness": 0.2}), dict(fixed={"gamma": 1.2}), dict(init={"kd": (0.1, 0.2)}),
         dict(gaf="beckmann"), dict(body_samples=0), dict(max_steps=0),
         dict(fixed={"sigma": 0.1, "gamma": 2, "ni": 1.5, "kd": 0.5}),
+        dict(solver="adam", lr=-1.0), dict(solver="adam", lr={"alpha": 0.1}),
+        dict(solver="adam", lr_decay=2.0),
     ]
     for kw in bad:
         args = {"wi": wi, "wo": wo, "f": f}

@@ -13,12 +13,41 @@ import jax.numpy as jnp
 import numpy as np
 from drjit.llvm.ad import Float
 
-__all__ = ["make_residual_fn"]
+__all__ = ["make_residual_fn", "value_and_jacobian"]
 
 
 def _to_numpy(y):
     """Array3f (N lanes; NumPy layout (3, N)) -> (3N,), channel-major."""
     return np.asarray(y.numpy(), dtype=np.float64).ravel()
+
+
+def value_and_jacobian(model, theta, dtype=np.float64):
+    """Residuals ``r`` (3N,) and Jacobian ``J`` (3N × n_free) at ``theta`` (forward-mode AD).
+
+    Work-around: with grad-enabled opaque σ or γ, the plugin's *primal* comes out NaN at a
+    few directions (wo within ~0.5° of the normal); such residuals are recomputed with
+    ``dr.suspend_grad`` and their Jacobian rows set to zero (they then do not steer the step).
+    """
+    ps = [dr.opaque(Float, float(t)) for t in np.asarray(theta, dtype=np.float64)]
+    for p in ps:
+        dr.enable_grad(p)
+    y = model.residual(ps)
+    dr.eval(y)
+    jac = np.empty((model.n_out, len(ps)), dtype)
+    for i, p in enumerate(ps):
+        dr.forward_from(p, flags=dr.ADFlag.ClearInterior | dr.ADFlag.ClearInput)
+        jac[:, i] = _to_numpy(dr.grad(y))
+        dr.clear_grad(y)
+    r = _to_numpy(dr.detach(y))
+    bad = ~np.isfinite(r)
+    if bad.any():
+        with dr.suspend_grad():
+            r0 = _to_numpy(model.residual([dr.opaque(Float, float(t)) for t in
+                                            np.asarray(theta, dtype=np.float64)]))
+        r = np.where(bad, r0, r)
+        jac[bad] = 0
+    jac[~np.isfinite(jac)] = 0
+    return r, jac
 
 
 def make_residual_fn(model, on_eval=None, dtype=None):
@@ -61,17 +90,7 @@ def make_residual_fn(model, on_eval=None, dtype=None):
         return r.astype(dtype())
 
     def _host_value_jac(theta):
-        ps = params(theta)
-        for p in ps:
-            dr.enable_grad(p)
-        y = model.residual(ps)
-        dr.eval(y)
-        jac = np.empty((n_out, n_params), dtype())
-        for i, p in enumerate(ps):
-            dr.forward_from(p, flags=dr.ADFlag.ClearInterior | dr.ADFlag.ClearInput)
-            jac[:, i] = _to_numpy(dr.grad(y))
-            dr.clear_grad(y)
-        r = _to_numpy(dr.detach(y))
+        r, jac = value_and_jacobian(model, theta, dtype())
         record(r)
         return r.astype(dtype()), jac
 

@@ -12,8 +12,8 @@ from ._model import LOSSES, PARAM_NAMES, Model, to_physical, to_unconstrained
 
 __all__ = ["fit_brdf", "FitResult", "SOLVERS", "initial_guess"]
 
-#: Solver names.
-SOLVERS = ("lm", "dogleg", "bfgs")
+#: Solver names ("adam": ``mi.ad.Adam`` / ``drjit.opt.Adam`` directly on the Dr.Jit model).
+SOLVERS = ("lm", "dogleg", "bfgs", "adam")
 #: Keys accepted in ``init`` and ``fixed``.
 PUBLIC_NAMES = ("sigma", "gamma", "ni", "kd")
 
@@ -33,7 +33,7 @@ class FitResult:
       ``message``: readable; ``success``: ``status == "successful"``;
     - ``history``: ``½ Σ r²`` at every model evaluation, in order (the first is the
       initial guess, the last the final parameters; LM/dogleg evaluations of rejected
-      trial steps are included);
+      trial steps are included; for Adam, the loss of every step's iterate);
     - ``solver``, ``loss_kind``, ``init`` (the starting parameters), ``fixed`` (names held fixed),
       ``time_s``.
     """
@@ -136,15 +136,22 @@ def initial_guess(wi, wo, f):
 
 
 def fit_brdf(wi, wo, f, *, init=None, fixed=None, solver="lm", loss="log_cos", gaf="smith",
-             body_samples=FIT_BODY_SAMPLES, max_steps=200, rtol=1e-6, atol=1e-6,
-             x64=False) -> FitResult:
+             body_samples=FIT_BODY_SAMPLES, max_steps=None, rtol=1e-6, atol=1e-6,
+             x64=False, lr=0.05, lr_decay=1e-2) -> FitResult:
     """Fit σ, γ, ni and Kd (RGB) of IL-STD to BRDF samples.
 
     - ``wi``, ``wo``: N×3 unit directions in the local frame; ``f``: N×3 RGB f_r (no cosine).
     - ``init``: {'sigma', 'gamma', 'ni', 'kd'} (any subset); the rest from :func:`initial_guess`.
     - ``fixed``: {name: value} held fixed, e.g. ``{'gamma': 2.0}`` (GGX).
     - ``solver``: ``"lm"`` (optimistix Levenberg–Marquardt), ``"dogleg"`` or ``"bfgs"``
-      (optx.minimise of ½‖r‖²).
+      (optx.minimise of ½‖r‖²), or ``"adam"``: ``mi.ad.Adam`` on the unconstrained
+      parameters (Dr.Jit reverse-mode AD of ½‖r‖², no JAX), for many-parameter problems.
+    - ``max_steps``: solver step limit (default 200 for the optimistix solvers, 1500 for Adam).
+    - ``rtol``/``atol``: optimistix step tolerances; for Adam, the fit stops ("successful")
+      once the best loss improved by less than ``rtol`` (relative) over the last 100 steps.
+    - ``lr``: Adam learning rate on the unconstrained parameters, a float or a dict
+      {'sigma', 'gamma', 'ni', 'kd': float} (per-parameter rates); it decays geometrically to
+      ``lr · lr_decay`` at ``max_steps``.  Adam returns the best parameters it visited.
     - ``loss``: ``"log_cos"`` (``log(1 + f cos θo)`` residuals) or ``"l2"`` (``f_model − f``).
     - ``body_samples``: quadrature nodes of the body term during the fit.
     - ``x64``: run the solver in float64 JAX (the Dr.Jit model stays float32). This turns on
@@ -170,7 +177,9 @@ def fit_brdf(wi, wo, f, *, init=None, fixed=None, solver="lm", loss="log_cos", g
         raise ValueError(f"'gaf' must be one of {GAF_OPTIONS}, got {gaf!r}")
     if not isinstance(body_samples, int) or isinstance(body_samples, bool) or body_samples < 1:
         raise ValueError(f"'body_samples' must be a positive integer, got {body_samples!r}")
-    if not isinstance(max_steps, int) or max_steps < 1:
+    if max_steps is None:
+        max_steps = 1500 if solver == "adam" else 200
+    if not isinstance(max_steps, int) or isinstance(max_steps, bool) or max_steps < 1:
         raise ValueError(f"'max_steps' must be a positive integer, got {max_steps!r}")
 
     fixed_v = _split_public(fixed, "fixed")
@@ -193,10 +202,16 @@ def fit_brdf(wi, wo, f, *, init=None, fixed=None, solver="lm", loss="log_cos", g
         elif n == "gamma":
             start[n] = max(v, 1.5 + 1e-4)
 
+    lr_v = _check_lr(lr, lr_decay) if solver == "adam" else None
+
     model = Model(wi, wo, f, free=free, fixed=fixed_v, loss=loss, gaf=gaf,
                   body_samples=body_samples)
     history = []
     t0 = time.perf_counter()
+    if solver == "adam":
+        y0 = [to_unconstrained(n, start[n]) for n in free]
+        y, status, steps = _adam(model, free, y0, lr_v, lr_decay, max_steps, rtol, history)
+        return _finish(model, free, fixed_v, y, status, steps, history, solver, loss, start, t0)
     if x64 and not jax.config.jax_enable_x64:
         jax.config.update("jax_enable_x64", True)
     with jax.enable_x64(bool(x64)):
@@ -216,6 +231,10 @@ def fit_brdf(wi, wo, f, *, init=None, fixed=None, solver="lm", loss="log_cos", g
         y = np.asarray(sol.value, dtype=np.float64)
         status = _result_name(optx, sol.result)
         steps = int(sol.stats.get("num_steps", -1))
+    return _finish(model, free, fixed_v, y, status, steps, history, solver, loss, start, t0)
+
+
+def _finish(model, free, fixed_v, y, status, steps, history, solver, loss, start, t0):
     # final loss at the returned parameters (also the last history entry)
     from ._bridge import _to_numpy
     import drjit as dr
@@ -236,6 +255,85 @@ def fit_brdf(wi, wo, f, *, init=None, fixed=None, solver="lm", loss="log_cos", g
                      fixed=tuple(k for k in PUBLIC_NAMES if k in fixed_v
                                  or (k == "kd" and "kd_r" in fixed_v)),
                      time_s=elapsed)
+
+
+def _check_lr(lr, lr_decay):
+    """{'sigma', 'gamma', 'ni', 'kd'} -> positive float learning rates."""
+    def pos(name, v):
+        try:
+            v = float(v)
+        except (TypeError, ValueError):
+            raise ValueError(f"{name} must be a positive number, got {v!r}") from None
+        if not (math.isfinite(v) and v > 0):
+            raise ValueError(f"{name} must be a positive number, got {v!r}")
+        return v
+    if isinstance(lr, dict):
+        bad = set(lr) - set(PUBLIC_NAMES)
+        if bad:
+            raise ValueError(f"unknown parameter(s) {sorted(bad)} in 'lr'; expected {PUBLIC_NAMES}")
+        out = {k: pos(f"lr[{k!r}]", lr.get(k, 0.05)) for k in PUBLIC_NAMES}
+    else:
+        v = pos("'lr'", lr)
+        out = {k: v for k in PUBLIC_NAMES}
+    d = pos("'lr_decay'", lr_decay)
+    if d > 1:
+        raise ValueError(f"'lr_decay' must be in (0, 1], got {lr_decay!r}")
+    return out
+
+
+_ADAM_WINDOW = 100
+
+
+def _adam(model, free, y0, lr, lr_decay, max_steps, rtol, history):
+    """``mi.ad.Adam`` (``drjit.opt.Adam``) on ½‖r‖² of the unconstrained parameters.
+
+    The gradient Jᵀr is assembled from Dr.Jit forward-mode AD (one pass per parameter)
+    and handed to the optimizer with ``dr.set_grad``.
+
+    The learning rate of step t is ``lr · lr_decay^(t / max_steps)`` (geometric decay);
+    returns the best parameters visited, the status and the number of steps.
+    """
+    import drjit as dr
+    from drjit.llvm.ad import Float
+    from drjit.opt import Adam      # what ``mi.ad.Adam`` is in Mitsuba 3.9
+
+    from ._bridge import value_and_jacobian
+
+    opt = Adam(lr=1.0)
+    keys = [f"p_{n}" for n in free]
+    base = {}
+    for k, n, v in zip(keys, free, y0):
+        opt[k] = dr.opaque(Float, float(v))
+        base[k] = lr["kd" if n.startswith("kd") else n]
+    best, best_y = math.inf, list(y0)
+    status = "max_steps_reached"
+    steps = 0
+    for t in range(max_steps):
+        cur = [float(opt[k].numpy()[0]) for k in keys]
+        # ∇(½‖r‖²) = Jᵀ r with J from forward-mode AD: the same kernels as the LM bridge
+        # (Dr.Jit caches them across runs; the reverse-mode kernel of the body quadrature
+        # takes minutes to compile on a 2-core machine)
+        r, jac = value_and_jacobian(model, cur)
+        grads = [float(g) for g in jac.T @ r]
+        val = 0.5 * float(np.dot(r, r))
+        if not (math.isfinite(val) and all(map(math.isfinite, grads))):
+            status = "nonfinite"
+            break
+        history.append(val)
+        if val < best:
+            best, best_y = val, cur
+        scale = lr_decay ** (t / max_steps)
+        opt.set_learning_rate({k: base[k] * scale for k in keys})
+        for k, g in zip(keys, grads):
+            dr.set_grad(opt[k], Float(g))
+        opt.step()
+        steps = t + 1
+        if t >= 2 * _ADAM_WINDOW:
+            old = min(history[:-_ADAM_WINDOW])
+            if old - best <= rtol * abs(old):
+                status = "successful"
+                break
+    return np.array(best_y, dtype=np.float64), status, steps
 
 
 def _public(d):
