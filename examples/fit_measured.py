@@ -25,6 +25,7 @@ GAMMAS = (None, 2.0, 100.0)
 
 
 def fit_material(path, stride=1, max_steps=100, log=print):
+    log = log or (lambda s: None)
     """The three fits of one file: {'free', 'ggx', 'g100'} -> FitResult, and the data."""
     from ilstd.data import load_rgl
     from ilstd.fit import fit_brdf

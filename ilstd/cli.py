@@ -180,7 +180,9 @@ def cmd_fit(args):
     if not os.path.isfile(args.file):
         raise CommandError(f"no such file: {args.file}")
     if args.fix_gamma is not None and args.fix_gamma <= 1.5:
-        raise CommandError(f"--fix-gamma must be > 1.5, got {args.fix_gamma:g}")
+        raise CommandError(f"--fix-gamma/--gamma must be > 1.5, got {args.fix_gamma:g}")
+    if args.max_steps is not None and args.max_steps < 1:
+        raise CommandError(f"--max-steps must be >= 1, got {args.max_steps}")
     from tqdm import tqdm
     with tqdm(total=3, desc="ilstd fit", unit="stage", file=sys.stderr) as bar:
         bar.set_postfix_str("reading")
@@ -272,10 +274,13 @@ def build_parser():
     p.set_defaults(func=cmd_plot)
     f = sub.add_parser("fit", help="fit σ, γ, ni, Kd to a measured RGL .bsdf file")
     f.add_argument("file", help="an RGL tensor_file .bsdf (isotropic, RGB)")
-    f.add_argument("--fix-gamma", type=float, default=None, help="hold γ fixed (2 = GGX)")
-    f.add_argument("--solver", choices=("lm", "dogleg", "bfgs"), default="lm")
+    f.add_argument("--fix-gamma", "--gamma", dest="fix_gamma", type=float, default=None,
+                   help="hold γ fixed (2 = GGX, 100 ≈ Beckmann)")
+    f.add_argument("--solver", choices=("lm", "dogleg", "bfgs", "adam"), default="lm",
+                   help="optimistix LM (default), Dogleg, BFGS, or mi.ad.Adam")
     f.add_argument("--loss", choices=("log_cos", "l2"), default="log_cos")
-    f.add_argument("--max-steps", type=int, default=200)
+    f.add_argument("--max-steps", type=int, default=None,
+                   help="solver step limit (default 200; Adam 1500)")
     f.add_argument("--variant", default="llvm_ad_rgb")
     f.add_argument("--out-json", default="ilstd_fit.json")
     f.add_argument("--out-png", default="ilstd_fit.png")

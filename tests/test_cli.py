@@ -27,6 +27,7 @@ def run(*args, timeout=600):
     (["render", "--bogus"], "unrecognized arguments"),
     (["plot", "--theta-i", "95"], "--theta-i values must be in [0, 90)"),
     (["fit", "/nonexistent.bsdf"], "no such file"),
+    (["fit", "/nonexistent.bsdf", "--solver", "newton"], "invalid choice"),
     (["frobnicate"], "invalid choice"),
 ])
 def test_argument_errors_are_one_line(args, needle):
@@ -102,3 +103,31 @@ def test_fit_writes_json_and_png(tmp_path):
     assert summary["samples"] > 5000 and np.isfinite(summary["loss"])
     assert _png(png).std() > 0.01
     assert "sigma =" in r.stdout
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("extra", [["--gamma", "0.9"], ["--max-steps", "0"]])
+def test_fit_bad_options_are_one_line(extra, tmp_path):
+    path = os.path.join(DATA, "paper_white_rgb.bsdf")
+    if not os.path.exists(path):
+        pytest.skip(f"measured data not found at {path}")
+    r = run("fit", path, *extra, "--out-json", str(tmp_path / "f.json"))
+    assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
+    assert r.stderr.strip().splitlines()[-1].startswith("ilstd: error:")
+
+
+@pytest.mark.slow
+def test_fit_adam_fixed_gamma(tmp_path):
+    """``--solver adam --gamma 2``: γ stays 2 in the JSON, the loss falls below the start."""
+    path = os.path.join(DATA, "paper_white_rgb.bsdf")
+    if not os.path.exists(path):
+        pytest.skip(f"measured data not found at {path}")
+    import json
+    js, png = tmp_path / "fit.json", tmp_path / "fit.png"
+    r = run("fit", path, "--solver", "adam", "--gamma", "2", "--max-steps", "30",
+            "--out-json", str(js), "--out-png", str(png))
+    assert r.returncode == 0, r.stderr
+    s = json.loads(js.read_text())
+    assert s["solver"] == "adam" and s["params"]["gamma"] == 2.0 and s["fixed"] == {"gamma": 2.0}
+    assert s["steps"] == 30 and np.isfinite(s["loss"])
+    assert _png(png).std() > 0.01

@@ -141,3 +141,42 @@ def test_bad_inputs(dirs):
         args.update({k: kw.pop(k) for k in ("wi", "wo", "f") if k in kw})
         with pytest.raises(ValueError):
             fit_brdf(args["wi"], args["wo"], args["f"], **kw)
+
+
+def test_eval_brdf_matches_numpy_oracle():
+    """``eval_brdf`` against the independent NumPy model of ``benchmarks/bench_fit.py``
+    (itself checked against the brute-force ``bsdf_reference.brdf``) at a fine body quadrature."""
+    import os
+    import sys
+    sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "benchmarks"))
+    import bsdf_reference as ref
+    from bench_fit import numpy_ilstd
+    wi, wo = sample_dirs(np.random.default_rng(5), n_per=3)
+    p = (0.3, 3.0, 1.5, (0.2, 0.5, 0.8))
+    a = numpy_ilstd(wi, wo, *p)
+    b = eval_brdf(wi, wo, *p, body_samples=256)
+    assert np.max(np.abs(a / b - 1)) < 2e-3, (a, b)
+    for k in range(2):
+        r = [ref.brdf(wi[k], wo[k], *p[:3], kd) for kd in p[3]]
+        np.testing.assert_allclose(a[k], r, rtol=1e-3)
+
+
+@pytest.mark.slow
+def test_measured_vinyl_gamma_free_beats_fixed():
+    """cg_sunflower (every 8th sample): γ free ≤ γ = 2 and γ = 100; ni and Kd plausible."""
+    import os
+    import sys
+    root = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..")
+    path = os.path.join(root, "..", "shared", "data", "rgl", "cg_sunflower_rgb.bsdf")
+    if not os.path.exists(path):
+        pytest.skip(f"measured data not found at {path}")
+    sys.path.insert(0, os.path.join(root, "examples"))
+    from fit_measured import fit_material
+    fits, _ = fit_material(path, stride=8, max_steps=60, log=None)
+    free = fits["free"]
+    assert free.loss <= min(fits["ggx"].loss, fits["g100"].loss) * (1 + 1e-6), \
+        {k: r.loss for k, r in fits.items()}
+    p = free.params
+    assert 1.3 <= p["ni"] <= 1.8, p
+    assert all(0 <= k <= 1 for k in p["kd"]) and p["kd"][0] > p["kd"][2], p   # yellow base
+    assert fits["ggx"].params["gamma"] == 2.0 and fits["g100"].params["gamma"] == 100.0
