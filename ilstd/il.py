@@ -188,7 +188,7 @@ class InterfacedLambertian:
 
         def stretched(v):      # i·m > 0  ⇔  r s_v cos(φ − φ_v) < c_v
             x, y = su * v.x, sv * v.y
-            return dr.atan2(y, x), dr.sqrt(x * x + y * y), dr.maximum(v.z, 0)
+            return dr.atan2(y, x), _sqrt0(x * x + y * y), dr.maximum(v.z, 0)
 
         phi_i, s_i, c_i = stretched(wi)
         phi_o, s_o, c_o = stretched(wo)
@@ -263,6 +263,12 @@ def _wrap(x):
     return x - two_pi * dr.floor(x / two_pi)
 
 
+def _sqrt0(x):
+    """``sqrt(max(x, 0))`` with a finite derivative at 0 (there it is 0)."""
+    t = float_t(x)
+    return dr.select(x > 0, dr.sqrt(dr.maximum(x, tiny(t))), 0)
+
+
 def _sort(values):
     """Sort a short list of arrays per lane (odd–even transposition network of
     compare-exchanges: differentiable, no branches)."""
@@ -282,7 +288,8 @@ def _allowed_arc(phi_v, k, c):
     """
     t = float_t(k)
     ratio = c / dr.maximum(k, tiny(t))
-    half = dr.acos(dr.clip(ratio, -1, 1))
+    # acos' is infinite at 1: clamp just below it (full circles use the select below)
+    half = dr.acos(dr.clip(ratio, -1, 1 - (1e-15 if is_double(t) else 1e-7)))
     full = ratio >= 1
     start = dr.select(full, 0.0, _wrap(phi_v + half))
     length = dr.select(full, 2 * math.pi, 2 * math.pi - 2 * half)
@@ -310,9 +317,9 @@ class _RadialMap:
 
     def t_of_r(self, r):
         if self.beckmann:
-            return dr.sqrt(-expm1(-dr.minimum(r * r, 1e4)))
+            return _sqrt0(-expm1(-dr.minimum(r * r, 1e4)))
         lg = log1p_sq(r, dr.sqrt(self.a))
-        return dr.sqrt(-expm1(-self.e * lg))
+        return _sqrt0(-expm1(-self.e * lg))
 
     def t_quantile(self, tail):
         """``t`` at tail probability ``tail``: ``t² = 1 − tail^(1/k)``."""
@@ -323,7 +330,8 @@ class _RadialMap:
     def r_and_log_weight(self, tk):
         """``r(t)`` and ``log dCDF/dt = log(2 k t) + (k − 1) log(1 − t²)``."""
         t = self.t
-        tk = dr.maximum(tk, tiny(t))
+        # nodes of empty panels may sit at t = 1 exactly: keep log(1 − t²) finite
+        tk = dr.clip(tk, tiny(t), 1 - (1e-15 if is_double(t) else 1e-7))
         l1 = -log1p(-tk * tk)                        # −log(1 − t²) ≥ 0
         if self.beckmann:
             log_r2 = dr.log(dr.maximum(l1, tiny(t)))
