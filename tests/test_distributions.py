@@ -209,17 +209,22 @@ def sphere_nodes_around(axis, scale, n_s=1500, n_phi=128):
 @pytest.mark.parametrize('gamma', [1.6, 4.0, 30.0])
 @pytest.mark.parametrize('theta_o', [0.0, 45.0, 80.0])
 def test_weak_white_furnace(sigma, gamma, theta_o):
-    """∫ D(h) G1(wo, h) / (4 |cos θo|) dωi = 1 over the whole sphere of wi."""
+    """∫ D(h) G1(wo, h) / (4 |cos θo|) dωi = 1 over the whole sphere of wi.
+
+    Integrated in the half vector: wi = 2 (wo·h) h − wo, dωi = 4 |wo·h| dωh, over the
+    h hemisphere with wo·h > 0 (G1 = 0 elsewhere), on nodes tanθh = σ e^s that resolve
+    the heavy tails.  A quadrature in wi around the mirror direction does not converge
+    for γ < 2 (D ∝ cos^(2γ−4)θh is singular along the curve of wi where h reaches the
+    horizon: 3–6 % off at γ = 1.6 whatever the node count), while this one is within
+    1.2e-4 (γ = 1.6, θo = 80°, σ = 1; 3e-5 with 4× the nodes).
+    """
     wo = direction(theta_o)
-    mirror = np.array([-wo[0], -wo[1], wo[2]])
-    wi, w = sphere_nodes_around(mirror, sigma)
-    h = wi + wo[:, None]
-    h /= np.linalg.norm(h, axis=0)
-    d = STD(sigma, gamma)
+    h, w = hemisphere_nodes(sigma, n_s=1500, n_phi=128)
     d = STDo(F64, sigma, gamma)
     hm = vec(F64, h)
+    woh = wo @ h
     val = np.array(d.eval(hm)) * np.array(d.smith_g1(vec(F64, np.repeat(wo[:, None], h.shape[1], 1)), hm))
-    total = np.sum(val * w) / (4 * abs(wo[2]))
+    total = np.sum(val * 4 * np.maximum(woh, 0) * w) / (4 * abs(wo[2]))
     assert abs(total - 1) < 1e-3
 
 
