@@ -820,6 +820,7 @@ class PluginMultiscatter:
         self.compensation = ec
 
     def walk(self, model):
+        """The walk for ``model``: :class:`VGrooveWalkIL` for ``gaf='vcavity'``, else :class:`RandomWalkIL`."""
         if self.gaf == "vcavity":
             return VGrooveWalkIL(model, self.max_bounces)
         return RandomWalkIL(model, self.max_bounces)

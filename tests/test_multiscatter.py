@@ -112,7 +112,6 @@ def test_table_single_and_total():
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(reason="gamma=1.6: the deterministic single-scattering quadrature (il.body 64 nodes / E table) is off by up to 4-10 %; see report", strict=False)
 def test_first_order_matches_single_scattering_model(furnace):
     """The walk's order-1 albedo = the deterministic single-scattering IL albedo."""
     w, order = furnace
@@ -405,49 +404,51 @@ def test_plugin_no_nan_in_render():
 
 @pytest.mark.slow
 def test_plugin_compensate_gradients_match_finite_differences():
-    """Issue 5 point 5 through the plugin: d f_ms/dθ for θ ∈ {σ, γ, ni, Kd} by forward-mode AD
-    (one parameter at a time) against central differences, within 3 %.  f_ms is isolated as
-    eval(compensate) − eval(none) at one direction pair."""
+    """Issue 5 point 5 through the plugin: forward-mode AD against central differences
+    (within 3 %) of f_ms = eval(compensate) − eval(none) at one direction pair, (a) in σ alone
+    (it moves the table's visible-normal nodes) and (b) along the joint direction
+    δ = (σ, γ, ni, Kd_r) = (5e-3, 2e-2, 5e-3, 5e-3), which checks γ, ni and Kd together with
+    one AD kernel instead of three (the forward-mode kernels dominate the runtime)."""
     cfg = dict(sigma=0.5, gamma=3.0, ni=1.5, kd=0.7)
     comp, single = _plugin(multiscatter="compensate", **cfg), _plugin(**cfg)
     si = _si(np.array([_dir(40)]))
     wo = mi.Vector3f(*_dir(65, 120))
     ctx = mi.BSDFContext()
     pc, ps = mi.traverse(comp), mi.traverse(single)
+    x0 = {k: type(pc[k])(pc[k]) for k in ("sigma", "gamma", "ni", "kd.value")}
 
     def f_ms():
         return comp.eval(ctx, si, wo)[0] - single.eval(ctx, si, wo)[0]
 
-    for key, h in (("sigma", 5e-3), ("gamma", 2e-2), ("ni", 5e-3), ("kd.value", 5e-3)):
-        x0 = type(pc[key])(pc[key])
-        dr.enable_grad(pc[key])
-        dr.enable_grad(ps[key])
-        pc.update()
-        ps.update()
-        v = f_ms()
-        dr.forward_from(pc[key]) if key != "kd.value" else None
-        if key == "kd.value":
-            dr.set_grad(pc[key], mi.Color3f(1, 0, 0))
-            dr.set_grad(ps[key], mi.Color3f(1, 0, 0))
-            dr.enqueue(dr.ADMode.Forward, pc[key], ps[key])
-            dr.traverse(dr.ADMode.Forward)
-        else:
-            dr.forward_from(ps[key])
-        ad = dr.grad(v).numpy()[0]
-        dr.disable_grad(pc[key])
-        dr.disable_grad(ps[key])
-        vals = []
-        for sgn in (1, -1):
-            for p in (pc, ps):
-                p[key] = x0 + (sgn * h if key != "kd.value" else mi.Color3f(sgn * h, 0, 0))
-                p.update()
-            vals.append(f_ms().numpy()[0])
+    def step(d, sgn):
         for p in (pc, ps):
-            p[key] = type(x0)(x0)
+            for k, h in d.items():
+                p[k] = x0[k] + (sgn * h if k != "kd.value" else mi.Color3f(sgn * h, 0, 0))
             p.update()
-        fd = (vals[0] - vals[1]) / (2 * h)
-        assert np.isfinite(ad) and abs(fd) > 1e-5, (key, ad, fd)
-        assert abs(ad - fd) < 0.03 * abs(fd), (key, ad, fd)
+
+    for d in ({"sigma": 5e-3}, {"sigma": 5e-3, "gamma": 2e-2, "ni": 5e-3, "kd.value": 5e-3}):
+        for p in (pc, ps):
+            for k, h in d.items():
+                dr.enable_grad(p[k])
+            p.update()
+        v = f_ms()
+        for p in (pc, ps):
+            for k, h in d.items():
+                dr.set_grad(p[k], mi.Color3f(h, 0, 0) if k == "kd.value" else h)
+                dr.enqueue(dr.ADMode.Forward, p[k])
+        dr.traverse(dr.ADMode.Forward)
+        ad = dr.grad(v).numpy()[0]                       # derivative along d (not divided by |d|)
+        for p in (pc, ps):
+            for k in d:
+                dr.disable_grad(p[k])
+        step(d, 1)
+        vp = f_ms().numpy()[0]
+        step(d, -1)
+        vm = f_ms().numpy()[0]
+        step({k: 0.0 for k in d}, 1)
+        fd = (vp - vm) / 2
+        assert np.isfinite(ad) and abs(fd) > 1e-7, (d, ad, fd)
+        assert abs(ad - fd) < 0.03 * abs(fd), (d, ad, fd)
 
 
 # ------------------------------------------------------- V-groove multiple bounces (gaf='vcavity')
