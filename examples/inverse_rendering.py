@@ -48,7 +48,9 @@ def _keys(params):
 
 def run(iterations=ITERATIONS, resolution=RESOLUTION, spp=SPP, ref_spp=REF_SPP, truth=TRUTH,
         start=START, lr=LR, lr_gamma=LR_GAMMA, decay=DECAY, log=print):
-    """Returns {'params', 'loss_history', 'truth', 'time_s'} (the loss: mean squared pixel error)."""
+    """Returns {'params', 'loss_history' (per-iteration noisy loss), 'loss_start', 'loss_end'
+    (noise-free evaluation loss before/after, see ``eval_loss``), 'truth', 'time_s'};
+    the loss is the mean squared pixel error."""
     import drjit as dr
     import mitsuba as mi
     if not mi.variant() or "_ad_" not in mi.variant():
@@ -73,6 +75,17 @@ def run(iterations=ITERATIONS, resolution=RESOLUTION, spp=SPP, ref_spp=REF_SPP, 
         return {"sigma": dr.exp(opt["sigma"]), "gamma": 1.5 + dr.exp(opt["gamma"]),
                 "ni": 1 + dr.exp(opt["ni"]), "kd": 1 / (1 + dr.exp(-opt["kd"]))}
 
+    def eval_loss():
+        """Image loss at the reference's spp and seed: correlated sampling cancels the
+        Monte Carlo noise, so it measures the parameter error (0 at the truth)."""
+        with dr.suspend_grad():
+            for name, v in physical().items():
+                params[keys[name]] = dr.detach(v)
+            params.update()
+            img = mi.render(scene, params, spp=ref_spp, seed=12345)
+            return float(dr.mean(dr.square(img - ref), axis=None).numpy().ravel()[0])
+
+    loss_start = eval_loss()
     history = []
     for it in range(iterations):
         s = decay ** (it / iterations)
@@ -89,15 +102,9 @@ def run(iterations=ITERATIONS, resolution=RESOLUTION, spp=SPP, ref_spp=REF_SPP, 
             p = _to_float(physical())
             log(f"{it:4d} loss {history[-1]:.3e}  σ {p['sigma']:.4f} γ {p['gamma']:.3f} "
                 f"ni {p['ni']:.4f} kd {tuple(round(k, 4) for k in p['kd'])}")
-    # final loss with the final parameters (same spp, fixed seed)
-    with dr.suspend_grad():
-        for name, v in physical().items():
-            params[keys[name]] = dr.detach(v)
-        params.update()
-        img = mi.render(scene, params, spp=spp, seed=777)
-        history.append(float(dr.mean(dr.square(img - ref), axis=None).numpy().ravel()[0]))
+    loss_end = eval_loss()
     return {"params": _to_float(physical()), "loss_history": history, "truth": truth,
-            "time_s": time.time() - t0}
+            "loss_start": loss_start, "loss_end": loss_end, "time_s": time.time() - t0}
 
 
 def _to_float(p):
@@ -114,8 +121,8 @@ def main(argv=None):
     a = ap.parse_args(argv)
     out = run(a.iterations, a.resolution, a.spp)
     p, t = out["params"], out["truth"]
-    h = out["loss_history"]
-    print(f"loss {h[0]:.3e} -> {h[-1]:.3e} ({h[0] / h[-1]:.0f}x) in {out['time_s']:.0f} s")
+    l0, l1 = out["loss_start"], out["loss_end"]
+    print(f"loss {l0:.3e} -> {l1:.3e} ({l0 / max(l1, 1e-30):.0f}x) in {out['time_s']:.0f} s")
     for k in ("sigma", "gamma", "ni"):
         print(f"  {k}: {p[k]:.4f} (truth {t[k]}, {100 * abs(p[k] / t[k] - 1):.2f} %)")
     print("  kd:", tuple(round(x, 4) for x in p["kd"]), "truth", t["kd"])
