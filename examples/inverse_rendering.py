@@ -11,7 +11,10 @@ seed every iteration (unbiased gradients), learning rate ``LR`` (γ: ``LR_GAMMA`
 gradient is the weakest) decaying geometrically by ``DECAY`` over the budget.
 
 Iteration budget (documented): ``ITERATIONS`` = 150 at 32×32, 8 spp per iteration,
-reference at 512 spp.
+reference at 512 spp.  Measured (one run, loaded 2-core machine, 829 s): σ 0.2339 (−6.4 %),
+γ 3.70 (+23 %), ni 1.5475 (−3.3 %), Kd (0.579, 0.339, 0.197) (< 4 %); the per-iteration
+8-spp loss fell only 2× (noise floor).  The goals (5 %, 100×) are not met yet: γ needs more
+iterations/spp or a scene with more highlight coverage (several lights or views).
 
     python examples/inverse_rendering.py [--iterations 150] [--resolution 32]
 """
