@@ -16,7 +16,7 @@ MODULES = [
     "ilstd", "ilstd.distributions", "ilstd.distributions.base", "ilstd.distributions.std",
     "ilstd.distributions.ggx", "ilstd.distributions.beckmann", "ilstd.distributions.vcavity",
     "ilstd.special", "ilstd.fresnel", "ilstd.il", "ilstd.sampling", "ilstd.bsdf",
-    "ilstd.data", "ilstd.fit", "ilstd.preview", "ilstd.cli",
+    "ilstd.multiscatter", "ilstd.data", "ilstd.fit", "ilstd.preview", "ilstd.cli",
 ]
 
 
