@@ -22,13 +22,15 @@ from __future__ import annotations
 
 import argparse
 import os
-import platform
 import statistics
 import sys
 import time
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.join(HERE, ".."))
+sys.path.insert(0, HERE)
+
+from bench_bsdf import machine  # noqa: E402  (same machine line as the plugin benchmark)
 
 KD = [0.6, 0.45, 0.3]
 MATERIALS = {
@@ -38,18 +40,6 @@ MATERIALS = {
                                     "kd": {"type": "rgb", "value": [0.9, 0.75, 0.55]}},
 }
 MODES = ("none", "walk", "compensate")
-
-
-def machine():
-    cpu = "?"
-    try:
-        for line in open("/proc/cpuinfo"):
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    return f"{os.cpu_count()} logical CPUs, {cpu}, {platform.system()} {platform.release()}"
 
 
 def run(res, spp, reps):

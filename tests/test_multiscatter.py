@@ -130,14 +130,26 @@ PAIRS = [((30, 0), (45, 180)), ((10, 0), (70, 90)), ((60, 0), (60, 180)), ((75, 
          ((45, 0), (45, 0)), ((80, 0), (80, 180)), ((5, 0), (40, 270)), ((50, 0), (85, 120))]
 
 
+def _pair_directions(n):
+    """``n`` copies of every pair of PAIRS as (wi, wo), then the same pairs swapped."""
+    a = np.array([_dir(*p[0]) for p in PAIRS])
+    b = np.array([_dir(*p[1]) for p in PAIRS])
+    return np.repeat(np.concatenate([a, b]), n, axis=0), np.repeat(np.concatenate([b, a]), n, axis=0)
+
+
+def _assert_reciprocal(v, n):
+    """``v`` (shape (2, len(PAIRS), n)): f(wi, wo) and f(wo, wi) agree within 4 σ of MC error (+1e-3)."""
+    m, e = v.mean(axis=2), v.std(axis=2) / math.sqrt(n)
+    for k in range(len(PAIRS)):
+        assert abs(m[0, k] - m[1, k]) < 4 * math.hypot(e[0, k], e[1, k]) + 1e-3 * m[0, k], \
+            (PAIRS[k], m[:, k], e[:, k])
+
+
 @pytest.mark.slow
 def test_eval_reciprocity():
     """f(wi, wo) = f(wo, wi) within MC error at 8 direction pairs (σ=0.5, γ=2, ni=1.5, Kd=0.8)."""
     n = 8000
-    a = np.array([_dir(*p[0]) for p in PAIRS])
-    b = np.array([_dir(*p[1]) for p in PAIRS])
-    wi_np = np.repeat(np.concatenate([a, b]), n, axis=0)
-    wo_np = np.repeat(np.concatenate([b, a]), n, axis=0)
+    wi_np, wo_np = _pair_directions(n)
     wi = Array3f(*[Float(wi_np[:, k]) for k in range(3)])
     wo = Array3f(*[Float(wo_np[:, k]) for k in range(3)])
     model = InterfacedLambertian(STD(dr.opaque(Float, 0.5), dr.opaque(Float, 2.0)),
@@ -145,10 +157,7 @@ def test_eval_reciprocity():
     walk = RandomWalkIL(model, BOUNCES, wavefront=True)
     key = hash_floats(Float(np.arange(wi_np.shape[0], dtype=np.float64)), seed=11)
     v = (walk.eval(wi, wo, key) / wo.z).numpy().reshape(2, len(PAIRS), n)
-    m, e = v.mean(axis=2), v.std(axis=2) / math.sqrt(n)
-    for k in range(len(PAIRS)):
-        assert abs(m[0, k] - m[1, k]) < 4 * math.hypot(e[0, k], e[1, k]) + 1e-3 * m[0, k], \
-            (PAIRS[k], m[:, k], e[:, k])
+    _assert_reciprocal(v, n)
 
 
 @pytest.mark.slow
@@ -342,17 +351,11 @@ def test_plugin_walk_reciprocity():
     """eval(wi, wo)/cos θo = eval(wo, wi)/cos θi within MC error at 8 pairs, through the plugin."""
     n = 4000
     bsdf = _plugin(sigma=0.5, gamma=2.0, ni=1.5, kd=0.8, multiscatter="walk")
-    a = np.array([_dir(*p[0]) for p in PAIRS])
-    b = np.array([_dir(*p[1]) for p in PAIRS])
-    wi_np = np.repeat(np.concatenate([a, b]), n, axis=0)
-    wo_np = np.repeat(np.concatenate([b, a]), n, axis=0)
+    wi_np, wo_np = _pair_directions(n)
     si = _si(wi_np)
     wo = mi.Vector3f(*[mi.Float(wo_np[:, k]) for k in range(3)])
     v = (np.asarray(bsdf.eval(mi.BSDFContext(), si, wo).numpy())[0] / wo_np[:, 2]).reshape(2, len(PAIRS), n)
-    m, e = v.mean(axis=2), v.std(axis=2) / math.sqrt(n)
-    for k in range(len(PAIRS)):
-        assert abs(m[0, k] - m[1, k]) < 4 * math.hypot(e[0, k], e[1, k]) + 1e-3 * m[0, k], \
-            (PAIRS[k], m[:, k], e[:, k])
+    _assert_reciprocal(v, n)
 
 
 @pytest.mark.slow
@@ -518,18 +521,12 @@ def test_vgroove_eval_reciprocity_and_albedo():
     (cosine-sampled wo, independent of its sampler) equals the mean sample weight."""
     n = 8000
     walk = _vgroove(0.5, 2.0, 1.5, 0.8)
-    a = np.array([_dir(*p[0]) for p in PAIRS])
-    b = np.array([_dir(*p[1]) for p in PAIRS])
-    wi_np = np.repeat(np.concatenate([a, b]), n, axis=0)
-    wo_np = np.repeat(np.concatenate([b, a]), n, axis=0)
+    wi_np, wo_np = _pair_directions(n)
     wi = Array3f(*[Float(wi_np[:, k]) for k in range(3)])
     wo = Array3f(*[Float(wo_np[:, k]) for k in range(3)])
     key = hash_floats(Float(np.arange(wi_np.shape[0], dtype=np.float64)), seed=11)
     v = (walk.eval(wi, wo, key) / wo.z).numpy().reshape(2, len(PAIRS), n)
-    m, e = v.mean(axis=2), v.std(axis=2) / math.sqrt(n)
-    for k in range(len(PAIRS)):
-        assert abs(m[0, k] - m[1, k]) < 4 * math.hypot(e[0, k], e[1, k]) + 1e-3 * m[0, k], \
-            (PAIRS[k], m[:, k], e[:, k])
+    _assert_reciprocal(v, n)
     # albedo: eval by cosine sampling vs sample weights, at 45°
     n2 = 100000
     rng = np.random.default_rng(4)
