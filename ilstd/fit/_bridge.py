@@ -22,12 +22,8 @@ def _to_numpy(y):
 
 
 def value_and_jacobian(model, theta, dtype=np.float64):
-    """Residuals ``r`` (3N,) and Jacobian ``J`` (3N × n_free) at ``theta`` (forward-mode AD).
-
-    Work-around: with grad-enabled opaque σ or γ, the plugin's *primal* comes out NaN at a
-    few directions (wo within ~0.5° of the normal); such residuals are recomputed with
-    ``dr.suspend_grad`` and their Jacobian rows set to zero (they then do not steer the step).
-    """
+    """Residuals ``r`` (3N,) and Jacobian ``J`` (3N × n_free) at ``theta`` (forward-mode AD,
+    one ``dr.forward_from`` per free parameter over the same recorded residual graph)."""
     ps = [dr.opaque(Float, float(t)) for t in np.asarray(theta, dtype=np.float64)]
     for p in ps:
         dr.enable_grad(p)
@@ -38,16 +34,7 @@ def value_and_jacobian(model, theta, dtype=np.float64):
         dr.forward_from(p, flags=dr.ADFlag.ClearInterior | dr.ADFlag.ClearInput)
         jac[:, i] = _to_numpy(dr.grad(y))
         dr.clear_grad(y)
-    r = _to_numpy(dr.detach(y))
-    bad = ~np.isfinite(r)
-    if bad.any():
-        with dr.suspend_grad():
-            r0 = _to_numpy(model.residual([dr.opaque(Float, float(t)) for t in
-                                            np.asarray(theta, dtype=np.float64)]))
-        r = np.where(bad, r0, r)
-        jac[bad] = 0
-    jac[~np.isfinite(jac)] = 0
-    return r, jac
+    return _to_numpy(dr.detach(y)), jac
 
 
 def make_residual_fn(model, on_eval=None, dtype=None):
