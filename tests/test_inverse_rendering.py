@@ -1,9 +1,10 @@
-"""Inverse rendering (issue 4, point 4): σ, γ, ni and Kd of a sphere from a rendered image.
+"""Inverse rendering (issue 4, point 4): σ, γ, ni and Kd of a sphere from rendered images.
 
-``examples/inverse_rendering.py``: ``mi.ad.Adam`` + ``prb`` on the preview sphere (no floor),
-32×32, 8 spp per iteration, reference at 512 spp, fixed seeds, ``ITERATIONS`` = 150
-iterations (the documented budget).  The loss (evaluated at the reference's spp and seed,
-so that correlated sampling removes the Monte Carlo noise) must fall ≥ 100× and every
+``examples/inverse_rendering.py``: ``mi.ad.Adam`` + ``prb``, one sphere under a point light seen
+from three phase angles (10°, 90°, 150°; one ``batch`` sensor), 3 × 24×24 pixels at 2 spp,
+correlated sampling (the reference's seed in every iteration), log image loss,
+``ITERATIONS`` = 150 iterations (the documented budget; ~4 min on the loaded 2-core machine).
+The start is ≥ 30 % off the truth on every parameter.  The loss must fall ≥ 100× and every
 parameter must end within 5 % of the truth.
 """
 import os
@@ -18,10 +19,15 @@ sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."
 @pytest.mark.slow
 def test_inverse_rendering_recovers_parameters():
     import inverse_rendering as ir
+    t, s = ir.TRUTH, ir.START
+    # The start is honest: every parameter at least 30 % off.
+    for k in ("sigma", "gamma", "ni"):
+        assert abs(s[k] / t[k] - 1) >= 0.3, k
+    assert all(abs(a / b - 1) >= 0.3 for a, b in zip(s["kd"], t["kd"]))
     out = ir.run(log=None)
     assert len(out["loss_history"]) == ir.ITERATIONS
     assert out["loss_start"] >= 100 * out["loss_end"], (out["loss_start"], out["loss_end"])
-    p, t = out["params"], out["truth"]
+    p = out["params"]
     for k in ("sigma", "gamma", "ni"):
         assert abs(p[k] / t[k] - 1) < 0.05, (k, p, t)
     for got, want in zip(p["kd"], t["kd"]):
