@@ -180,3 +180,32 @@ def test_measured_vinyl_gamma_free_beats_fixed():
     assert 1.3 <= p["ni"] <= 1.8, p
     assert all(0 <= k <= 1 for k in p["kd"]) and p["kd"][0] > p["kd"][2], p   # yellow base
     assert fits["ggx"].params["gamma"] == 2.0 and fits["g100"].params["gamma"] == 100.0
+
+
+@pytest.mark.parametrize("loss", ["log_cos", "l2"])
+def test_jacobian_fast_path_matches_forward_ad_and_fd(dirs, loss):
+    """The fit's Jacobian (forward AD for σ, γ, ni on the Kd-free pieces, analytic Kd columns,
+    chain rule in NumPy) against forward AD through the whole residual and central differences;
+    also with some parameters fixed."""
+    from ilstd.fit._bridge import value_and_jacobian_generic
+    from ilstd.fit._model import PARAM_NAMES, Model, to_unconstrained
+    wi, wo = dirs
+    wi, wo = wi[::10], wo[::10]
+    truth = {"sigma": 0.3, "gamma": 3.0, "ni": 1.5, "kd": (0.3, 0.5, 0.7)}
+    f = synth(wi, wo, truth) * 1.1
+    vals = dict(zip(PARAM_NAMES, (0.25, 4.0, 1.6, 0.35, 0.45, 0.8)))
+    for free in (PARAM_NAMES, ("sigma", "ni", "kd_g")):
+        fixed = {n: v for n, v in vals.items() if n not in free}
+        m = Model(wi, wo, f, free=free, fixed=fixed, loss=loss, body_samples=BODY)
+        y = np.array([to_unconstrained(n, vals[n]) for n in free])
+        r1, j1 = m.value_and_jacobian(y)
+        r2, j2 = value_and_jacobian_generic(m, y)
+        scale = np.max(np.abs(j2), axis=0)
+        np.testing.assert_allclose(r1, r2, atol=1e-5 * np.max(np.abs(r2)))
+        assert np.all(np.max(np.abs(j1 - j2), axis=0) < 1e-4 * scale), (free, j1 - j2)
+        h = 1e-2
+        for k in range(len(free)):
+            e = np.zeros(len(free))
+            e[k] = h
+            fd = (m.value(y + e) - m.value(y - e)) / (2 * h)
+            assert np.linalg.norm(j1[:, k] - fd) < 2e-3 * np.linalg.norm(fd), (free[k], loss)

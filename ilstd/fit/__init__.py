@@ -1,8 +1,9 @@
 """Fitting IL-STD (σ, γ, ni, Kd) to BRDF samples with optimistix solvers.
 
 The solvers reach the Dr.Jit model through one narrow JAX bridge (``custom_jvp`` around
-``pure_callback``); the Jacobian comes from Dr.Jit forward-mode AD.  Bounds are handled by
-reparameterisation (σ = e^p, γ = 1.5 + e^p, ni = 1 + e^p, Kd = sigmoid(p)).
+``pure_callback``); the Jacobian comes from Dr.Jit forward-mode AD (σ, γ, ni) and in closed
+form (Kd).  Bounds are handled by reparameterisation (σ = e^p, γ = 1.501 + sinh²p,
+ni = 1 + sinh²p, Kd = (1 + sin p)/2: the bounds are reached at finite p).
 """
 from ._model import LOSSES, PARAM_NAMES, eval_brdf
 from ._solve import SOLVERS, FitResult, fit_brdf, initial_guess

@@ -1,7 +1,8 @@
 """The narrow JAX ↔ Dr.Jit bridge: ``jax.custom_jvp`` around ``jax.pure_callback``.
 
 The value comes from one Dr.Jit evaluation of the model, the Jacobian from Dr.Jit
-forward-mode AD (one ``dr.forward_from`` per parameter over the same recorded graph),
+forward-mode AD (one ``dr.forward_from`` per nonlinear parameter σ, γ, ni over the same
+recorded graph; the Kd columns are analytic, :meth:`~ilstd.fit._model.Model.value_and_jacobian`),
 so JAX never sees the physics (``../shared/mitsuba-notes.md`` §4).  Parameter values
 enter Dr.Jit through ``dr.opaque``, so new values reuse the compiled kernels.
 """
@@ -22,8 +23,14 @@ def _to_numpy(y):
 
 
 def value_and_jacobian(model, theta, dtype=np.float64):
-    """Residuals ``r`` (3N,) and Jacobian ``J`` (3N × n_free) at ``theta`` (forward-mode AD,
-    one ``dr.forward_from`` per free parameter over the same recorded residual graph)."""
+    """Residuals ``r`` (3N,) and Jacobian ``J`` (3N × n_free) at ``theta``
+    (:meth:`~ilstd.fit._model.Model.value_and_jacobian`)."""
+    return model.value_and_jacobian(theta, dtype=dtype)
+
+
+def value_and_jacobian_generic(model, theta, dtype=np.float64):
+    """The same by brute force: one ``dr.forward_from`` per free parameter over the recorded
+    graph of :meth:`~ilstd.fit._model.Model.residual` (a cross-check of the fast path)."""
     ps = [dr.opaque(Float, float(t)) for t in np.asarray(theta, dtype=np.float64)]
     for p in ps:
         dr.enable_grad(p)
@@ -53,9 +60,6 @@ def make_residual_fn(model, on_eval=None, dtype=None):
     def dtype():   # noqa: F811
         return _dt
 
-    def params(theta):
-        return [dr.opaque(Float, float(t)) for t in np.asarray(theta, dtype=np.float64)]
-
     def record(r):
         if on_eval is not None:
             on_eval(0.5 * float(np.dot(r, r)))
@@ -71,13 +75,12 @@ def make_residual_fn(model, on_eval=None, dtype=None):
             return _host_value_jac(theta)
 
     def _host_value(theta):
-        with dr.suspend_grad():
-            r = _to_numpy(model.residual(params(theta)))
+        r = model.value(theta)
         record(r)
         return r.astype(dtype())
 
     def _host_value_jac(theta):
-        r, jac = value_and_jacobian(model, theta, dtype())
+        r, jac = model.value_and_jacobian(theta, dtype=dtype())
         record(r)
         return r.astype(dtype()), jac
 

@@ -3,7 +3,13 @@
 The solvers work on an unconstrained vector ``p``; the physical parameters follow by
 reparameterisation, so every bound holds by construction:
 
-    σ = exp(p_σ),   γ = 1.5 + exp(p_γ),   ni = 1 + exp(p_ni),   Kd_c = sigmoid(p_c)  (c = R, G, B).
+    σ = exp(p_σ),   γ = γ_min + sinh²(p_γ),   ni = 1 + sinh²(p_ni),   Kd_c = (1 + sin p_c)/2
+
+(c = R, G, B; γ_min = 1.5 + 10⁻³).  The bounds γ_min, ni = 1, Kd = 0 and Kd = 1 are reached at
+*finite* p (with zero slope there, as MINUIT's transforms), and sinh² grows like e^{2p}/4, so
+large γ and ni keep a logarithmic scale.  Measured optima often sit on a bound (the vinyl
+film: γ → 1.5, Kd_b → 0, Kd_r → 1); with exp/sigmoid maps p ran off to ±∞ there and
+Levenberg–Marquardt's step-size test never passed (≈ 160 steps on cg_sunflower).
 
 :class:`Model` evaluates :class:`ilstd.InterfacedLambertian` with :class:`ilstd.distributions.STD`
 on all samples at once, in ``drjit.llvm.ad`` float32, from a list of width-1 ``Float`` parameters
@@ -20,32 +26,48 @@ from drjit.llvm.ad import Array3f, Float
 from ..distributions import STD
 from ..il import GAF_OPTIONS, InterfacedLambertian
 
-__all__ = ["PARAM_NAMES", "LOSSES", "to_physical", "to_unconstrained", "Model"]
+#: Parameters that enter the kernels nonlinearly (Jacobian columns by forward-mode AD); the
+#: Kd columns are analytic, see :meth:`Model.value_and_jacobian`.
+_NONLINEAR = ("sigma", "gamma", "ni")
+
+__all__ = ["PARAM_NAMES", "LOSSES", "GAMMA_MIN", "to_physical", "d_physical", "to_unconstrained",
+           "Model"]
 
 #: Names of the entries of the full parameter vector, in order.
 PARAM_NAMES = ("sigma", "gamma", "ni", "kd_r", "kd_g", "kd_b")
 #: Residual definitions.
 LOSSES = ("l2", "log_cos")
 
-_GAMMA_MIN = 1.5
+#: Smallest γ a fit can reach (the STD is normalisable for γ > 1.5 only).
+GAMMA_MIN = 1.5 + 1e-3
+_GAMMA_MIN = GAMMA_MIN
 _NI_MIN = 1.0
-
-
-def _sigmoid(x):
-    return 1 / (1 + dr.exp(-x))
 
 
 def to_physical(name, p):
     """Map one unconstrained value (float or Dr.Jit array) to its physical value."""
-    exp = dr.exp if dr.is_array_v(p) else math.exp
+    arr = dr.is_array_v(p)
+    exp, sinh, sin = (dr.exp, dr.sinh, dr.sin) if arr else (math.exp, math.sinh, math.sin)
     if name == "sigma":
         return exp(p)
     if name == "gamma":
-        return _GAMMA_MIN + exp(p)
+        return _GAMMA_MIN + dr.square(sinh(p)) if arr else _GAMMA_MIN + sinh(p) ** 2
     if name == "ni":
-        return _NI_MIN + exp(p)
+        return _NI_MIN + dr.square(sinh(p)) if arr else _NI_MIN + sinh(p) ** 2
     if name.startswith("kd"):
-        return _sigmoid(p) if dr.is_array_v(p) else 1 / (1 + math.exp(-p))
+        return 0.5 * (1 + sin(p))
+    raise ValueError(f"unknown parameter {name!r}")
+
+
+def d_physical(name, p):
+    """d(physical)/dp of :func:`to_physical` for a Python float or NumPy array."""
+    p = np.asarray(p, dtype=np.float64)
+    if name == "sigma":
+        return np.exp(p)
+    if name in ("gamma", "ni"):
+        return np.sinh(2 * p)
+    if name.startswith("kd"):
+        return 0.5 * np.cos(p)
     raise ValueError(f"unknown parameter {name!r}")
 
 
@@ -59,17 +81,17 @@ def to_unconstrained(name, v):
             raise ValueError(f"'sigma' must be > 0, got {v!r}")
         return math.log(v)
     if name == "gamma":
-        if v <= _GAMMA_MIN:
+        if v <= 1.5:
             raise ValueError(f"'gamma' must be > 1.5, got {v!r}")
-        return math.log(v - _GAMMA_MIN)
+        return math.asinh(math.sqrt(max(v - _GAMMA_MIN, 0.0)))
     if name == "ni":
-        if v <= _NI_MIN:
-            raise ValueError(f"'ni' must be > 1 (for a free fit), got {v!r}")
-        return math.log(v - _NI_MIN)
+        if v < _NI_MIN:
+            raise ValueError(f"'ni' must be >= 1, got {v!r}")
+        return math.asinh(math.sqrt(v - _NI_MIN))
     if name.startswith("kd"):
-        if not 0 < v < 1:
-            raise ValueError(f"{name!r} must be in (0, 1) (for a free fit), got {v!r}")
-        return math.log(v / (1 - v))
+        if not 0 <= v <= 1:
+            raise ValueError(f"{name!r} must be in [0, 1], got {v!r}")
+        return math.asin(2 * v - 1)
     raise ValueError(f"unknown parameter {name!r}")
 
 
@@ -121,6 +143,10 @@ class Model:
         else:
             target = f
         self.target = Array3f(*[as_f(c) for c in np.asarray(target).T])
+        # float64 copies for the NumPy side of value_and_jacobian (the float32 rounding of the
+        # Dr.Jit copies is kept, so both paths give the same residuals)
+        self._cos_np = np.asarray(self._cos_o.numpy(), dtype=np.float64)
+        self._target_np = np.asarray(self.target.numpy(), dtype=np.float64).reshape(3, -1)
         dr.eval(self.wi, self.wo, self._cos_o, self.target)
 
     def physical(self, ps):
@@ -137,6 +163,102 @@ class Model:
         kd = Array3f(v["kd_r"], v["kd_g"], v["kd_b"])
         return make_brdf(v["sigma"], v["gamma"], v["ni"], kd, gaf=self.gaf,
                          body_samples=self.body_samples)
+
+    def _parts(self, v):
+        """Kd-free pieces of the model: specular ``f_s`` (N), body integral ``B`` (N) and
+        ``r_i`` (width 1), so that ``f_c = f_s + B Kd_c / (π ni² (1 − Kd_c r_i))``."""
+        il = make_brdf(v["sigma"], v["gamma"], v["ni"], (0.5, 0.5, 0.5), gaf=self.gaf,
+                       body_samples=self.body_samples)
+        return il.specular(self.wi, self.wo), il.body_integral(self.wi, self.wo), il.r_i
+
+    def _combine(self, fs, b, ri, ni, kd):
+        """NumPy float64: model ``f`` (3, N), and the pieces the Jacobian needs."""
+        kd = np.asarray(kd, dtype=np.float64)[:, None]
+        a = math.pi * ni * ni
+        den = 1 - kd * ri                          # (3, 1)
+        bf = kd / (a * den)                        # body factor per channel
+        f = fs[None, :] + b[None, :] * bf
+        return f, bf, den, a
+
+    def _residual_np(self, f):
+        """Residuals (3, N) and dr/df (3, N) from the model f (3, N)."""
+        if self.loss == "log_cos":
+            fp = np.maximum(f, 0)
+            c = self._cos_np[None, :]
+            r = np.log1p(fp * c) - self._target_np
+            drdf = np.where(f > 0, c / (1 + fp * c), 0.0)
+        else:
+            r = f - self._target_np
+            drdf = np.ones_like(f)
+        return r, drdf
+
+    def _y_full(self, theta):
+        y = dict(zip(self.free, (float(t) for t in np.asarray(theta, dtype=np.float64))))
+        return y
+
+    def value(self, theta):
+        """Residuals (3N,), channel-major, at the unconstrained free vector ``theta``."""
+        return self.value_and_jacobian(theta, jacobian=False)[0]
+
+    def value_and_jacobian(self, theta, jacobian=True, dtype=np.float64):
+        """Residuals ``r`` (3N,) and Jacobian ``J`` (3N × n_free) at ``theta``.
+
+        One Dr.Jit evaluation of the Kd-free pieces (:meth:`_parts`, scalar per sample) and
+        one forward-mode pass per free nonlinear parameter (σ, γ, ni; parameters enter as
+        opaque values, so no kernel is recompiled when they change).  The Kd columns are
+        analytic: ``∂f_c/∂Kd_c = B / (π ni² (1 − Kd_c r_i)²)``.  The residual transform and
+        the chain rule are applied in NumPy float64.
+        """
+        y = self._y_full(theta)
+        ps, v = {}, {}
+        for name in _NONLINEAR:
+            if name in y:
+                ps[name] = dr.opaque(Float, y[name])
+                v[name] = to_physical(name, ps[name])
+            else:
+                v[name] = dr.opaque(Float, float(self.fixed[name]))
+        kd = [to_physical(c, y[c]) if c in y else float(self.fixed[c])
+              for c in ("kd_r", "kd_g", "kd_b")]
+        grads = {}
+        if jacobian and ps:
+            for p in ps.values():
+                dr.enable_grad(p)
+            v = {n: (to_physical(n, ps[n]) if n in ps else v[n]) for n in _NONLINEAR}
+            outs = self._parts(v)
+            dr.eval(*outs)
+            for name, p in ps.items():
+                dr.forward_from(p, flags=dr.ADFlag.ClearInterior | dr.ADFlag.ClearInput)
+                grads[name] = [np.asarray(dr.grad(o).numpy(), dtype=np.float64) for o in outs]
+                for o in outs:
+                    dr.clear_grad(o)
+            outs = [dr.detach(o) for o in outs]
+        else:
+            with dr.suspend_grad():
+                outs = self._parts(v)
+                dr.eval(*outs)
+        fs, b, ri = [np.asarray(o.numpy(), dtype=np.float64) for o in outs]
+        ri = float(ri.ravel()[0])
+        ni = float(to_physical("ni", y["ni"])) if "ni" in y else float(self.fixed["ni"])
+        f, bf, den, a = self._combine(fs, b, ri, ni, kd)
+        r, drdf = self._residual_np(f)
+        if not jacobian:
+            return r.ravel(), None
+        jac = np.zeros((3, self.n, len(self.free)), dtype)
+        for j, name in enumerate(self.free):
+            if name in grads:
+                dfs, db, dri = grads[name]
+                dri = float(np.ravel(dri)[0])
+                dni = float(d_physical("ni", y["ni"])) if name == "ni" else 0.0
+                # d bf_c = bf_c (−2 dni/ni) + Kd_c² dri / (π ni² den_c²)
+                kdv = np.asarray(kd, dtype=np.float64)[:, None]
+                dbf = bf * (-2 * dni / ni) + kdv * kdv * dri / (a * den * den)
+                df = dfs[None, :] + db[None, :] * bf + b[None, :] * dbf
+            else:
+                c = ("kd_r", "kd_g", "kd_b").index(name)
+                df = np.zeros((3, self.n))
+                df[c] = b / (a * den[c, 0] ** 2) * float(d_physical(name, y[name]))
+            jac[:, :, j] = drdf * df
+        return r.ravel(), jac.reshape(3 * self.n, -1)
 
     def residual(self, ps):
         """``Array3f`` of residuals (one lane per sample, one component per channel)."""

@@ -8,7 +8,7 @@ import time
 import numpy as np
 
 from ..il import DEFAULT_BODY_SAMPLES, GAF_OPTIONS  # noqa: F401  (re-exported default)
-from ._model import LOSSES, PARAM_NAMES, Model, to_physical, to_unconstrained
+from ._model import GAMMA_MIN, LOSSES, PARAM_NAMES, Model, to_physical, to_unconstrained
 
 __all__ = ["fit_brdf", "FitResult", "SOLVERS", "initial_guess"]
 
@@ -192,15 +192,15 @@ def fit_brdf(wi, wo, f, *, init=None, fixed=None, solver="lm", loss="log_cos", g
     free = tuple(n for n in PARAM_NAMES if n not in fixed_v)
     if not free:
         raise ValueError("every parameter is fixed: nothing to fit")
-    # keep free starting values strictly inside their open bounds
+    # keep free starting values off their bounds (the maps have zero slope there)
     for n in free:
         v = start[n]
         if n.startswith("kd"):
-            start[n] = min(max(v, 1e-4), 1 - 1e-4)
+            start[n] = min(max(v, 0.01), 0.99)
         elif n == "ni":
-            start[n] = max(v, 1 + 1e-4)
+            start[n] = max(v, 1.01)
         elif n == "gamma":
-            start[n] = max(v, 1.5 + 1e-4)
+            start[n] = max(v, GAMMA_MIN + 0.01)
 
     lr_v = _check_lr(lr, lr_decay) if solver == "adam" else None
 
@@ -236,11 +236,7 @@ def fit_brdf(wi, wo, f, *, init=None, fixed=None, solver="lm", loss="log_cos", g
 
 def _finish(model, free, fixed_v, y, status, steps, history, solver, loss, start, t0):
     # final loss at the returned parameters (also the last history entry)
-    from ._bridge import _to_numpy
-    import drjit as dr
-    from drjit.llvm.ad import Float
-    with dr.suspend_grad():
-        r = _to_numpy(model.residual([dr.opaque(Float, float(v)) for v in y])).reshape(3, -1)
+    r = model.value(y).reshape(3, -1)
     per_ch = tuple(float(0.5 * np.dot(rc, rc)) for rc in r)
     total = float(sum(per_ch))
     history.append(total)
