@@ -11,7 +11,12 @@
 Both run in the same process, one after the other; the wall times, their ratio, the final
 losses and the load average go to ``benchmarks/RESULTS.md`` (section "Fitting").
 
-    python benchmarks/bench_fit.py [--stride 1] [--no-write]
+Also, in the same run: Dr.Jit kernel launches and compilations during the ilstd fit
+(``dr.JitFlag.KernelHistory``), and the body-node trade-off: the same ilstd fit at
+``--body-compare`` node counts (default 180, the plugin's default rule), whose fitted Kd
+shows the bias of the fit's 32-node rule.
+
+    python benchmarks/bench_fit.py [--stride 1] [--no-write] [--body-compare 180 ...]
 """
 from __future__ import annotations
 
@@ -82,34 +87,56 @@ def _phys(y):
     return (math.exp(y[0]), 1.5 + math.exp(y[1]), 1 + math.exp(y[2]), 1 / (1 + np.exp(-y[3:6])))
 
 
-def scipy_fit(wi, wo, f, start, **kw):
+class _TimeUp(Exception):
+    pass
+
+
+def scipy_fit(wi, wo, f, start, time_limit=None, **kw):
+    """MINPACK LM on the NumPy model; with ``time_limit`` (s) the fit is stopped at the first
+    evaluation past it (``status`` says so; ``loss``/``params``: the best evaluation so far)."""
     from scipy.optimize import least_squares
     cos_o = np.clip(wo[:, 2], 0, None)
     target = np.log1p(np.clip(f, 0, None) * cos_o[:, None])
     evals = [0]
+    best = [math.inf, None]
+    t0 = time.perf_counter()
 
     def res(y):
+        if time_limit is not None and time.perf_counter() - t0 > time_limit:
+            raise _TimeUp
         evals[0] += 1
         s, g, n, kd = _phys(y)
         fm = numpy_ilstd(wi, wo, s, g, n, kd)
-        return (np.log1p(np.maximum(fm, 0) * cos_o[:, None]) - target).T.ravel()
+        r = (np.log1p(np.maximum(fm, 0) * cos_o[:, None]) - target).T.ravel()
+        val = 0.5 * float(r @ r)
+        if val < best[0]:
+            best[:] = [val, np.array(y)]
+        return r
 
     y0 = np.array([math.log(start["sigma"]), math.log(start["gamma"] - 1.5),
                    math.log(start["ni"] - 1)] + [math.log(k / (1 - k)) for k in start["kd"]])
     t = time.perf_counter()
-    sol = least_squares(res, y0, method="lm", **kw)
+    try:
+        sol = least_squares(res, y0, method="lm", **kw)
+        x, loss, msg, done = sol.x, 0.5 * float(sol.fun @ sol.fun), sol.message, True
+    except _TimeUp:
+        x, loss, done = best[1], best[0], False
+        msg = f"stopped at the {time_limit:.0f} s limit, not converged"
     dt = time.perf_counter() - t
-    s, g, n, kd = _phys(sol.x)
+    s, g, n, kd = _phys(x)
     return {"params": {"sigma": s, "gamma": g, "ni": n, "kd": tuple(kd)},
-            "loss": 0.5 * float(sol.fun @ sol.fun), "time_s": dt, "evals": evals[0],
-            "status": sol.message}
+            "loss": loss, "time_s": dt, "evals": evals[0], "status": msg, "converged": done}
 
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--stride", type=int, default=1)
     ap.add_argument("--no-write", action="store_true")
+    ap.add_argument("--body-compare", type=int, nargs="*", default=[180])
+    ap.add_argument("--scipy-limit", type=float, default=1200.0,
+                    help="stop SciPy after this many seconds (the ratio is then a lower bound)")
     a = ap.parse_args(argv)
+    import drjit as dr
     import mitsuba as mi
     mi.set_variant("llvm_ad_rgb")
     from ilstd.data import load_rgl
@@ -119,13 +146,42 @@ def main(argv=None):
     load0 = os.getloadavg()
     # warm-up (kernel compilation/cache load) on a few samples, not timed
     fit_brdf(wi[:64], wo[:64], f[:64], max_steps=2)
+    from ilstd.fit._model import Model
+    prof = {"calls": 0, "time": 0.0, "kernels": 0, "compiled": 0, "disk": 0, "exec": 0.0}
+    orig = Model.value_and_jacobian
+
+    def timed(self, *args, **kw):
+        # Dr.Jit flags are per thread and JAX runs the callbacks on its own threads
+        dr.set_flag(dr.JitFlag.KernelHistory, True)
+        t1 = time.perf_counter()
+        out = orig(self, *args, **kw)
+        prof["time"] += time.perf_counter() - t1
+        hist = [k for k in dr.kernel_history() if "cache_hit" in k]    # JIT kernels (no memsets)
+        dr.set_flag(dr.JitFlag.KernelHistory, False)
+        prof["calls"] += 1
+        prof["kernels"] += len(hist)
+        prof["compiled"] += sum(1 for k in hist if not k["cache_hit"] and not k["cache_disk"])
+        prof["disk"] += sum(1 for k in hist if not k["cache_hit"] and k["cache_disk"])
+        prof["exec"] += sum(k.get("execution_time", 0.0) for k in hist) / 1e3
+        return out
+
+    Model.value_and_jacobian = timed
     t = time.perf_counter()
-    res = fit_brdf(wi, wo, f, solver="lm", max_steps=200)
+    try:
+        res = fit_brdf(wi, wo, f, solver="lm", max_steps=200)
+    finally:
+        Model.value_and_jacobian = orig
     t_ilstd = time.perf_counter() - t
+    body = []
+    for bs in a.body_compare:
+        fit_brdf(wi[:64], wo[:64], f[:64], max_steps=2, body_samples=bs)   # compile, untimed
+        t = time.perf_counter()
+        rb = fit_brdf(wi, wo, f, solver="lm", max_steps=200, body_samples=bs)
+        body.append((bs, time.perf_counter() - t, rb))
     g0 = initial_guess(wi, wo, f)
     start = {"sigma": g0["sigma"], "gamma": g0["gamma"], "ni": g0["ni"],
              "kd": (g0["kd_r"], g0["kd_g"], g0["kd_b"])}
-    sp = scipy_fit(wi, wo, f, start)
+    sp = scipy_fit(wi, wo, f, start, time_limit=a.scipy_limit)
     load1 = os.getloadavg()
     ratio = sp["time_s"] / t_ilstd
     fmt = lambda p: (f"σ {p['sigma']:.4f}, γ {p['gamma']:.3f}, ni {p['ni']:.4f}, Kd ("  # noqa: E731
@@ -140,9 +196,24 @@ def main(argv=None):
              f"| ilstd `fit_brdf` (optimistix LM, Dr.Jit forward AD) | {t_ilstd:.1f} | {res.steps} steps"
              f" ({res.status}) | {res.loss:.6g} | {fmt(res.params)} |",
              f"| `scipy.optimize.least_squares` (MINPACK LM, FD Jacobian) on NumPy model | "
-             f"{sp['time_s']:.1f} | {sp['evals']} evals | {sp['loss']:.6g} | {fmt(sp['params'])} |",
-             "", f"Ratio SciPy / ilstd wall time: **{ratio:.2f}×**. "
-             f"ilstd within 60 s: **{'yes' if t_ilstd <= 60 else 'no'}**.", ""]
+             f"{sp['time_s']:.1f} | {sp['evals']} evals ({sp['status']}) | {sp['loss']:.6g} | {fmt(sp['params'])} |",
+             "", f"Ratio SciPy / ilstd wall time: **{'≥ ' if not sp['converged'] else ''}{ratio:.2f}×**. "
+             f"ilstd within 60 s: **{'yes' if t_ilstd <= 60 else 'no'}**.", "",
+             f"ilstd profile: {prof['calls']} model calls (residuals, plus the Jacobian by 3 "
+             f"forward-mode passes for σ, γ, ni, Kd columns analytic) took {prof['time']:.1f} s of "
+             f"the {t_ilstd:.1f} s: {prof['kernels']} Dr.Jit kernel launches, {prof['compiled']} of "
+             f"them compiled, {prof['disk']} loaded from the disk cache, {prof['exec']:.1f} s "
+             f"kernel execution (the "
+             f"rest of a call is Python tracing of the model); the remaining "
+             f"{t_ilstd - prof['time']:.1f} s are JAX/optimistix.", ""]
+    if body:
+        lines += ["Body-node trade-off (the same LM fit, ilstd only):", "",
+                  "| body nodes | wall time (s) | steps | final loss | parameters |",
+                  "|---|---|---|---|---|",
+                  f"| 32 (fit default) | {t_ilstd:.1f} | {res.steps} | {res.loss:.6g} | {fmt(res.params)} |"]
+        for bs, tb, rb in body:
+            lines.append(f"| {bs} | {tb:.1f} | {rb.steps} | {rb.loss:.6g} | {fmt(rb.params)} |")
+        lines.append("")
     text = "\n".join(lines)
     print(text)
     if not a.no_write:

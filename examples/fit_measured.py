@@ -6,6 +6,13 @@ several incidences, the three fits overlaid) and ``docs/fits/fits.json`` / ``fit
 fixed-γ solutions as well as from the data-driven initial guess, and the better result is
 kept: γ free is a superset of both fixed fits, so its loss must not be larger.
 
+``MATERIAL_OPTIONS`` holds per-material fit options: paper_white is fitted with ni ≤ 1.8
+(``ni_max``), because its data cannot identify ni within single-scattering IL: up to θ = 60°
+the paper is Lambertian (σ, ni unidentified), and beyond it forward scattering that the IL body
+(which darkens towards grazing) cannot give pulls ni to ~3.6 through the Fresnel-weighted
+specular lobe; the blue channel (π f ≈ 1.0, optical brighteners) saturates Kd at 1.  The
+unbounded γ-free fit is kept in ``fits.json`` as ``free_unbounded`` for comparison.
+
     python examples/fit_measured.py [--data ../shared/data/rgl] [--out docs/fits] [--stride 1]
 """
 from __future__ import annotations
@@ -22,11 +29,15 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 DATA = os.path.join(HERE, "..", "..", "shared", "data", "rgl")
 MATERIALS = ("cg_sunflower_rgb", "colodur_napoli_4f_rgb", "paper_white_rgb")
 GAMMAS = (None, 2.0, 100.0)
+#: Per-material options of ``fit_brdf`` (see the module docstring).
+MATERIAL_OPTIONS = {"paper_white_rgb": {"ni_max": 1.8}}
 
 
-def fit_material(path, stride=1, max_steps=100, log=print):
+def fit_material(path, stride=1, max_steps=200, log=print, **options):
+    """The three fits of one file: {'free', 'ggx', 'g100'} -> FitResult, and the data.
+
+    ``options`` go to every ``fit_brdf`` call (e.g. ``ni_max``)."""
     log = log or (lambda s: None)
-    """The three fits of one file: {'free', 'ggx', 'g100'} -> FitResult, and the data."""
     from ilstd.data import load_rgl
     from ilstd.fit import fit_brdf
     data = load_rgl(path)
@@ -34,14 +45,14 @@ def fit_material(path, stride=1, max_steps=100, log=print):
     out = {}
     for key, g in (("ggx", 2.0), ("g100", 100.0)):
         t = time.time()
-        out[key] = fit_brdf(wi, wo, f, fixed={"gamma": g}, max_steps=max_steps)
+        out[key] = fit_brdf(wi, wo, f, fixed={"gamma": g}, max_steps=max_steps, **options)
         log(f"  γ = {g:g}: loss {out[key].loss:.5g} ({out[key].steps} steps, {time.time() - t:.0f} s)")
     t = time.time()
-    cands = [fit_brdf(wi, wo, f, max_steps=max_steps)]
+    cands = [fit_brdf(wi, wo, f, max_steps=max_steps, **options)]
     best_fixed = min(out.values(), key=lambda r: r.loss)
     init = dict(best_fixed.params)
     init["gamma"] = min(max(init["gamma"], 1.6), 60.0)
-    cands.append(fit_brdf(wi, wo, f, init=init, max_steps=max_steps))
+    cands.append(fit_brdf(wi, wo, f, init=init, max_steps=max_steps, **options))
     out["free"] = min(cands, key=lambda r: r.loss)
     log(f"  γ free: loss {out['free'].loss:.5g} (from guess {cands[0].loss:.5g}, from best fixed "
         f"{cands[1].loss:.5g}; {time.time() - t:.0f} s)")
@@ -89,7 +100,7 @@ def main(argv=None):
     ap.add_argument("--data", default=DATA)
     ap.add_argument("--out", default=os.path.join(HERE, "..", "docs", "fits"))
     ap.add_argument("--stride", type=int, default=1, help="use every n-th sample")
-    ap.add_argument("--max-steps", type=int, default=100)
+    ap.add_argument("--max-steps", type=int, default=200)
     ap.add_argument("--materials", nargs="+", default=list(MATERIALS))
     a = ap.parse_args(argv)
     import mitsuba as mi
@@ -98,21 +109,36 @@ def main(argv=None):
     table = {}
     for name in a.materials:
         print(name, flush=True)
+        opts = MATERIAL_OPTIONS.get(name, {})
         fits, data = fit_material(os.path.join(a.data, name + ".bsdf"), a.stride, a.max_steps,
-                                  log=lambda s: print(s, flush=True))
+                                  log=lambda s: print(s, flush=True), **opts)
         table[name] = {k: {"params": r.params, "loss": r.loss, "steps": r.steps,
-                           "status": r.status, "samples": int(len(data.f[::a.stride]))}
+                           "status": r.status, "samples": int(len(data.f[::a.stride])),
+                           "options": opts}
                        for k, r in fits.items()}
+        if "ni_max" in opts:
+            from ilstd.fit import fit_brdf
+            r = fit_brdf(data.wi[::a.stride], data.wo[::a.stride], data.f[::a.stride],
+                         max_steps=a.max_steps)
+            print(f"  γ free, ni unbounded: loss {r.loss:.5g}, ni {r.params['ni']:.3f}", flush=True)
+            table[name]["free_unbounded"] = {"params": r.params, "loss": r.loss,
+                                             "steps": r.steps, "status": r.status,
+                                             "samples": int(len(data.f[::a.stride])),
+                                             "options": {}}
         plot(data, fits, os.path.join(a.out, name + ".png"), name)
         with open(os.path.join(a.out, "fits.json"), "w") as fh:
             json.dump(table, fh, indent=1)
     lines = ["| material | fit | σ | γ | ni | Kd (R, G, B) | loss | steps |",
              "|---|---|---|---|---|---|---|---|"]
+    labels = dict(free="γ free", ggx="γ = 2", g100="γ = 100", free_unbounded="γ free, ni unbounded")
     for name, fits in table.items():
-        for k in ("free", "ggx", "g100"):
+        for k in ("free", "ggx", "g100", "free_unbounded"):
+            if k not in fits:
+                continue
             r = fits[k]
             p = r["params"]
-            lines.append(f"| {name} | {dict(free='γ free', ggx='γ = 2', g100='γ = 100')[k]} | "
+            lab = labels[k] + ("".join(f", {o} {v:g}" for o, v in r["options"].items()))
+            lines.append(f"| {name} | {lab} | "
                          f"{p['sigma']:.4f} | {p['gamma']:.3f} | {p['ni']:.3f} | "
                          f"{', '.join(f'{x:.3f}' for x in p['kd'])} | {r['loss']:.5g} | {r['steps']} |")
     with open(os.path.join(a.out, "fits.md"), "w") as fh:

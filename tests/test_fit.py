@@ -134,7 +134,7 @@ def test_bad_inputs(dirs):
         dict(gaf="beckmann"), dict(body_samples=0), dict(max_steps=0),
         dict(fixed={"sigma": 0.1, "gamma": 2, "ni": 1.5, "kd": 0.5}),
         dict(solver="adam", lr=-1.0), dict(solver="adam", lr={"alpha": 0.1}),
-        dict(solver="adam", lr_decay=2.0),
+        dict(solver="adam", lr_decay=2.0), dict(ni_max=1.0), dict(ni_max="high"),
     ]
     for kw in bad:
         args = {"wi": wi, "wo": wo, "f": f}
@@ -209,3 +209,17 @@ def test_jacobian_fast_path_matches_forward_ad_and_fd(dirs, loss):
             e[k] = h
             fd = (m.value(y + e) - m.value(y - e)) / (2 * h)
             assert np.linalg.norm(j1[:, k] - fd) < 2e-3 * np.linalg.norm(fd), (free[k], loss)
+
+
+def test_ni_max_bounds_ni(dirs):
+    """``ni_max`` holds ni below it (here below the truth, so the bound is active) and the
+    unbounded fit still recovers the truth's ni."""
+    wi, wo = dirs
+    wi, wo = wi[::8], wo[::8]
+    truth = {"sigma": 0.25, "gamma": 3.0, "ni": 1.6, "kd": (0.3, 0.5, 0.7)}
+    f = synth(wi, wo, truth)
+    res = fit_brdf(wi, wo, f, body_samples=BODY, ni_max=1.4)
+    assert 1.35 < res.params["ni"] <= 1.4, res.params
+    assert res.loss > 1e-6
+    free = fit_brdf(wi, wo, f, body_samples=BODY, init={"ni": 1.3})
+    assert abs(free.params["ni"] / 1.6 - 1) < 1e-3 and free.loss < res.loss

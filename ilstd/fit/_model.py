@@ -44,10 +44,14 @@ _GAMMA_MIN = GAMMA_MIN
 _NI_MIN = 1.0
 
 
-def to_physical(name, p):
-    """Map one unconstrained value (float or Dr.Jit array) to its physical value."""
+def to_physical(name, p, ni_max=None):
+    """Map one unconstrained value (float or Dr.Jit array) to its physical value.
+
+    ``ni_max``: optional upper bound of ni; then ni = 1 + (ni_max − 1)(1 + sin p)/2."""
     arr = dr.is_array_v(p)
     exp, sinh, sin = (dr.exp, dr.sinh, dr.sin) if arr else (math.exp, math.sinh, math.sin)
+    if name == "ni" and ni_max is not None:
+        return _NI_MIN + (ni_max - _NI_MIN) * 0.5 * (1 + sin(p))
     if name == "sigma":
         return exp(p)
     if name == "gamma":
@@ -59,9 +63,11 @@ def to_physical(name, p):
     raise ValueError(f"unknown parameter {name!r}")
 
 
-def d_physical(name, p):
+def d_physical(name, p, ni_max=None):
     """d(physical)/dp of :func:`to_physical` for a Python float or NumPy array."""
     p = np.asarray(p, dtype=np.float64)
+    if name == "ni" and ni_max is not None:
+        return (ni_max - _NI_MIN) * 0.5 * np.cos(p)
     if name == "sigma":
         return np.exp(p)
     if name in ("gamma", "ni"):
@@ -71,9 +77,13 @@ def d_physical(name, p):
     raise ValueError(f"unknown parameter {name!r}")
 
 
-def to_unconstrained(name, v):
+def to_unconstrained(name, v, ni_max=None):
     """Inverse of :func:`to_physical` for a Python float (raises ValueError out of bounds)."""
     v = float(v)
+    if name == "ni" and ni_max is not None:
+        if not _NI_MIN <= v <= ni_max:
+            raise ValueError(f"'ni' must be in [1, {ni_max}], got {v!r}")
+        return math.asin(2 * (v - _NI_MIN) / (ni_max - _NI_MIN) - 1)
     if not math.isfinite(v):
         raise ValueError(f"{name!r} must be finite, got {v!r}")
     if name == "sigma":
@@ -121,7 +131,8 @@ class Model:
     ``fixed``: {name: physical value} for the others.
     """
 
-    def __init__(self, wi, wo, f, *, free, fixed, loss="log_cos", gaf="smith", body_samples=32):
+    def __init__(self, wi, wo, f, *, free, fixed, loss="log_cos", gaf="smith", body_samples=32,
+                 ni_max=None):
         if loss not in LOSSES:
             raise ValueError(f"'loss' must be one of {LOSSES}, got {loss!r}")
         if gaf not in GAF_OPTIONS:
@@ -131,6 +142,7 @@ class Model:
         self.loss = loss
         self.gaf = gaf
         self.body_samples = body_samples
+        self.ni_max = ni_max
         self.n = wi.shape[0]
         self.n_out = 3 * self.n
         as_f = lambda c: Float(np.ascontiguousarray(c, dtype=np.float32))  # noqa: E731
@@ -153,7 +165,7 @@ class Model:
         """{name: physical value (Dr.Jit Float)} from the free list ``ps``."""
         vals = {}
         for name, p in zip(self.free, ps):
-            vals[name] = to_physical(name, p)
+            vals[name] = to_physical(name, p, self.ni_max)
         for name, v in self.fixed.items():
             vals[name] = dr.opaque(Float, float(v))
         return vals
@@ -214,7 +226,7 @@ class Model:
         for name in _NONLINEAR:
             if name in y:
                 ps[name] = dr.opaque(Float, y[name])
-                v[name] = to_physical(name, ps[name])
+                v[name] = to_physical(name, ps[name], self.ni_max)
             else:
                 v[name] = dr.opaque(Float, float(self.fixed[name]))
         kd = [to_physical(c, y[c]) if c in y else float(self.fixed[c])
@@ -223,7 +235,7 @@ class Model:
         if jacobian and ps:
             for p in ps.values():
                 dr.enable_grad(p)
-            v = {n: (to_physical(n, ps[n]) if n in ps else v[n]) for n in _NONLINEAR}
+            v = {n: (to_physical(n, ps[n], self.ni_max) if n in ps else v[n]) for n in _NONLINEAR}
             outs = self._parts(v)
             dr.eval(*outs)
             for name, p in ps.items():
@@ -238,7 +250,7 @@ class Model:
                 dr.eval(*outs)
         fs, b, ri = [np.asarray(o.numpy(), dtype=np.float64) for o in outs]
         ri = float(ri.ravel()[0])
-        ni = float(to_physical("ni", y["ni"])) if "ni" in y else float(self.fixed["ni"])
+        ni = float(to_physical("ni", y["ni"], self.ni_max)) if "ni" in y else float(self.fixed["ni"])
         f, bf, den, a = self._combine(fs, b, ri, ni, kd)
         r, drdf = self._residual_np(f)
         if not jacobian:
@@ -248,7 +260,7 @@ class Model:
             if name in grads:
                 dfs, db, dri = grads[name]
                 dri = float(np.ravel(dri)[0])
-                dni = float(d_physical("ni", y["ni"])) if name == "ni" else 0.0
+                dni = float(d_physical("ni", y["ni"], self.ni_max)) if name == "ni" else 0.0
                 # d bf_c = bf_c (−2 dni/ni) + Kd_c² dri / (π ni² den_c²)
                 kdv = np.asarray(kd, dtype=np.float64)[:, None]
                 dbf = bf * (-2 * dni / ni) + kdv * kdv * dri / (a * den * den)

@@ -137,7 +137,7 @@ def initial_guess(wi, wo, f):
 
 def fit_brdf(wi, wo, f, *, init=None, fixed=None, solver="lm", loss="log_cos", gaf="smith",
              body_samples=FIT_BODY_SAMPLES, max_steps=None, rtol=1e-6, atol=1e-6,
-             x64=False, lr=0.05, lr_decay=1e-2) -> FitResult:
+             x64=False, lr=0.05, lr_decay=1e-2, ni_max=None) -> FitResult:
     """Fit σ, γ, ni and Kd (RGB) of IL-STD to BRDF samples.
 
     - ``wi``, ``wo``: N×3 unit directions in the local frame; ``f``: N×3 RGB f_r (no cosine).
@@ -154,6 +154,8 @@ def fit_brdf(wi, wo, f, *, init=None, fixed=None, solver="lm", loss="log_cos", g
       ``lr · lr_decay`` at ``max_steps``.  Adam returns the best parameters it visited.
     - ``loss``: ``"log_cos"`` (``log(1 + f cos θo)`` residuals) or ``"l2"`` (``f_model − f``).
     - ``body_samples``: quadrature nodes of the body term during the fit.
+    - ``ni_max``: optional upper bound of a free ni (ni = 1 + (ni_max − 1)(1 + sin p)/2), for
+      materials whose data cannot identify ni (README, "Fitting measured BRDFs": paper).
     - ``x64``: run the solver in float64 JAX (the Dr.Jit model stays float32). This turns on
       ``jax_enable_x64`` globally (pure_callback results are cast by the callback thread's
       global setting, so a local ``jax.enable_x64`` context is not enough).
@@ -177,6 +179,13 @@ def fit_brdf(wi, wo, f, *, init=None, fixed=None, solver="lm", loss="log_cos", g
         raise ValueError(f"'gaf' must be one of {GAF_OPTIONS}, got {gaf!r}")
     if not isinstance(body_samples, int) or isinstance(body_samples, bool) or body_samples < 1:
         raise ValueError(f"'body_samples' must be a positive integer, got {body_samples!r}")
+    if ni_max is not None:
+        try:
+            ni_max = float(ni_max)
+        except (TypeError, ValueError):
+            raise ValueError(f"'ni_max' must be a number > 1, got {ni_max!r}") from None
+        if not (math.isfinite(ni_max) and ni_max > 1):
+            raise ValueError(f"'ni_max' must be a number > 1, got {ni_max!r}")
     if max_steps is None:
         max_steps = 1500 if solver == "adam" else 200
     if not isinstance(max_steps, int) or isinstance(max_steps, bool) or max_steps < 1:
@@ -199,17 +208,19 @@ def fit_brdf(wi, wo, f, *, init=None, fixed=None, solver="lm", loss="log_cos", g
             start[n] = min(max(v, 0.01), 0.99)
         elif n == "ni":
             start[n] = max(v, 1.01)
+            if ni_max is not None:
+                start[n] = min(start[n], 1 + 0.99 * (ni_max - 1))
         elif n == "gamma":
             start[n] = max(v, GAMMA_MIN + 0.01)
 
     lr_v = _check_lr(lr, lr_decay) if solver == "adam" else None
 
     model = Model(wi, wo, f, free=free, fixed=fixed_v, loss=loss, gaf=gaf,
-                  body_samples=body_samples)
+                  body_samples=body_samples, ni_max=ni_max)
     history = []
     t0 = time.perf_counter()
     if solver == "adam":
-        y0 = [to_unconstrained(n, start[n]) for n in free]
+        y0 = [to_unconstrained(n, start[n], ni_max) for n in free]
         y, status, steps = _adam(model, free, y0, lr_v, lr_decay, max_steps, rtol, history)
         return _finish(model, free, fixed_v, y, status, steps, history, solver, loss, start, t0)
     if x64 and not jax.config.jax_enable_x64:
@@ -218,7 +229,7 @@ def fit_brdf(wi, wo, f, *, init=None, fixed=None, solver="lm", loss="log_cos", g
         import jax.numpy as jnp
         dt = np.float64 if x64 else np.float32
         r_fn = make_residual_fn(model, on_eval=history.append, dtype=dt)
-        y0 = jnp.asarray(np.array([to_unconstrained(n, start[n]) for n in free], dtype=dt))
+        y0 = jnp.asarray(np.array([to_unconstrained(n, start[n], ni_max) for n in free], dtype=dt))
         opts = dict(max_steps=max_steps, throw=False)
         if solver == "lm":
             sol = optx.least_squares(lambda y, _: r_fn(y), optx.LevenbergMarquardt(rtol, atol),
@@ -244,7 +255,7 @@ def _finish(model, free, fixed_v, y, status, steps, history, solver, loss, start
 
     phys = dict(fixed_v)
     for n, v in zip(free, y):
-        phys[n] = float(to_physical(n, float(v)))
+        phys[n] = float(to_physical(n, float(v), model.ni_max))
     return FitResult(params=_public(phys), loss=total, loss_per_channel=per_ch, steps=steps,
                      status=status, message=_MESSAGES.get(status, status), history=tuple(history),
                      solver=solver, loss_kind=loss, init=_public(start),
