@@ -183,6 +183,8 @@ def cmd_fit(args):
         raise CommandError(f"--fix-gamma/--gamma must be > 1.5, got {args.fix_gamma:g}")
     if args.max_steps is not None and args.max_steps < 1:
         raise CommandError(f"--max-steps must be >= 1, got {args.max_steps}")
+    if args.ni_max is not None and not args.ni_max > 1:
+        raise CommandError(f"--ni-max must be > 1, got {args.ni_max:g}")
     from tqdm import tqdm
     with tqdm(total=3, desc="ilstd fit", unit="stage", file=sys.stderr) as bar:
         bar.set_postfix_str("reading")
@@ -197,13 +199,13 @@ def cmd_fit(args):
         from .fit import fit_brdf
         fixed = {"gamma": args.fix_gamma} if args.fix_gamma is not None else None
         res = fit_brdf(data.wi, data.wo, data.f, fixed=fixed, solver=args.solver, loss=args.loss,
-                       max_steps=args.max_steps)
+                       max_steps=args.max_steps, ni_max=args.ni_max)
         bar.update(1)
         bar.set_postfix_str("writing")
         summary = {"file": os.path.abspath(args.file), "samples": len(data), "params": res.params,
                    "loss": float(res.loss), "loss_per_channel": [float(x) for x in res.loss_per_channel],
                    "steps": int(res.steps), "status": str(res.message), "solver": args.solver,
-                   "loss_kind": args.loss, "fixed": fixed or {}}
+                   "loss_kind": args.loss, "fixed": fixed or {}, "ni_max": args.ni_max}
         _out_dir(args.out_json)
         with open(args.out_json, "w") as fh:
             json.dump(summary, fh, indent=2, default=float)
@@ -281,6 +283,8 @@ def build_parser():
     f.add_argument("--loss", choices=("log_cos", "l2"), default="log_cos")
     f.add_argument("--max-steps", type=int, default=None,
                    help="solver step limit (default 200; Adam 1500)")
+    f.add_argument("--ni-max", type=float, default=None,
+                   help="upper bound of ni (e.g. 1.8 for paper, whose data cannot identify ni)")
     f.add_argument("--variant", default="llvm_ad_rgb")
     f.add_argument("--out-json", default="ilstd_fit.json")
     f.add_argument("--out-png", default="ilstd_fit.png")

@@ -106,7 +106,7 @@ def test_fit_writes_json_and_png(tmp_path):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("extra", [["--gamma", "0.9"], ["--max-steps", "0"]])
+@pytest.mark.parametrize("extra", [["--gamma", "0.9"], ["--max-steps", "0"], ["--ni-max", "1"]])
 def test_fit_bad_options_are_one_line(extra, tmp_path):
     path = os.path.join(DATA, "paper_white_rgb.bsdf")
     if not os.path.exists(path):
