@@ -56,10 +56,12 @@ def materials():
         "roughplastic": {"type": "roughplastic", "distribution": "ggx", "alpha": 0.3, "int_ior": 1.5,
                          "diffuse_reflectance": {"type": "rgb", "value": KD}},
         "ilstd_kd0": {**base, "kd": {"type": "rgb", "value": 0.0}},
-        "ilstd_default": {**base, "kd": {"type": "rgb", "value": KD}},
-        "ilstd_bs80": {**base, "kd": {"type": "rgb", "value": KD}, "body_samples": 80},
-        "ilstd_bs320": {**base, "kd": {"type": "rgb", "value": KD}, "body_samples": 320},
-        "ilstd_bs480": {**base, "kd": {"type": "rgb", "value": KD}, "body_samples": 480},
+        "ilstd_default": {**base, "kd": {"type": "rgb", "value": KD}},            # body='table'
+        "ilstd_table48": {**base, "kd": {"type": "rgb", "value": KD}, "table_theta": 48, "table_phi": 48},
+        "ilstd_quad180": {**base, "kd": {"type": "rgb", "value": KD}, "body": "quadrature"},
+        "ilstd_bs80": {**base, "kd": {"type": "rgb", "value": KD}, "body": "quadrature", "body_samples": 80},
+        "ilstd_bs320": {**base, "kd": {"type": "rgb", "value": KD}, "body": "quadrature", "body_samples": 320},
+        "ilstd_bs480": {**base, "kd": {"type": "rgb", "value": KD}, "body": "quadrature", "body_samples": 480},
     }
 
 
@@ -199,7 +201,8 @@ def main(argv=None):
     ap.add_argument("--prb-res", type=int, default=128)
     ap.add_argument("--prb-spp", type=int, default=16)
     ap.add_argument("--variant", default="llvm_ad_rgb")
-    ap.add_argument("--cases", default="roughplastic,ilstd_kd0,ilstd_default,ilstd_bs80,ilstd_bs320,ilstd_bs480")
+    ap.add_argument("--cases", default="roughplastic,ilstd_kd0,ilstd_default,ilstd_table48,ilstd_quad180,"
+                                       "ilstd_bs480")
     ap.add_argument("--no-accuracy", action="store_true")
     ap.add_argument("--quick", action="store_true", help="64x64, 8 spp, 2^18 eval queries, 2 reps")
     args = ap.parse_args(argv)
@@ -241,7 +244,7 @@ def main(argv=None):
     print("| bsdf | first (s) | median (s) | min (s) | Mqueries/s | ratio vs roughplastic |")
     print("|---|---|---|---|---|---|")
     ev = {}
-    for name in ("roughplastic", "ilstd_kd0", "ilstd_default", "ilstd_bs80"):
+    for name in ("roughplastic", "ilstd_kd0", "ilstd_default", "ilstd_quad180"):
         r = bench_eval(mats[name], n, args.reps)
         ev[name] = r
         ratio = f"{r['median'] / ev['roughplastic']['median']:.1f}x"

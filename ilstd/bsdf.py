@@ -29,10 +29,24 @@
      - string
      - Masking-shadowing: ``smith`` (height-correlated, default),
        ``smith_separable`` or ``vcavity`` (Torrance–Sparrow).
+   * - ``body``
+     - string
+     - How the body term is evaluated: ``table`` (default) or ``quadrature``.
+       ``table`` interpolates a differentiable table of the body integral over
+       (θi, θo, φ), built with AD at load time and in ``parameters_changed``
+       (:mod:`ilstd.body_table`); it needs uniform, isotropic σ and γ and a JIT
+       variant, and falls back to the quadrature otherwise (textured σ/γ,
+       ``sigma_u``/``sigma_v``, ``scalar_*`` variants).  ``quadrature``
+       evaluates the polar product rule at every eval (the reference).
    * - ``body_samples``
      - integer
-     - Quadrature nodes of the body term (default 180; 480 for 0.5 % accuracy; see the README for the
-       accuracy and speed trade-off).
+     - Quadrature nodes of the body rule: per table entry when the table is
+       built (default 480, the 0.5 % rule), per eval otherwise (default 180;
+       480 for 0.5 % accuracy).  See the README for the accuracy and speed
+       trade-off.
+   * - ``table_theta``, ``table_phi``
+     - integer
+     - Table nodes per θ axis and on φ ∈ [0, π] (defaults 96 and 96; 2 … 512).
    * - ``multiscatter``
      - string
      - Light bouncing between microfacets: ``none`` (single scattering,
@@ -64,6 +78,7 @@ import mitsuba as mi
 
 from .distributions import STD
 from .fresnel import diffuse_reflectance_internal
+from .body_table import BodyTable, DEFAULT_BUILD_SAMPLES, DEFAULT_TABLE_PHI, DEFAULT_TABLE_THETA
 from .il import DEFAULT_BODY_SAMPLES, GAF_OPTIONS, InterfacedLambertian
 from . import multiscatter, sampling
 
@@ -71,7 +86,17 @@ __all__ = ["bsdf_class", "register", "PLUGIN_NAME"]
 
 PLUGIN_NAME = "ilstd"
 
-_KNOWN = {"sigma", "sigma_u", "sigma_v", "gamma", "ni", "kd", "gaf", "body_samples"} | multiscatter.PLUGIN_KEYS
+_KNOWN = {"sigma", "sigma_u", "sigma_v", "gamma", "ni", "kd", "gaf", "body_samples", "body",
+          "table_theta", "table_phi"} | multiscatter.PLUGIN_KEYS
+#: Body-term evaluation options (plugin parameter ``body``).
+BODY_OPTIONS = ("table", "quadrature")
+
+
+def _read_int(props, name, default, lo, hi):
+    value = props.get(name, default)
+    if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
+        raise ValueError(f"ilstd: '{name}' must be an integer in [{lo}, {hi}], got {value!r}")
+    return value
 # Floors applied while rendering (an optimiser may step a parameter out of range).
 _SIGMA_MIN, _GAMMA_MIN = 1e-4, 1.5 + 1e-4
 
@@ -173,10 +198,19 @@ def _define_class():
             self.gaf = props.get("gaf", "smith")
             if self.gaf not in GAF_OPTIONS:
                 raise ValueError(f"ilstd: 'gaf' must be one of {GAF_OPTIONS}, got {self.gaf!r}")
-            self.body_samples = props.get("body_samples", DEFAULT_BODY_SAMPLES)
-            if isinstance(self.body_samples, bool) or not isinstance(self.body_samples, int) \
-                    or not 1 <= self.body_samples <= 4096:
-                raise ValueError(f"ilstd: 'body_samples' must be an integer in [1, 4096], got {self.body_samples!r}")
+            self.body = props.get("body", "table")
+            if self.body not in BODY_OPTIONS:
+                raise ValueError(f"ilstd: 'body' must be one of {BODY_OPTIONS}, got {self.body!r}")
+            textured = any(isinstance(getattr(self, n), mi.Texture)
+                           for n in self._roughness_params() + ("gamma",))
+            # the table needs uniform isotropic σ, γ and JIT arrays (not scalar_* variants)
+            self._use_table = self.body == "table" and not self.anisotropic and not textured and \
+                dr.is_jit_v(mi.Float)
+            self.body_samples = _read_int(props, "body_samples", DEFAULT_BUILD_SAMPLES if self._use_table
+                                          else DEFAULT_BODY_SAMPLES, 1, 4096)
+            self.table_theta = _read_int(props, "table_theta", DEFAULT_TABLE_THETA, 2, 512)
+            self.table_phi = _read_int(props, "table_phi", DEFAULT_TABLE_PHI, 2, 512)
+            self._table = None
             self._ms = multiscatter.plugin_options(props, gaf=self.gaf, textured=any(
                 isinstance(getattr(self, n), mi.Texture) for n in self._roughness_params() + ("gamma",)))
 
@@ -220,6 +254,11 @@ def _define_class():
                        for n in self._roughness_params() + ("gamma",)):
                 self._uniform_dist = self._distribution(None, True)
             self._kd_zero = _is_constant_zero(self.kd)
+            if self._use_table and (self._table is None or not keys or
+                                    any(not str(k).startswith("kd") for k in keys)):
+                dist = self._uniform_dist
+                self._table = BodyTable(dist.sigma_u, dist.gamma, self._ni, self.gaf, self.body_samples,
+                                        self.table_theta, self.table_phi)
             if self._ms is not None:
                 self._ms.update(self._uniform_dist, self._ni, self._r_i, self.gaf, self.body_samples)
 
@@ -259,7 +298,10 @@ def _define_class():
             model = self._model(si, active)
             value = mi.Color3f(0.0)
             if has_b and not self._kd_zero:     # Kd ≡ 0 (not differentiated): f_b = 0
-                value += model.body(wi, wo)
+                if self._table is not None:     # f_b = Kd/(π ni² (1 − Kd r_i)) · B(i, o)
+                    value += model.body_factor() * self._table.eval(wi, wo)
+                else:
+                    value += model.body(wi, wo)
             if has_s:
                 value += model.specular(wi, wo)
             value *= mi.Frame3f.cos_theta(wo)
@@ -310,7 +352,8 @@ def _define_class():
         def to_string(self):
             rough = ", ".join(f"{n}={getattr(self, n)}" for n in self._roughness_params())
             return (f"ILSTD[{rough}, gamma={self.gamma}, ni={self.ni}, kd={self.kd}, "
-                    f"gaf='{self.gaf}', body_samples={self.body_samples}]")
+                    f"gaf='{self.gaf}', body='{self.body}' ({'table' if self._table is not None else 'quadrature'}), "
+                    f"body_samples={self.body_samples}]")
 
     return ILSTDBSDF
 

@@ -178,12 +178,19 @@ class InterfacedLambertian:
         ``i ↔ o`` (reciprocal), exact for σ → 0 (all nodes at ``m = n``) and
         finite in float32 for γ → 3/2 and slopes up to 1e30.
         """
+        setup = self._body_setup(wi, wo)
+        total = 0.0
+        for panel in range(len(setup["edges"]) - 1):
+            for x_k, w_k in self._s_rule:
+                total = total + self._body_ring(setup, panel, x_k, w_k)
+        return self._body_finish(setup, total)
+
+    def _body_setup(self, wi, wo):
+        """Per-direction quantities of the body rule (:meth:`body_integral`)."""
         t = float_t(wi)
         eps = tiny(t)
         dist = self.distribution
         su, sv = dist.sigma_u, dist.sigma_v
-        ci, co = wi.z, wo.z
-        vec_t = type(wi)
         radial = _RadialMap(dist, t)
 
         def stretched(v):      # i·m > 0  ⇔  r s_v cos(φ − φ_v) < c_v
@@ -199,45 +206,60 @@ class InterfacedLambertian:
 
         breaks = _sort([radial.t_quantile(q) for q in _RADIAL_QUANTILES] +
                        [t_break(s_i, c_i), t_break(s_o, c_o)])
+        return dict(wi=wi, wo=wo, su=su, sv=sv, radial=radial, phi_i=phi_i, s_i=s_i, c_i=c_i,
+                    phi_o=phi_o, s_o=s_o, c_o=c_o, edges=[0.0] + breaks + [1.0])
+
+    def _body_ring(self, setup, panel, x_k, w_k):
+        """Contribution of the radial node ``x_k`` (weight ``w_k``) of panel ``panel``."""
+        wi, wo, su, sv = setup["wi"], setup["wo"], setup["su"], setup["sv"]
+        vec_t = type(wi)
+        lo, hi = setup["edges"][panel], setup["edges"][panel + 1]
         per_node_g = self.gaf == "vcavity"
         sig_max = dr.maximum(su, sv)
-        total = 0.0
-        edges = [0.0] + breaks + [1.0]
-        for lo, hi in zip(edges[:-1], edges[1:]):
-            width = hi - lo
-            for x_k, w_k in self._s_rule:
-                tk = lo + width * x_k
-                r, log_w = radial.r_and_log_weight(tk)
-                a0, la = _allowed_arc(phi_i, s_i * r, c_i)
-                b0, lb = _allowed_arc(phi_o, s_o * r, c_o)
-                # a full circle starts where the other arc does (i ↔ o symmetric pieces)
-                a0 = dr.select(la >= 2 * math.pi, b0, a0)
-                b0 = dr.select(lb >= 2 * math.pi, a0, b0)
-                d = _wrap(b0 - a0)
-                len1 = dr.maximum(dr.minimum(la, d + lb) - d, 0)
-                len2 = dr.maximum(dr.minimum(la, d + lb - 2 * math.pi), 0)
-                q = dr.maximum(r * sig_max, 1)           # scaled normal: no overflow
-                rq = r / q
-                ring = 0.0
-                for start, length in ((a0 + d, len1), (a0, len2)):
-                    for x_j, w_j in self._phi_rule:
-                        sp, cp = dr.sincos(start + length * x_j)
-                        v = vec_t(-su * cp * rq, -sv * sp * rq, 1 / q)
-                        nv = dr.norm(v)
-                        m = v / nv                           # 1/m_z = q |v|
-                        c_im = dr.maximum(dr.dot(wi, m), 0)
-                        c_om = dr.maximum(dr.dot(wo, m), 0)
-                        trans = (1 - fresnel_dielectric(c_im, self.ni)) * \
-                            (1 - fresnel_dielectric(c_om, self.ni))
-                        val = trans * c_im * c_om * (nv * (w_j * length))
-                        if per_node_g:
-                            val = val * self._masking(wi, wo, m)
-                        ring = ring + val
-                # (2π)⁻¹ dCDF/dt · q  (the 1/m_z factor q |v|, |v| taken above)
-                total = total + ring * dr.exp(log_w + dr.log(q)) * (width * w_k / (2 * math.pi))
-        res = total / dr.maximum(ci * co, eps)
-        if not per_node_g:   # Smith: G depends on m only through χ⁺(i·m) χ⁺(o·m)
-            res = res * self._masking(wi, wo, vec_t(0, 0, 1))
+        width = hi - lo
+        tk = lo + width * x_k
+        r, log_w = setup["radial"].r_and_log_weight(tk)
+        a0, la = _allowed_arc(setup["phi_i"], setup["s_i"] * r, setup["c_i"])
+        b0, lb = _allowed_arc(setup["phi_o"], setup["s_o"] * r, setup["c_o"])
+        # a full circle starts where the other arc does (i ↔ o symmetric pieces)
+        a0 = dr.select(la >= 2 * math.pi, b0, a0)
+        b0 = dr.select(lb >= 2 * math.pi, a0, b0)
+        d = _wrap(b0 - a0)
+        len1 = dr.maximum(dr.minimum(la, d + lb) - d, 0)
+        len2 = dr.maximum(dr.minimum(la, d + lb - 2 * math.pi), 0)
+        q = dr.maximum(r * sig_max, 1)           # scaled normal: no overflow
+        rq = r / q
+        ring = 0.0
+        for start, length in ((a0 + d, len1), (a0, len2)):
+            for x_j, w_j in self._phi_rule:
+                sp, cp = dr.sincos(start + length * x_j)
+                v = vec_t(-su * cp * rq, -sv * sp * rq, 1 / q)
+                nv = dr.norm(v)
+                m = v / nv                           # 1/m_z = q |v|
+                c_im = dr.maximum(dr.dot(wi, m), 0)
+                c_om = dr.maximum(dr.dot(wo, m), 0)
+                trans = (1 - fresnel_dielectric(c_im, self.ni)) * \
+                    (1 - fresnel_dielectric(c_om, self.ni))
+                val = trans * c_im * c_om * (nv * (w_j * length))
+                if per_node_g:
+                    val = val * self._masking(wi, wo, m)
+                ring = ring + val
+        # (2π)⁻¹ dCDF/dt · q  (the 1/m_z factor q |v|, |v| taken above)
+        return ring * dr.exp(log_w + dr.log(q)) * (width * w_k / (2 * math.pi))
+
+    def _body_finish(self, setup, total):
+        """``body_integral`` from the sum of the rings."""
+        return total * self._body_post(setup["wi"], setup["wo"])
+
+    def _body_post(self, wi, wo):
+        """The factor applied to the ring sum: ``G(i, o)/(cos θi cos θo)`` (Smith: G
+        depends on m only through the masks) or ``1/(cos θi cos θo)`` (V-cavity), 0
+        below the horizon."""
+        t = float_t(wi)
+        ci, co = wi.z, wo.z
+        res = 1 / dr.maximum(ci * co, tiny(t))
+        if self.gaf != "vcavity":
+            res = res * self._masking(wi, wo, type(wi)(0, 0, 1))
         return dr.select((ci > 0) & (co > 0), res, 0)
 
     def body(self, wi, wo):

@@ -261,6 +261,142 @@ def test_body_bruteforce_full_product():
     assert err.max() < FB_TOL, f"max fb error {err.max():.3g}; {np.mean(err > FB_TOL):.1%} above"
 
 
+# ------------------------------------------------- 1b. the plugin's body table (issue 3)
+def _plugin_body(cases, gaf, **extra):
+    """f_b of the plugin (default ``body='table'``) for cases [(σ, γ, ni, kd, i, o)]: the
+    diffuse component only (ctx.component = 1), divided by cos θo.  One plugin per gaf,
+    σ, γ, ni and Kd changed in place (params.update() rebuilds the table)."""
+    ctx = mi.BSDFContext()
+    ctx.component = 1
+    out = np.zeros(len(cases))
+    groups = {}
+    for j, c in enumerate(cases):
+        groups.setdefault(tuple(c[:4]), []).append(j)
+    bsdf = params = None
+    for (s, g, ni, kd), idx in groups.items():
+        if bsdf is None:
+            bsdf = mi.load_dict({"type": "ilstd", "sigma": s, "gamma": g, "ni": ni, "kd": kd, "gaf": gaf,
+                                 **extra})
+            params = mi.traverse(bsdf)
+        else:
+            params["sigma"], params["gamma"], params["ni"] = mi.Float(s), mi.Float(g), mi.Float(ni)
+            params["kd.value"] = mi.Float(kd)
+            params.update()
+        wi, wo = vec3([cases[j][4] for j in idx]), vec3([cases[j][5] for j in idx])
+        val = np.array(bsdf.eval(ctx, make_si(wi), wo))[0]
+        out[idx] = val / np.array([cases[j][5][2] for j in idx], np.float32)
+    assert bsdf._table is not None or extra.get("body") == "quadrature"
+    return out
+
+
+def _table_errors(cases, ref):
+    err = np.zeros(len(cases))
+    for gaf in GAFS:
+        idx = [j for j, c in enumerate(cases) if c[6] == gaf]
+        fb = _plugin_body([cases[j][:6] for j in idx], gaf)
+        err[idx] = rel_err(fb, ref[idx])
+    return err
+
+
+def _report(cases, err):
+    j = int(np.argmax(err))
+    c = cases[j]
+    return (f"max fb error {err[j]:.3g} at sigma={c[0]} gamma={c[1]} ni={c[2]} kd={c[3]} gaf={c[6]} "
+            f"theta_i={math.degrees(math.acos(c[4][2])):.0f} theta_o={math.degrees(math.acos(c[5][2])):.0f}; "
+            f"{np.mean(err > FB_TOL):.1%} of {len(err)} points above {FB_TOL}")
+
+
+def test_body_table_bruteforce():
+    """The plugin's default body (the table) within 0.5 % of the brute-force reference
+    over the issue's grid (issue 3, point 1, with the default options)."""
+    ref = _body_reference(_GRID)
+    err = _table_errors(_GRID, ref)
+    assert err.max() < FB_TOL, _report(_GRID, err)
+
+
+@pytest.mark.slow
+def test_body_table_bruteforce_full_product():
+    """Table: all σ×γ×ni×Kd(>0)×gaf at 4 direction pairs."""
+    cases = [(s, g, ni, kd, *dir_pair(*d), gaf)
+             for s, g, ni, kd, gaf in itertools.product(SIGMAS, GAMMAS, NIS, KDS[1:], GAFS)
+             for d in [(30, 60, 0), (60, 60, 180), (85, 40, 45), (20, 85, 135)]]
+    ref = _body_reference(cases)
+    err = _table_errors(cases, ref)
+    assert err.max() < FB_TOL, _report(cases, err)
+
+
+@pytest.mark.parametrize("gaf", ["smith", "vcavity"])
+def test_body_table_gradients_match_fd(gaf):
+    """d Σ f_b / d(σ, γ, ni, Kd) through the table (AD, the path PRB uses) against central
+    differences of the table path (each side rebuilds the table)."""
+    base = {"sigma": 0.3, "gamma": 3.0, "ni": 1.5, "kd": 0.7}
+    pairs = [dir_pair(20, 50, 30), dir_pair(60, 40, 150), dir_pair(75, 80, 10), dir_pair(5, 70, 100)]
+    wi, wo = vec3([p[0] for p in pairs]), vec3([p[1] for p in pairs])
+    ctx = mi.BSDFContext()
+    ctx.component = 1
+
+    def total(vals, grad=False):
+        bsdf = mi.load_dict({"type": "ilstd", "gaf": gaf, **vals})
+        params = mi.traverse(bsdf)
+        keys = {"sigma": "sigma", "gamma": "gamma", "ni": "ni", "kd": "kd.value"}
+        if grad:
+            for k in keys.values():
+                dr.enable_grad(params[k])
+            params.update()
+        y = dr.sum(bsdf.eval(ctx, make_si(wi), wo), axis=None)
+        if not grad:
+            return float(y[0] if dr.is_array_v(y) else y)
+        dr.backward(y)
+        return {name: float(dr.grad(params[k])[0]) for name, k in keys.items()}
+
+    ad = total(base, grad=True)
+    for name in base:
+        h = 2e-3 * base[name]
+        fd = (total({**base, name: base[name] + h}) - total({**base, name: base[name] - h})) / (2 * h)
+        assert abs(ad[name] - fd) <= 1e-2 * abs(fd) + 1e-4, (name, ad[name], fd)
+
+
+def test_body_table_reciprocal_and_flat_limit():
+    """The table path is exactly reciprocal; at σ = 1e-4 it is the flat closed form
+    (formulas.md §7.1) within 1e-3; below the horizon it is 0."""
+    rng = np.random.default_rng(3)
+    a, b = _random_dirs(500, 21, 88), _random_dirs(500, 22, 88)
+    ctx = mi.BSDFContext()
+    ctx.component = 1
+    for gaf in GAFS:
+        bsdf = mi.load_dict({"type": "ilstd", "sigma": float(rng.choice(SIGMAS)), "gamma": 2.5, "ni": 1.33,
+                             "kd": 0.8, "gaf": gaf})
+        x = np.array(bsdf.eval(ctx, make_si(vec3(a)), vec3(b)))[0] / np.float32(b[:, 2])
+        y = np.array(bsdf.eval(ctx, make_si(vec3(b)), vec3(a)))[0] / np.float32(a[:, 2])
+        assert np.max(np.abs(x - y) / np.maximum(np.abs(x), 1e-30)) < 1e-5, gaf
+    pairs = [dir_pair(a_, b_, c_) for a_, b_, c_ in [(0, 0, 0), (30, 45, 0), (60, 20, 90), (75, 80, 30),
+                                                       (85, 50, 0), (10, 85, 170)]]
+    cases = [(1e-4, 4.0, 1.5, 0.6, i, o) for i, o in pairs]
+    below = [(1e-4, 4.0, 1.5, 0.6, pairs[1][0], pairs[1][1] * np.array([1, 1, -1]))]
+    for gaf in GAFS:
+        fb = _plugin_body(cases, gaf)
+        ref = np.array([R.flat_body(i[2], o[2], 1.5, 0.6) for i, o in pairs])
+        assert np.max(rel_err(fb, ref)) < 1e-3, gaf
+        ctx0 = mi.BSDFContext()
+        bsdf = mi.load_dict({"type": "ilstd", "sigma": 0.3, "gaf": gaf})
+        v = np.array(bsdf.eval(ctx0, make_si(vec3([below[0][4]])), vec3([below[0][5]])))
+        assert np.all(v == 0)
+
+
+def test_body_table_fallback():
+    """The table is used for uniform isotropic σ, γ; textured σ/γ, anisotropy and
+    ``body='quadrature'`` evaluate the quadrature (the same values within its accuracy)."""
+    assert mi.load_dict({"type": "ilstd"})._table is not None
+    assert mi.load_dict({"type": "ilstd", "body": "quadrature"})._table is None
+    assert mi.load_dict({"type": "ilstd", "sigma_u": 0.2, "sigma_v": 0.3})._table is None
+    tex = {"type": "bitmap", "bitmap": mi.Bitmap(np.full((2, 2, 1), 3.0, np.float32)), "raw": True}
+    assert mi.load_dict({"type": "ilstd", "gamma": tex})._table is None
+    case = [(0.3, 2.0, 1.5, 0.5, *dir_pair(40, 60, 120))]
+    t = _plugin_body(case, "smith")
+    q = _plugin_body(case, "smith", body="quadrature", body_samples=480)
+    assert rel_err(t, q)[0] < 5e-3
+
+
 def test_plugin_eval_matches_reference():
     """The plugin's eval is f·cosθo (both lobes, RGB kd) at a few well-resolved points."""
     s, g, ni = 0.3, 4.0, 1.5
@@ -535,6 +671,10 @@ def test_robustness_gradients_finite(cfg):
     ({"gaf": "torrance"}, r"gaf.*must be one of"),
     ({"body_samples": 0}, r"body_samples.*integer"),
     ({"body_samples": 2.5}, r"body_samples.*integer"),
+    ({"body": "tabel"}, r"body.*must be one of"),
+    ({"table_theta": 1}, r"table_theta.*integer"),
+    ({"table_phi": 600}, r"table_phi.*integer"),
+    ({"table_phi": 8.0}, r"table_phi.*integer"),
 ])
 def test_bad_input_raises(props, pattern):
     with pytest.raises((ValueError, RuntimeError), match=r"(?s)ValueError.*" + pattern) as exc:

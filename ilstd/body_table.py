@@ -1,0 +1,288 @@
+"""Tabulated body term of the IL model for uniform, isotropic parameters.
+
+The body term (seed Eq. 1, formulas.md §7.2) factors as
+
+    f_b(i, o) = Kd / (π ni² (1 − Kd r_i)) · B(i, o; σ, γ, ni),
+    B(i, o) = (1/(cos θi cos θo)) ∫ T(i·m) T(o·m) ⟨i, m⟩⁺ ⟨o, m⟩⁺ D(m) G(i, o, m) dω_m,
+
+``T = 1 − F`` (seed Eq. 4; :meth:`ilstd.il.InterfacedLambertian.body_integral`
+is ``B``).  For an isotropic distribution ``B`` depends on the directions only
+through ``(θi, θo, φ)``, ``φ = |φo − φi| ∈ [0, π]``, and it is reciprocal,
+``B(θi, θo, φ) = B(θo, θi, φ)``.  :class:`BodyTable` tabulates the smooth ratio
+
+    R(θi, θo, φ) = B(i, o) / (T(cos θi) T(cos θo))
+
+(``R → 1`` in the flat limit σ → 0, formulas.md §7.1, so the table is exact
+there; ``R = B`` for ``ni = 1``) on a regular grid in ``(θi, θo, φ)``, computed
+by the deterministic polar quadrature of ``body_integral`` with ``build_samples``
+nodes (≥ 480 for the 0.5 % accuracy of that rule), and interpolates it
+trilinearly at eval:
+
+    B ≈ T(cos θi) T(cos θo) · trilerp(R)(θi, θo, φ).
+
+* The table is built in Dr.Jit **with AD attached** (no detach, no NumPy values):
+  gradients of σ, γ and ni flow through every table entry (``dr.gather`` is
+  differentiable w.r.t. the table; its adjoint is a scatter-add), unlike Mitsuba's
+  C++ ``roughplastic``, whose tables come from detached scalars.
+* Only the ``θi ≤ θo`` half is integrated; the other half is gathered from it, and
+  the lookup sorts ``(θi, θo)``, so the table path is exactly reciprocal.
+* The lookup uses ``θ = atan2(|v_t|, v_z)`` and ``φ = atan2(|i_t × o_t|, i_t · o_t)``
+  (finite derivatives everywhere, no clamped ``acos``); directions past the last
+  θ node (``theta_max``) use the last node's ratio; ``T(cos θ)`` is evaluated exactly.
+* Trilinear gathers rather than ``dr.Texture3f``: the same code is generic over
+  float32/float64 and scalar/LLVM/CUDA, and the (sorted) lookup stays exactly
+  reciprocal.  Cost per eval: 8 gathers, two Fresnel terms and three atan2.
+
+Valid for a spatially uniform, isotropic STD (σ, γ, ni not textured); the
+plugin falls back to the quadrature otherwise.
+"""
+from __future__ import annotations
+
+import math
+
+import drjit as dr
+
+from .fresnel import fresnel_dielectric
+
+__all__ = ["BodyTable", "DEFAULT_TABLE_THETA", "DEFAULT_TABLE_PHI", "DEFAULT_BUILD_SAMPLES",
+           "THETA_MAX_DEG"]
+
+#: Default grid: θ nodes per direction and φ nodes on [0, π] (README trade-off table).
+DEFAULT_TABLE_THETA = 96
+DEFAULT_TABLE_PHI = 96
+#: Quadrature nodes per table entry (the polar rule meets 0.5 % at 480).
+DEFAULT_BUILD_SAMPLES = 480
+#: Last θ node (degrees).
+THETA_MAX_DEG = 89.5
+
+
+class BodyTable:
+    """``B(i, o)`` (``body_integral``) by a differentiable lookup table.
+
+    **Arguments:**
+
+    - ``sigma``, ``gamma``: σ and γ of an isotropic STD, single (opaque) values;
+      ``ni``: the relative index (single value).  Any of them may carry AD.
+    - ``gaf``, ``body_samples``: masking option and node count of the
+      polar body rule (:meth:`ilstd.il.InterfacedLambertian.body_integral`) that
+      builds the table.
+    - ``n_theta``, ``n_phi``: grid nodes per θ axis (on [0, ``theta_max``]) and
+      on φ ∈ [0, π]; both ≥ 2.
+    - ``theta_max``: last θ node in degrees (default 89.5); ``warp`` (β),
+      ``phi_warp`` (α): node spacing of the θ and φ axes (see
+      :meth:`theta_nodes`, :meth:`phi_nodes`); ``log``: interpolate ``log R``.
+
+    **Derivatives.**  The entries are ``R = S · Q`` with ``S`` the sum of the
+    rule's radial rings and ``Q = G/(cos θi cos θo T_i T_o)``.  The rule is
+    evaluated one radial node at a time (small kernels: a single kernel of the
+    whole 480-node rule takes minutes to compile in forward or reverse mode);
+    when σ, γ or ni carry AD, each ring's exact forward-mode derivatives
+    ``∂S/∂p`` (Dr.Jit AD) are accumulated, and the table is attached to the AD
+    graph as ``R + Σ_p ∂R/∂p (p − detach(p))`` (same primal; the adjoint of a
+    table entry reaches σ, γ and ni through the exact Jacobian of the rule).
+    """
+
+    def __init__(self, sigma, gamma, ni, gaf="smith", body_samples=DEFAULT_BUILD_SAMPLES,
+                 n_theta=DEFAULT_TABLE_THETA, n_phi=DEFAULT_TABLE_PHI, theta_max=THETA_MAX_DEG,
+                 warp=0.3, log=True, phi_warp=0.5):
+        if n_theta < 2 or n_phi < 2:
+            raise ValueError("BodyTable: n_theta and n_phi must be >= 2")
+        self.n_theta, self.n_phi = int(n_theta), int(n_phi)
+        self.theta_max = math.radians(theta_max)
+        self.warp = float(warp)
+        self.log = bool(log)
+        self.phi_warp = float(phi_warp)
+        self.gaf, self.body_samples = gaf, body_samples
+        self.ni = ni
+        self.values = self._build(sigma, gamma, ni)
+
+    # ------------------------------------------------------------------ build
+    def _nodes(self, t):
+        """Directions (wi, wo) of the half table θi ≤ θo and its full index map."""
+        import numpy as np     # integer index bookkeeping only; every value is Dr.Jit
+        nt, nph = self.n_theta, self.n_phi
+        u_t = dr.uint32_array_t(t)
+        a_idx, b_idx = np.triu_indices(nt)
+        n_half = len(a_idx)
+        c_all = np.tile(np.arange(nph), n_half)
+        a_all = np.repeat(a_idx, nph)
+        b_all = np.repeat(b_idx, nph)
+        th_nodes = t(self.theta_nodes())
+        sa, ca = dr.sincos(dr.gather(t, th_nodes, u_t(np.asarray(a_all, np.uint32))))
+        sb, cb = dr.sincos(dr.gather(t, th_nodes, u_t(np.asarray(b_all, np.uint32))))
+        sp, cp = dr.sincos(dr.gather(t, t(self.phi_nodes()), u_t(np.asarray(c_all, np.uint32))))
+        v3 = _vector3_t(t)
+        wi = v3(sa, 0 * sa, ca)
+        wo = v3(sb * cp, sb * sp, cb)
+        pos = np.full((nt, nt), -1, np.int64)
+        pos[a_idx, b_idx] = np.arange(n_half)
+        pos[b_idx, a_idx] = np.arange(n_half)
+        full_idx = (pos[:, :, None] * nph + np.arange(nph)[None, None, :]).ravel()
+        return wi, wo, u_t(np.asarray(full_idx, np.uint32))
+
+    def _build(self, sigma, gamma, ni):
+        from .distributions import STD
+        from .il import InterfacedLambertian
+        t = type(sigma)
+        if not dr.is_jit_v(t):
+            raise TypeError("BodyTable needs Dr.Jit array parameters (JIT variants)")
+        params = [sigma, gamma, ni]
+        with_grad = any(dr.grad_enabled(p) for p in params)
+        wi, wo, full_idx = self._nodes(t)
+
+        def model_of(ps):
+            return InterfacedLambertian(STD(ps[0], ps[1], validate=False), ps[2], 1.0, gaf=self.gaf,
+                                        body_samples=self.body_samples, validate=False)
+
+        def fresh():       # detached copies; AD-enabled when derivatives are needed
+            ps = [t(dr.detach(p)) for p in params]
+            dr.make_opaque(*ps)
+            if with_grad:
+                for p in ps:
+                    dr.enable_grad(p)
+            return ps
+
+        def value_and_jac(fn):
+            ps = fresh()
+            y = fn(model_of(ps))
+            val = dr.detach(y)
+            dr.eval(val)
+            jac = []
+            if with_grad:
+                for p in ps:
+                    dr.forward_from(p, flags=dr.ADFlag.ClearInterior | dr.ADFlag.ClearInput)
+                    g = dr.grad(y)
+                    dr.eval(g)
+                    jac.append(g)
+                    dr.clear_grad(y)
+            return val, jac
+
+        # post factor Q = G/(ci co T_i T_o)
+        def post(model):
+            trans = (1 - fresnel_dielectric(wi.z, model.ni)) * (1 - fresnel_dielectric(wo.z, model.ni))
+            return model._body_post(wi, wo) / trans
+
+        q_val, q_jac = value_and_jac(post)
+        s_val, s_jac = 0, [0, 0, 0]
+        from .il import body_rule, _gauss_legendre
+        n_s, _ = body_rule(self.body_samples)
+        rule = _gauss_legendre(n_s)
+        for panel in range(5):
+            for x_k, w_k in rule:
+                xk, wk = dr.opaque(t, x_k), dr.opaque(t, w_k)
+
+                def ring(model):
+                    return model._body_ring(model._body_setup(wi, wo), panel, xk, wk)
+                v, j = value_and_jac(ring)
+                s_val = s_val + v
+                s_jac = [a + b for a, b in zip(s_jac, j)] if with_grad else s_jac
+                dr.eval(s_val, *s_jac) if with_grad else dr.eval(s_val)
+        ratio = s_val * q_val
+        if self.log:
+            ratio = dr.maximum(ratio, 1e-30)
+            value = dr.log(ratio)
+        else:
+            value = ratio
+        if with_grad:
+            scale = 1 / ratio if self.log else 1
+            value = t(value)
+            for p, js, jq in zip(params, s_jac, q_jac):
+                d_ratio = js * q_val + s_val * jq
+                value = value + (d_ratio * scale) * (p - dr.detach(p))
+        values = dr.gather(t, value, full_idx)
+        dr.make_opaque(values)
+        return values
+
+    def _s_of_theta(self, th, cos_th):
+        """Warped θ coordinate ``s(θ) = θ − β log cos θ`` (node spacing ∝ 1/(1 + β tan θ):
+        uniform in θ at normal incidence, where ``B`` is smooth in θ and in
+        ``sin θ cos φ``, and dense near grazing)."""
+        return th - self.warp * dr.log(cos_th)
+
+    def theta_nodes(self):
+        """θ nodes: ``s(θ)`` uniform on [0, s(θmax)] (bisection)."""
+        n, beta = self.n_theta, self.warp
+        s = lambda th: th - beta * math.log(math.cos(th))     # noqa: E731
+        s_max = s(self.theta_max)
+        out = []
+        for k in range(n):
+            target, lo, hi = s_max * k / (n - 1), 0.0, self.theta_max
+            for _ in range(100):
+                mid = 0.5 * (lo + hi)
+                lo, hi = (mid, hi) if s(mid) < target else (lo, mid)
+            out.append(0.5 * (lo + hi))
+        out[0], out[-1] = 0.0, self.theta_max
+        return out
+
+    def phi_nodes(self):
+        """φ nodes: ``w(φ) = φ + α sin φ cos φ`` uniform on [0, π] (``α = phi_warp``;
+        spacing ∝ 1/(1 + α cos 2φ): dense at backward (φ = 0) and forward (φ = π)
+        scattering, where ``B`` varies fastest at grazing)."""
+        n, al = self.n_phi, self.phi_warp
+        out = []
+        for k in range(n):
+            target, lo, hi = math.pi * k / (n - 1), 0.0, math.pi
+            for _ in range(100):
+                mid = 0.5 * (lo + hi)
+                lo, hi = (mid, hi) if mid + al * math.sin(mid) * math.cos(mid) < target else (lo, mid)
+            out.append(0.5 * (lo + hi))
+        out[0], out[-1] = 0.0, math.pi
+        return out
+
+    def _axis(self, v):
+        """Continuous θ-node coordinate of direction ``v``."""
+        c = dr.clip(v.z, math.cos(self.theta_max), 1)
+        th = dr.atan2(dr.sqrt(dr.fma(v.x, v.x, v.y * v.y)), c)
+        s_max = self.theta_max - self.warp * math.log(math.cos(self.theta_max))
+        return self._s_of_theta(th, c) * ((self.n_theta - 1) / s_max)
+
+    # ------------------------------------------------------------------ eval
+    def eval(self, wi, wo):
+        """``B(i, o)`` by trilinear interpolation of the ratio table (0 unless both
+        directions are above the surface)."""
+        t = type(wi.z)
+        u_t = dr.uint32_array_t(t)
+        nt, nph = self.n_theta, self.n_phi
+        ci, co = wi.z, wo.z
+        ui, uo = self._axis(wi), self._axis(wo)
+        cross = dr.abs(wi.x * wo.y - wi.y * wo.x)
+        dot = dr.fma(wi.x, wo.x, wi.y * wo.y)
+        phi = dr.atan2(cross, dot)
+        rn = dr.rsqrt(dr.maximum(dr.fma(cross, cross, dot * dot), 1e-30))
+        phi = phi + self.phi_warp * (cross * rn) * (dot * rn)
+        u0 = dr.clip(dr.minimum(ui, uo), 0, nt - 1)
+        u1 = dr.clip(dr.maximum(ui, uo), 0, nt - 1)
+        u2 = dr.clip(phi * ((nph - 1) / math.pi), 0, nph - 1)
+
+        def split(u, n):
+            k = dr.minimum(u_t(dr.floor(u)), n - 2)
+            return k, u - t(k)
+
+        ka, fa = split(u0, nt)
+        kb, fb = split(u1, nt)
+        kc, fc = split(u2, nph)
+        base = (ka * nt + kb) * nph + kc
+        res = 0
+        for da, wa in ((0, 1 - fa), (1, fa)):
+            for db, wb in ((0, 1 - fb), (1, fb)):
+                row = 0
+                for dc, wc in ((0, 1 - fc), (1, fc)):
+                    row = row + wc * dr.gather(t, self.values, base + ((da * nt + db) * nph + dc))
+                res = res + (wa * wb) * row
+        if self.log:
+            res = dr.exp(res)
+        trans = (1 - fresnel_dielectric(dr.maximum(ci, 0), self.ni)) * \
+            (1 - fresnel_dielectric(dr.maximum(co, 0), self.ni))
+        return dr.select((ci > 0) & (co > 0), res * trans, 0)
+
+
+def _vector3_t(t):
+    """The 3-vector type of float array type ``t`` (same backend, precision, AD)."""
+    import drjit
+    backend = dr.backend_v(t)
+    ad = dr.is_diff_v(t)
+    double = dr.type_v(t) == dr.VarType.Float64
+    mod = {dr.JitBackend.LLVM: drjit.llvm, dr.JitBackend.CUDA: drjit.cuda}[backend]
+    if ad:
+        mod = mod.ad
+    return mod.Array3f64 if double else mod.Array3f
