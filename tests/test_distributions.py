@@ -427,3 +427,113 @@ def test_bad_parameter_arrays():
             cls(0.0)
         with pytest.raises(ValueError, match='sigma.*pair'):
             cls((0.1,))
+
+
+# ----------------------------------------------------------------- 8. fast paths vs references
+# The float32 kernels use cheaper forms (continued fraction by the forward recurrence,
+# power-form D, fewer-transcendental visible-slope CDF); each is compared here with the
+# simple reference it replaced, evaluated in float64.
+def test_wallis_cf_matches_lentz():
+    from ilstd.special import betacf, betacf_coefficients, betacf_wallis
+    for g in (1.55, 2.0, 4.0, 30.0, 200.0):
+        # the parameters and argument ranges of the kernels: Λ (branches A, B of
+        # STD._excess_fast) and the t CDF (both branches of the marginal's betainc)
+        for A, B, xmax in ((g, -0.5, 1 - 0.99 / (g + 1.5)), (0.5, g - 1, 0.99 / (g + 1.5)),
+                           (g - 1, 0.5, g / (g + 1.5)), (0.5, g - 1, 1.5 / (g + 1.5))):
+            x = np.linspace(0, xmax, 501)
+            ref = np.array(betacf(F64.Float(A), F64.Float(B), F64.Float(x), steps=300))
+            c = betacf_coefficients(A, B, 15)
+            for T, tol in ((F64, 1e-6 if g <= 4 else 1e-4), (F32, 2e-6 if g <= 4 else 1e-4)):
+                h = np.array(betacf_wallis(c[:13], T.Float(x), tail=c[13:]), dtype=np.float64)
+                assert np.max(np.abs(h / ref - 1)) < tol, (g, A, B, T.name)
+
+
+@pytest.mark.parametrize('gamma', [1.55, 2.0, 4.0, 20.0, 49.0, 200.0])
+def test_fast_lambda_matches_exact(gamma):
+    t = np.logspace(-3, 3.5, 2000)
+    th = np.arctan(t)
+    c, s = np.cos(th), np.sin(th)
+    ref = np.array(STD(1.0, F64.Float(gamma))._excess_exact(F64.Float(c), F64.Float(s)))
+    fast = np.array(STD(1.0, F32.Float(gamma))._excess_fast(F32.Float(c), F32.Float(s * s)), dtype=np.float64)
+    ok = ref > 1e-30
+    rel = np.abs(fast[ok] / ref[ok] - 1)
+    # measured: 4e-6 (γ ≤ 4), 3e-5 (20), 5e-5 (49), 8e-5 (200)
+    assert rel.max() < (1e-5 if gamma <= 4 else 2e-4), rel.max()
+    assert np.all(fast[~ok] < 1e-29)
+
+
+@pytest.mark.parametrize('gamma', [1.5 + 1e-6, 1.55, 2.0, 4.0, 200.0, 1e6])
+def test_fast_eval_matches_log_space_reference(gamma):
+    from ilstd.distributions.base import MicrofacetDistribution as Base
+    rng = np.random.default_rng(12)
+    n = 50000
+    m = random_dirs(n, rng, min_cos=1e-7)
+    for sigma in (0.01, 0.3, (0.2, 1.5)):
+        ref = np.array(Base.eval(STDo(F64, sigma, gamma), vec(F64, m)))
+        for T, tol in ((F64, 1e-12), (F32, 2e-5)):
+            d = np.array(STDo(T, sigma, gamma).eval(vec(T, m)), dtype=np.float64)
+            sel = ref > 1e-6 * ref.max()
+            assert np.all(np.isfinite(d))
+            assert np.max(np.abs(d[sel] / ref[sel] - 1)) < tol, (sigma, T.name)
+
+
+@pytest.mark.parametrize('gamma', [1.6, 2.0, 4.0, 30.0, 200.0])
+def test_fast_visible_residual_matches_reference(gamma):
+    from ilstd.distributions.base import MicrofacetDistribution as Base
+    xi = np.linspace(-69, 69, 4001)
+    for mu in (-0.3, 1.0, 1e6):
+        f64, df64 = (np.array(v) for v in Base._visible_residual(
+            STD(1.0, F64.Float(gamma)), F64.Float(xi), F64.Float(mu), F64.Float(0.3), F64.Float(-1.0)))
+        f32, df32 = (np.array(v, dtype=np.float64) for v in STD(1.0, F32.Float(gamma))._visible_residual_fast(
+            F32.Float(xi), F32.Float(mu), F32.Float(0.3), F32.Float(-1.0)))
+        ok = np.sinh(xi) < mu
+        # log C to a few float32 ulp of its size (measured 1.5e-7 relative) plus the
+        # truncation of the 13-term fraction (8e-5 relative in H at γ = 200, 2e-5 at 30;
+        # test_wallis_cf_matches_lentz); d log C/dξ relative (measured 1.2e-4 at γ = 200)
+        atol = 1e-5 if gamma <= 30 else 1e-4
+        assert np.all(np.abs(f32[ok] - f64[ok]) <= atol + 1e-6 * np.abs(f64[ok]))
+        sel = ok & (df64 > 1e-20)
+        assert np.max(np.abs(df32[sel] / df64[sel] - 1)) < 3e-4
+
+
+def test_fast_visible_sampling_matches_float64():
+    rng = np.random.default_rng(13)
+    n = 20000
+    u = rng.random((2, n)).astype(np.float32).astype(np.float64)
+    for gamma in (1.6, 2.0, 4.0, 30.0):
+        for theta in (45.0, 80.0, 89.0):
+            wi = direction(theta)[:, None] * np.ones(n)
+            ref = np.array(STDo(F64, 0.3, gamma).sample(vec(F64, wi), F64.Array2f(*u), True)[0])
+            m = np.array(STDo(F32, 0.3, gamma).sample(vec(F32, wi), F32.Array2f(*u), True)[0], dtype=np.float64)
+            # measured ≤ 1e-4 (the previous 8-step float32 sampler: the same)
+            assert np.max(np.linalg.norm(m - ref, axis=0)) < 3e-4, (gamma, theta)
+
+
+@pytest.mark.parametrize('gamma', [1.5 + 1e-3, 1.6, 2.0, 4.0, 30.0, 200.0])
+def test_conditional_slope_is_student_t_quantile(gamma):
+    """ỹ | x̃ = √((γ − 1 + x̃²)/ν) · T⁻¹_ν(u), ν = 2γ − 1 (formulas.md §5.2), vs scipy."""
+    from scipy import stats
+    u = np.linspace(2e-7, 1 - 2e-7, 5001).astype(np.float32).astype(np.float64)
+    nu = 2 * gamma - 1
+    for x in (0.0, 3.0):
+        ref = stats.t.ppf(u, nu) * np.sqrt((gamma - 1 + x * x) / nu)
+        big = np.abs(ref) > 1e-3
+        for T, tol in ((F64, 1e-10), (F32, 2e-4)):
+            y = np.array(STD(1.0, T.Float(gamma))._conditional_slope(T.Float(np.full_like(u, x)), T.Float(u)),
+                         dtype=np.float64)
+            assert np.max(np.abs(y[big] / ref[big] - 1)) < tol, (T.name, x)
+            assert np.max(np.abs(y[~big] - ref[~big])) < 1e-6
+
+
+@pytest.mark.parametrize('gamma', [1.5 + 1e-6, 1.6, 4.0, 200.0, 1e6])
+def test_fast_radial_sample_matches_reference(gamma):
+    """The one-exp radial inverse CDF of D cos θ (§5.1) against the expm1 form it replaced."""
+    u = np.concatenate([np.logspace(-30, 0, 3000), 1 - np.logspace(-7, -1, 300)])
+    ref = np.array(STD(0.3, F64.Float(gamma))._sample_r_reference(F64.Float(u)))
+    for T, tol in ((F64, 1e-12), (F32, 3e-5)):
+        uu = np.array(T.Float(u), dtype=np.float64)
+        ref_t = np.array(STD(0.3, F64.Float(gamma))._sample_r_reference(F64.Float(uu)))
+        r = np.array(STD(0.3, T.Float(gamma))._sample_r(T.Float(uu)), dtype=np.float64)
+        ok = ref_t > 0
+        assert np.all(np.isfinite(r)) and np.max(np.abs(r[ok] / ref_t[ok] - 1)) < tol, T.name
+    assert np.all(ref[u == 1] == 0)

@@ -88,6 +88,11 @@ class MicrofacetDistribution:
         ``s = sqrt(σu² ωx² + σv² ωy²) ≥ 0`` (homogeneous of degree one)."""
         raise NotImplementedError
 
+    def _excess_sq(self, c, s2):
+        """:meth:`_excess` from ``s² = σu² ωx² + σv² ωy²`` (kernels that need only ``s²``
+        override this and skip the square root)."""
+        return self._excess(c, dr.sqrt(s2))
+
     def _sample_r2(self, u):
         """Squared unit-roughness slope radius with CDF ``u`` (radial inverse CDF)."""
         raise NotImplementedError
@@ -102,7 +107,10 @@ class MicrofacetDistribution:
 
     # ------------------------------------------------------------ evaluation
     def _stretched_sin(self, v):
-        return dr.sqrt(dr.square(self.sigma_u * v.x) + dr.square(self.sigma_v * v.y))
+        return dr.sqrt(self._stretched_sin2(v))
+
+    def _stretched_sin2(self, v):
+        return dr.square(self.sigma_u * v.x) + dr.square(self.sigma_v * v.y)
 
     def eval(self, m):
         """The microfacet distribution ``D(m)`` (formulas.md §2.1; seed Eq. 5 for STD).
@@ -129,14 +137,14 @@ class MicrofacetDistribution:
     def projected_area(self, v):
         """Cross section ``σ_t(ω) = ∫ ⟨ω, m⟩⁺ D(m) dω_m`` for either hemisphere (§3.1)."""
         c = dr.abs(v.z)
-        a = self._excess(c, self._stretched_sin(v))
+        a = self._excess_sq(c, self._stretched_sin2(v))
         return dr.select(v.z > 0, c + a, a)
 
     def smith_lambda(self, v):
         """Smith's ``Λ(ω)`` (formulas.md §3), with ``Λ(−ω) = −1 − Λ(ω)`` below the horizon."""
         t = float_t(v)
         c = dr.abs(v.z)
-        lam = self._excess(c, self._stretched_sin(v)) / dr.maximum(c, tiny(t))
+        lam = self._excess_sq(c, self._stretched_sin2(v)) / dr.maximum(c, tiny(t))
         return dr.select(v.z >= 0, lam, -1 - lam)
 
     def smith_g1(self, v, m):
@@ -147,7 +155,7 @@ class MicrofacetDistribution:
         """
         t = float_t(v)
         c = dr.abs(v.z)
-        g = c / dr.maximum(c + self._excess(c, self._stretched_sin(v)), tiny(t))
+        g = c / dr.maximum(c + self._excess_sq(c, self._stretched_sin2(v)), tiny(t))
         return dr.select(dr.dot(v, m) * v.z > 0, g, 0)
 
     def G(self, wi, wo, m, correlated=True):
@@ -158,8 +166,8 @@ class MicrofacetDistribution:
         """
         t = float_t(wi)
         ci, co = dr.abs(wi.z), dr.abs(wo.z)
-        ai = self._excess(ci, self._stretched_sin(wi))
-        ao = self._excess(co, self._stretched_sin(wo))
+        ai = self._excess_sq(ci, self._stretched_sin2(wi))
+        ao = self._excess_sq(co, self._stretched_sin2(wo))
         if correlated:
             g = ci * co / dr.maximum(ci * co + ai * co + ao * ci, tiny(t))
         else:
@@ -258,19 +266,14 @@ class MicrofacetDistribution:
         log_u = dr.log(u1)
 
         def residual(xi):
-            x = dr.sinh(xi)
-            log_c, log_dc = self._visible_cdf_log(x, mu, log_phi)
-            # d/dξ log C = C'/C · cosh ξ
-            axi = dr.abs(xi)
-            log_cosh = axi + _log1p_exp_neg(2 * axi) - math.log(2)
-            return log_c - log_u, dr.exp(dr.minimum(log_dc - log_c + log_cosh, 80))
+            return self._visible_residual(xi, mu, log_phi, log_u)
 
         with dr.suspend_grad():
             lo = -dr.asinh(xmax) + 0 * mu
             hi = dr.asinh(dr.minimum(mu, xmax))
             s0 = dr.asinh(dr.clip(self._visible_guess(_ggx_visible_slope_x(mu, u1)), -xmax, xmax))
             s = dr.clip(s0, lo + 1e-3 * (hi - lo), hi - 1e-3 * (hi - lo))
-            for _ in range(_NEWTON_STEPS[is_double(t)]):
+            for _ in range(self._newton_steps(t)):
                 f, df = residual(s)
                 lo = dr.select(f < 0, s, lo)
                 hi = dr.select(f >= 0, s, hi)
@@ -285,6 +288,20 @@ class MicrofacetDistribution:
             xi = _implicit_step(xi0, f, df, area > (1e-280 if is_double(t) else 1e-30))
         x = dr.sinh(xi)
         return x, self._conditional_slope(x, u2)
+
+    def _newton_steps(self, t):
+        """Newton steps of the first visible slope for array type ``t``."""
+        return _NEWTON_STEPS[is_double(t)]
+
+    def _visible_residual(self, xi, mu, log_phi, log_u):
+        """``(log C(x) − log u, d/dξ log C)`` at ``x = sinh ξ`` (§5.2): the Newton residual
+        of :meth:`_sample_visible_slopes`, from :meth:`_visible_cdf_log`."""
+        x = dr.sinh(xi)
+        log_c, log_dc = self._visible_cdf_log(x, mu, log_phi)
+        # d/dξ log C = C'/C · cosh ξ
+        axi = dr.abs(xi)
+        log_cosh = axi + _log1p_exp_neg(2 * axi) - math.log(2)
+        return log_c - log_u, dr.exp(dr.minimum(log_dc - log_c + log_cosh, 80))
 
     def _visible_guess(self, x_ggx):
         """Newton's starting point, from the GGX visible slope ``x_ggx`` of the same sample."""

@@ -24,6 +24,19 @@ class GGX(MicrofacetDistribution):
 
     name = "ggx"
 
+    def eval(self, m):
+        """``D(m) = 1/(π σu σv b²)``, ``b = (m_x/σu)² + (m_y/σv)² + m_z²`` (formulas.md §2.4;
+        Mitsuba's rational form: no transcendental).  ``m_z`` is floored at 1e-30 / 1e-200
+        as in the log-space reference (:meth:`MicrofacetDistribution._log_eval`)."""
+        from .std import _log_x
+        _, inv_b = _log_x(m, self.sigma_u, self.sigma_v, 1.0, need_log=False)
+        return dr.select(m.z > 0, dr.square(inv_b) / (math.pi * self.sigma_u * self.sigma_v), 0)
+
+    def _log_eval(self, m):
+        from .std import _log_x
+        _, inv_b = _log_x(m, self.sigma_u, self.sigma_v, 1.0, need_log=False)
+        return 2 * dr.log(inv_b) - dr.log(math.pi * self.sigma_u * self.sigma_v)
+
     def _log_p22(self, r2):
         return -math.log(math.pi) - 2 * log1p(r2)
 
@@ -34,8 +47,10 @@ class GGX(MicrofacetDistribution):
         return -math.log(math.pi) - 2 * log1p_sq(r)
 
     def _excess(self, c, s):
-        t = float_t(c, s)
-        s2 = s * s
+        return self._excess_sq(c, s * s)
+
+    def _excess_sq(self, c, s2):
+        t = float_t(c, s2)
         # cos θ · Λ = (sqrt(c² + s²) − c)/2, written without cancellation.
         return s2 / dr.maximum(2 * (c + dr.sqrt(c * c + s2)), tiny(t))
 

@@ -16,6 +16,15 @@ Two regimes, selected per lane:
   Beckmann, ``P2(x) ≈ e^{−x²}/√π · [1 + (x⁴ − x² − ¼)/(2(γ − 1))]``, whose
   integrals are closed forms in ``erfc`` and ``exp``.  Its error is O(1/γ²)
   near the peak and grows in the far tails, where Λ is tiny.
+
+Within the exact regime, float32 kernels use cheaper forms of the same formulas
+(issue 2): Λ by :meth:`STD._excess_fast`, the visible-slope CDF by
+:meth:`STD._visible_residual_fast` and the t quantile by a one-log residual, all
+with the continued fraction evaluated by the forward recurrence
+(:func:`~ilstd.special.betacf_wallis`); float64 kernels keep the reference forms
+(:meth:`STD._excess_exact`, :meth:`STD._visible_cdf_log`, Lentz's ``betacf``), and
+tests/test_distributions.py compares each fast form with its reference.
+``D`` uses the power form of :meth:`STD.eval` in both precisions.
 """
 from __future__ import annotations
 
@@ -25,7 +34,7 @@ import drjit as dr
 
 from .._array import as_type, float_t, is_double, lgamma64, log1p, log1p_sq, hypot, tiny, to_float
 from .._validate import as_values, check_range, check_width
-from ..special import betacf, betainc
+from ..special import betacf, betacf_coefficients, betacf_select, betacf_wallis, betainc
 from .base import MicrofacetDistribution, _NEWTON_STEPS, _implicit_step, softplus
 
 __all__ = ["STD", "GAMMA_ASYMPTOTIC"]
@@ -35,6 +44,22 @@ __all__ = ["STD", "GAMMA_ASYMPTOTIC"]
 #: γ = 1000, 0.5 at 1e6, while the expansion is within 9e-4 of the float64
 #: value at 1000).  float64 kernels always use the exact forms.
 GAMMA_ASYMPTOTIC = 1000.0
+
+#: float32 fast Λ: continued-fraction terms and the branch switch, in units of
+#: the threshold 1.5/(γ + 1.5) of ``v`` (see :meth:`STD._excess_fast`).
+_FAST_TERMS = 13
+_FAST_KAPPA = 0.66
+
+#: Newton steps of the first visible slope in float32 (:meth:`STD._visible_residual_fast`):
+#: as many as the float64-style sampler had; with 8, max |Δm| against the float64 sampler
+#: equals that of the previous float32 sampler, also for u1 in the far tails (7 steps:
+#: up to 2× larger at θ = 45°, u1 → 1).
+_FAST_NEWTON_STEPS = 8
+
+#: Newton steps of the Student-t quantile of the conditional slope (float32, float64).
+#: float32: 4 steps suffice for q > 1e-5, but the Cornish–Fisher start is poor in the far
+#: tails at γ ≤ 2 (30 % off at q = 2e-7 after 4 steps, 0.5 % after 6, 9e-5 after 8).
+_T_QUANTILE_STEPS = {False: 8, True: _NEWTON_STEPS[True]}
 
 _SQRT_PI = math.sqrt(math.pi)
 _LOG_PI = math.log(math.pi)
@@ -60,6 +85,9 @@ class STD(MicrofacetDistribution):
         if validate:
             check_range("gamma", gamma, gt=1.5)
             check_width(sigma_u=self.sigma_u, sigma_v=self.sigma_v, gamma=gamma)
+        self._setup(gamma)
+
+    def _setup(self, gamma, regime=None):
         self.gamma = gamma
         t = float_t(gamma, self.sigma_u, self.sigma_v)
         g = to_float(t, gamma) if t is not float else float(gamma)
@@ -69,7 +97,30 @@ class STD(MicrofacetDistribution):
         self._log_r = log_r
         self._c = dr.exp(log_r) / (4 * _SQRT_PI)            # C of §3.4
         self._log_k1 = log_r + 0.5 * dr.log(self._a) - 0.5 * _LOG_PI   # K1 of §2.3
-        self._regime = "exact" if is_double(t) else _regime(gamma)
+        self._regime = regime or ("exact" if is_double(t) else _regime(gamma))
+        self._inv_a = 1 / self._a
+        self._inv_norm = 1 / (math.pi * self.sigma_u * self.sigma_v)
+
+    def _exact_twin(self):
+        """This distribution with γ clamped to ``GAMMA_ASYMPTOTIC``, in the exact regime.
+
+        Lanes of a "mixed" distribution (per-lane γ on both sides of the threshold,
+        or γ not readable, inside a symbolic call) evaluate the float32 fast forms on
+        the twin: they are selected away where γ > ``GAMMA_ASYMPTOTIC``, but their
+        derivatives must stay finite there (the fast forms are checked up to γ = 1000).
+        """
+        if self._regime == "exact":
+            return self
+        twin = self.__dict__.get("_twin")
+        if twin is None:
+            twin = STD.__new__(STD)
+            sig = self.sigma_u if self.sigma_u is self.sigma_v else (self.sigma_u, self.sigma_v)
+            MicrofacetDistribution.__init__(twin, sig, validate=False)
+            g = self.gamma
+            twin._setup(dr.minimum(g, GAMMA_ASYMPTOTIC) if dr.is_array_v(g) else min(g, GAMMA_ASYMPTOTIC),
+                        "exact")
+            self._twin = twin
+        return twin
 
     def _params_repr(self):
         from .base import _short
@@ -79,6 +130,26 @@ class STD(MicrofacetDistribution):
         return (self.sigma_u, self.sigma_v, self.gamma)
 
     # ------------------------------------------------------------------ NDF
+    def eval(self, m):
+        """``D(m) = x^(γ−2) / (π σu σv b²)`` (formulas.md §2.1 rewritten), ``m_z > 0``.
+
+        With ``b = m_z² + ρ²/(γ − 1)``, ``ρ² = (m_x/σu)² + (m_y/σv)²`` and
+        ``x = m_z²/b ∈ (0, 1]``, the seed's ``[1 + ρ²/((γ − 1) m_z²)]^(−γ)/m_z⁴`` is
+        ``x^γ/m_z⁴ = x^(γ−2)/b²``: one ``log`` (of ``x``, see :func:`_log_x`), one
+        ``exp`` and one division.  No slope ``ρ/m_z`` is formed, so values and
+        derivatives stay finite down to ``m_z`` = 1e-30 (float32) / 1e-200 (float64).
+        The reference is the generic log-space form of the base class
+        (:meth:`MicrofacetDistribution._log_eval` with :meth:`_log_p22_log`).
+        """
+        log_x, inv_b = _log_x(m, self.sigma_u, self.sigma_v, self._inv_a)
+        d = dr.exp((self._g - 2) * log_x) * dr.square(inv_b) * self._inv_norm
+        return dr.select(m.z > 0, d, 0)
+
+    def _log_eval(self, m):
+        """``log D = (γ − 2) log x + 2 log(1/b) − log(π σu σv)`` (see :meth:`eval`)."""
+        log_x, inv_b = _log_x(m, self.sigma_u, self.sigma_v, self._inv_a)
+        return (self._g - 2) * log_x + 2 * dr.log(inv_b) + dr.log(self._inv_norm)
+
     def _log_p22(self, r2):
         """``log P22 = −log π − γ log1p(r²/(γ − 1))`` (§2.1, overflow-free form)."""
         return -_LOG_PI - self._g * log1p(r2 / self._a)
@@ -92,7 +163,23 @@ class STD(MicrofacetDistribution):
         return -_LOG_PI - self._g * softplus(log_r2 - dr.log(self._a))
 
     def _sample_r(self, u):
-        """``r = sqrt((γ − 1) expm1(L))``, ``L = −ln(u)/(γ − 1)``, overflow-free."""
+        """``r = sqrt((γ − 1) expm1(L))``, ``L = −ln(u)/(γ − 1)`` (formulas.md §5.1), overflow-free.
+
+        Written as ``r = sqrt(a · (1 − e^{−L}))/e^{−L/2}``: one ``log``, one ``exp``;
+        ``1 − e^{−L}`` by its Taylor series to ``L⁵`` below L = 0.1 (float32; relative
+        error ≤ L⁵/720 = 1.4e-8) or 1e-3 (float64; 1e-18).
+        The reference is :meth:`_sample_r_reference`.
+        """
+        t = float_t(u)
+        big_l = -dr.log(u) * self._inv_a
+        e = dr.exp(-0.5 * big_l)
+        taylor = big_l * (1 - 0.5 * big_l * (1 - big_l / 3 * (1 - 0.25 * big_l * (1 - 0.2 * big_l))))
+        em = dr.select(big_l < (1e-3 if is_double(t) else 0.1), taylor, 1 - e * e)
+        from .base import _slope_max
+        return dr.minimum(dr.sqrt(self._a * em) / e, _slope_max(t))
+
+    def _sample_r_reference(self, u):
+        """The previous form of :meth:`_sample_r` (``expm1`` by Kahan's trick)."""
         from .._array import expm1
         t = float_t(u)
         big_l = -dr.log(u) / self._a
@@ -105,12 +192,78 @@ class STD(MicrofacetDistribution):
     # ------------------------------------------------------------- Smith Λ
     def _excess(self, c, s):
         """``A = cos θ · Λ`` (§3.6, overflow-free at grazing angles)."""
+        return self._excess_sq(c, s * s, s)
+
+    def _excess_sq(self, c, s2, s=None):
+        """``A = cos θ · Λ`` from ``s²`` (float32: :meth:`_excess_fast`, which needs no ``s``;
+        float64: :meth:`_excess_exact`, the reference)."""
+        if is_double(float_t(c, s2)):
+            s = dr.sqrt(s2) if s is None else s
+            exact = lambda: self._excess_exact(c, s)
+        else:
+            exact = lambda: self._exact_twin()._excess_fast(c, s2)
         if self._regime == "exact":
-            return self._excess_exact(c, s)
+            return exact()
+        s = dr.sqrt(s2) if s is None else s
         if self._regime == "asymptotic":
             return self._excess_asymptotic(c, s)
-        return dr.select(self._g > GAMMA_ASYMPTOTIC, self._excess_asymptotic(c, s),
-                         self._excess_exact(c, s))
+        return dr.select(self._g > GAMMA_ASYMPTOTIC, self._excess_asymptotic(c, s), exact())
+
+    def _excess_fast(self, c, s2, terms=None, kappa=None):
+        """``A = cos θ · Λ`` for float32, from ``c = cos θ`` and ``s² = σ_ω² sin²θ``.
+
+        The two branches of :meth:`_excess_exact` (formulas.md §3.4, §3.6) rearranged so
+        that one ``log``, one ``exp``, one ``sqrt`` and three divisions serve both, with
+        the continued fraction by the forward recurrence
+        (:func:`~ilstd.special.betacf_wallis`, with a 2-periodic tail) on coefficients
+        that depend on γ only.  With ``den = c² + a s²``, ``w = a s²/den``,
+        ``v = c²/den`` and ``E = w^(γ−1) √den`` (so ``√v w^(γ−1) = c E/den``):
+
+            A_A = C E (2/(2γ − 3) + (w/γ) H(γ, −½, w))                        (v ≥ v_s)
+            A_B = 4 C a E/(2γ − 3) − ½ c (1 − 8 C a (c E/den) H(½, a, v))     (v < v_s)
+
+        ``v_s = κ · 1.5/(γ + 1.5)``: branch B loses precision to cancellation above
+        ``v_s``, branch A needs more terms below it; κ = ``_FAST_KAPPA`` and
+        ``_FAST_TERMS`` terms balance the two (measured against the float64 reference:
+        relative error ≤ 4e-6 for γ ≤ 4, 6e-5 for γ ≤ 200, t ∈ [1e-3, 3e3]).
+        """
+        t = float_t(c, s2)
+        terms = _FAST_TERMS if terms is None else terms
+        kappa = _FAST_KAPPA if kappa is None else kappa
+        g, a, C = as_type(t, self._g), as_type(t, self._a), self._c
+        c2 = c * c
+        as2 = a * s2
+        den = dr.maximum(c2 + as2, tiny(t))
+        inv_den = 1 / den
+        w, v = as2 * inv_den, c2 * inv_den
+        v_s = kappa * 1.5 / (g + 1.5)                     # branch B for v < v_s
+        branch_a = v >= v_s
+        coefs = [dr.select(branch_a, ca, cb) for ca, cb in self._cf_coefficients(terms + 2)]
+        x = dr.select(branch_a, dr.minimum(w, 1 - v_s), dr.minimum(v, v_s))
+        h = betacf_wallis(coefs[:terms], x, tail=coefs[terms:])
+        # log w = log(1 − v) with the rounding of u = 1 − v corrected (u + δ = 1 − v
+        # exactly for v < ½): w's rounding error would be amplified by γ − 1.
+        small_v = v < 0.5
+        u = dr.select(small_v, 1 - v, dr.maximum(w, tiny(t)))
+        delta = dr.select(small_v, (1 - u) - v, 0)
+        log_w = dr.log(u) + delta / u
+        e = dr.exp(a * log_w) * dr.sqrt(den)
+        inv_2g3 = 1 / (2 * g - 3)
+        a_a = C * e * (2 * inv_2g3 + (w * (1 / g)) * h)
+        ca8 = 8 * C * a
+        a_b = (0.5 * ca8 * inv_2g3) * e - 0.5 * c * (1 - ca8 * (c * e * inv_den) * h)
+        res = dr.select(branch_a, a_a, a_b)
+        return dr.select(s2 > 0, dr.maximum(res, 0), 0)
+
+    def _cf_coefficients(self, terms):
+        key = terms
+        cache = self.__dict__.setdefault("_cf_cache", {})
+        if key not in cache:
+            g = self._g
+            ca = betacf_coefficients(g, -0.5, terms)
+            cb = betacf_coefficients(0.5, g - 1, terms)
+            cache[key] = list(zip(ca, cb))
+        return cache[key]
 
     def _excess_exact(self, c, s):
         t = float_t(c, s)
@@ -185,7 +338,10 @@ class STD(MicrofacetDistribution):
         l1p = log1p_sq(x, sa)
         w, y, log_y = _t_weights(x, sa, t)
         lo = w < (a + 1) / (a + 2.5)
-        h = betacf(dr.select(lo, a, 0.5), dr.select(lo, 0.5, a), dr.select(lo, w, y))
+        if is_double(t):
+            h = betacf(dr.select(lo, a, 0.5), dr.select(lo, 0.5, a), dr.select(lo, w, y))
+        else:
+            h = betacf_select(lo, self._a, 0.5, 0.5, self._a, dr.select(lo, w, y), _FAST_TERMS)
         # lower branch: tail = ½ w^a y^½ / (a B) · H; upper: tail = ½ (1 − y^½ w^a/(½ B) H)
         log_front = -a * l1p + 0.5 * log_y - log_b
         log_tail_lo = math.log(0.5) + log_front - dr.log(a) + dr.log(dr.maximum(h, tiny(t)))
@@ -200,6 +356,75 @@ class STD(MicrofacetDistribution):
         log_c = log_num - log_phi
         log_dc = (dr.log(dr.maximum(mu - x, tiny(t))) + self._log_k1 + (0.5 - g) * l1p) - log_phi
         return log_c, log_dc
+
+    def _newton_steps(self, t):
+        if self._regime == "exact" and not is_double(t):
+            return _FAST_NEWTON_STEPS
+        return super()._newton_steps(t)
+
+    def _visible_residual(self, xi, mu, log_phi, log_u):
+        """Newton residual of the first visible slope; float32: :meth:`_visible_residual_fast`."""
+        if self._regime == "exact" and not is_double(float_t(xi)):
+            return self._visible_residual_fast(xi, mu, log_phi, log_u)
+        return super()._visible_residual(xi, mu, log_phi, log_u)
+
+    def _visible_residual_fast(self, xi, mu, log_phi, log_u):
+        """``(log C − log u, d log C/dξ)`` at ``x = sinh ξ`` with two ``log``, two ``exp``
+        (formulas.md §2.3, §5.2); the reference is :meth:`_visible_cdf_log`.
+
+        With ``z = |x|/√a``, ``w = a/(a + x²)``, ``y = 1 − w`` (both formed from
+        ``z²`` or ``1/z²``, whichever is ≤ 1 … so nothing overflows up to
+        ``|x|`` = 1e30) and ``ℓ = log(1 + x²/a) = −log w``:
+
+        - ``tail = 1 − F2(|x|) = ½ I_w(a, ½)`` by the continued fraction
+          (:func:`~ilstd.special.betacf_select`), ``front = w^a √y / B(a, ½)``;
+        - ``−J = K_j w^(a − ½)``, ``K_j = K1 a/(2γ − 3)``, ``P2 = K1 w^(a + ½)``;
+        - ``x < 0``: ``log(μ F2 − J) = log K_j − (a − ½) ℓ + log(1 + μ F2/(−J))``, where
+          ``F2/(−J) = √(w y) H/(2 a B K_j)`` in the lower branch (no underflow);
+          ``x ≥ 0``: ``log(μ (1 − tail) − J)``;
+        - ``d log C/dξ = (μ − x) P2 cosh ξ/(μ F2 − J)``, ``P2/(−J) = (K1/K_j) w``.
+        """
+        t = float_t(xi)
+        g, a = self._g, self._a
+        eps = tiny(t)
+        ex = dr.exp(xi)
+        iex = 1 / ex
+        x = 0.5 * (ex - iex)
+        ch = 0.5 * (ex + iex)
+        z = dr.abs(x) * (1 / dr.sqrt(a))
+        big = z > 1e4
+        iz = 1 / dr.select(big, z, 1)
+        zz = dr.select(big, iz * iz, z * z)
+        r = 1 / (1 + zz)
+        w = dr.select(big, zz * r, r)
+        y = dr.select(big, r, zz * r)
+        lw = dr.log(dr.select(big, z, dr.maximum(w, eps)))
+        ell = dr.select(big, 2 * lw + zz, -lw)                  # log(1 + x²/a)
+        lo = w < (a + 1) / (a + 2.5)
+        h = betacf_select(lo, a, 0.5, 0.5, a, dr.select(lo, w, y), _FAST_TERMS)
+        inv_b = dr.exp(self._log_r + dr.log(a) - 0.5 * _LOG_PI)  # 1/B(a, ½)
+        k1 = dr.exp(self._log_k1)
+        kj = k1 * a / (2 * g - 3)
+        wa = dr.exp(-a * ell)                                   # w^a
+        fh = wa * dr.sqrt(y) * inv_b * h                        # front · H
+        tail = dr.select(lo, (0.5 / a) * fh, 0.5 - fh)
+        sq_iw = dr.sqrt(1 + zz) * dr.select(big, z, 1)          # w^(−½)
+        mj = kj * wa * sq_iw                                    # −J
+        neg = x < 0
+        sqrt_wy = dr.select(big, iz, z) * r
+        ratio = dr.select(lo, mu * ((0.5 / a) * inv_b / kj) * sqrt_wy * h,
+                          mu * tail / dr.maximum(mj, eps))      # μ F2/(−J), x < 0
+        num_pos = mu * (1 - tail) + mj
+        lnum = dr.log(dr.select(neg, dr.maximum(1 + ratio, 1e-7), dr.maximum(num_pos, eps)))
+        log_mj = dr.log(kj) - (a - 0.5) * ell
+        log_c = dr.select(neg, log_mj + lnum, lnum) - log_phi
+        dmx = mu - x
+        p2 = k1 * wa / sq_iw
+        # (μ − x) w cosh ξ, with w = r/z² formed as (μ − x)/z · cosh ξ/z · r where z is big
+        dwc = dr.select(big, (dmx * iz) * (ch * iz) * r, (dmx * w) * ch)
+        dlog = dr.select(neg, dwc * ((k1 / kj) / dr.maximum(1 + ratio, 1e-7)),
+                         ((dmx * p2) * ch) / dr.maximum(num_pos, eps))
+        return log_c - log_u, dr.minimum(dr.maximum(dlog, 0), 1e30)
 
     def _marginal_asymptotic(self, x):
         m0, m1, m2, m3, m4, m5 = _gauss_moments(x)
@@ -235,7 +460,7 @@ class STD(MicrofacetDistribution):
         else:
             log_b = self._log_r + 0.5 * _LOG_PI          # log B(γ − ½, ½)
 
-            def residual(z):
+            def residual_exact(z):
                 z2 = z * z
                 l1p = log1p(z2 / nu)
                 tail = 0.5 * betainc(g - 0.5, 0.5, nu / (nu + z2), z2 / (nu + z2), log_beta_ab=log_b,
@@ -243,10 +468,30 @@ class STD(MicrofacetDistribution):
                 dens = dr.exp(-log_b - 0.5 * dr.log(nu) - g * l1p)
                 return tail - q, dens
 
+            inv_beta = dr.exp(-log_b)
+            ah = g - 0.5
+
+            def residual_fast(z):
+                # float32: tail = ½ I_x(γ − ½, ½), x = ν/(ν + z²), front = x^(γ−½) √y/B,
+                # density x^(γ−½) √(1/(ν + z²))/B: one log, one exp, one sqrt (§5.2)
+                z2 = z * z
+                inv = 1 / (nu + z2)
+                x, y = nu * inv, z2 * inv
+                xa = dr.exp(ah * dr.log(dr.maximum(x, tiny(t))))
+                rs = dr.sqrt(inv)
+                lo = x < (ah + 1) / (ah + 2.5)
+                h = betacf_select(lo, ah, 0.5, 0.5, ah, dr.select(lo, x, y), _FAST_TERMS)
+                val = xa * (z * rs) * inv_beta * h / dr.select(lo, ah, 0.5)
+                tail = 0.5 * dr.select(lo, val, 1 - val)
+                return tail - q, xa * rs * inv_beta
+
+            # mixed regime: the reference residual, whose derivatives stay finite at any γ
+            residual = residual_fast if self._regime == "exact" and not is_double(t) else residual_exact
+
             with dr.suspend_grad():
                 lo, hi = 0.0, 0.5 * math.pi
                 s = dr.clip(dr.atan(z0), 0, 0.5 * math.pi * 0.999)
-                for _ in range(_NEWTON_STEPS[is_double(t)]):
+                for _ in range(_T_QUANTILE_STEPS[is_double(t)]):
                     z = dr.tan(s)
                     f, dens = residual(z)
                     lo = dr.select(f > 0, s, lo)
@@ -263,6 +508,35 @@ class STD(MicrofacetDistribution):
             if self._regime == "mixed":
                 z = dr.select(g > GAMMA_ASYMPTOTIC, z0, z)
         return sign * z * (hypot(dr.sqrt(self._a), x) / dr.sqrt(nu))
+
+
+def _log_x(m, su, sv, inv_a, need_log=True):
+    """``(log x, 1/b)`` with ``b = m_z² + ρ²/a``, ``x = m_z²/b`` (:meth:`STD.eval`; ``a = 1``: GGX).
+
+    ``log x = log(1 − y)``, ``y = (ρ²/a)/b``, is what the exponent γ − 2 multiplies
+    (γ up to 1e6): for ``y < ½`` it is taken as ``log u + δ/u`` with ``u = fl(1 − y)``
+    and its exact rounding error ``δ = (1 − u) − y`` (``1/u ≈ 1 + y + y²``, enough at
+    that size of ``δ``); otherwise as ``log(m_z²/b)``, with ``m_z`` scaled by 2⁶⁴
+    below 1e-15 so that ``m_z²`` (``m_z`` floored at 1e-30 / 1e-200) does not underflow.
+    """
+    t = float_t(m)
+    dbl = is_double(t)
+    mz = dr.maximum(m.z, 1e-200 if dbl else 1e-30)
+    rho2a = (dr.square(m.x / su) + dr.square(m.y / sv)) * inv_a
+    inv_b = 1 / (mz * mz + rho2a)
+    if not need_log:
+        return None, inv_b
+    y = rho2a * inv_b
+    near1 = y < 0.5
+    tiny_z = mz < (1e-150 if dbl else 1e-15)
+    k = 2.0 ** (400 if dbl else 64)
+    mzs = mz * dr.select(tiny_z, as_type(t, k), as_type(t, 1.0))
+    u = dr.select(near1, 1 - y, dr.square(mzs) * inv_b)
+    delta = (1 - u) - y
+    big_l = dr.log(u)
+    off = dr.select(tiny_z, as_type(t, 2 * math.log(k)), as_type(t, 0.0))
+    log_x = dr.select(near1, big_l + delta * dr.fma(y, 1 + y, 1), big_l - off)
+    return log_x, inv_b
 
 
 def _t_weights(x, sa, t):
