@@ -65,7 +65,8 @@ def _gpu_name():
 
 
 def _measure(fn):
-    """Wall time and summed kernel execution time (ms) of one evaluation of ``fn``."""
+    """Wall time, summed kernel execution time (ms) and IR operation count of one
+    evaluation of ``fn``."""
     import drjit as dr
 
     dr.kernel_history()                                  # clear
@@ -75,8 +76,10 @@ def _measure(fn):
     dr.eval(out)
     dr.sync_thread()
     wall = (time.perf_counter() - t0) * 1e3
-    kern = sum(k.get("execution_time", 0.0) for k in dr.kernel_history())
-    return wall, kern
+    hist = dr.kernel_history()
+    kern = sum(k.get("execution_time", 0.0) for k in hist)
+    ops = sum(k.get("operation_count", 0) for k in hist)
+    return wall, kern, ops
 
 
 def time_cases(impls, reps):
@@ -92,8 +95,8 @@ def time_cases(impls, reps):
     for _ in range(reps):
         for name, fn in impls.items():
             samples[name].append(_measure(fn))
-    return {name: (statistics.median(w for w, _ in v), statistics.median(k for _, k in v))
-            for name, v in samples.items()}
+    return {name: (statistics.median(w for w, _, _ in v), statistics.median(k for _, k, _ in v),
+                   v[-1][2]) for name, v in samples.items()}
 
 
 def build_inputs(mi, dr, n, seed=0):
@@ -163,7 +166,7 @@ def run(log2n=22, reps=9, variant="llvm_ad_rgb", sigma=0.3, gamma=4.0):
     results = {}
     for op, impls in cases.items():
         results[op] = time_cases(impls, reps)
-        for name, (w, k) in results[op].items():
+        for name, (w, k, _) in results[op].items():
             print(f"{op:30s} {name:4s} wall {w:9.2f} ms  kernel {k:9.2f} ms  "
                   f"{n / (w * 1e3):8.1f} M/s", file=sys.stderr, flush=True)
     dr.set_flag(dr.JitFlag.KernelHistory, False)
@@ -185,14 +188,14 @@ def table(meta, results):
     lines = [
         f"| operation ({meta['variant']}, 2^{meta['log2n']} lanes) | C++ GGX ms (M/s) "
         f"| ilstd GGX ms | ratio | ilstd STD γ={meta['gamma']:g} ms | ratio "
-        f"| kernel-only ratio GGX / STD |",
-        "|---|---|---|---|---|---|---|",
+        f"| kernel-only ratio GGX / STD | IR ops C++ / GGX / STD |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for op, r in results.items():
-        (cw, ck), (gw, gk), (sw, sk) = r["cpp"], r["ggx"], r["std"]
+        (cw, ck, co), (gw, gk, go), (sw, sk, so) = r["cpp"], r["ggx"], r["std"]
         lines.append(
             f"| {op} | {cw:.1f} ({n / (cw * 1e3):.0f}) | {gw:.1f} | {gw / cw:.2f}× "
-            f"| {sw:.1f} | **{sw / cw:.2f}×** | {gk / ck:.2f}× / {sk / ck:.2f}× |")
+            f"| {sw:.1f} | **{sw / cw:.2f}×** | {gk / ck:.2f}× / {sk / ck:.2f}× | {co} / {go} / {so} |")
     return "\n".join(lines)
 
 
@@ -222,6 +225,10 @@ kernel launch; the last column compares Dr.Jit's kernel execution times only. Me
 - commit: {meta['commit']}, {meta['date']}
 
 {table(meta, results)}
+
+The last column is the number of operations in the traced kernels (Dr.Jit's kernel
+history), a load-independent measure of the work; it includes the operations on the
+width-1 parameters, which LLVM computes once per kernel rather than per lane.
 
 Inputs: `wi` uniform on the upper hemisphere, `m` cosine-distributed (eval), the half-vector
 `normalize(wi + n)` (G1, pdf), `sample2` uniform, all from `mi.PCG32`. The C++ `smith_g1`
