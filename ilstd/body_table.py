@@ -16,9 +16,11 @@ through ``(θi, θo, φ)``, ``φ = |φo − φi| ∈ [0, π]``, and it is recipr
 there; ``R = B`` for ``ni = 1``) on a regular grid in ``(θi, θo, φ)``, computed
 by the deterministic polar quadrature of ``body_integral`` with ``build_samples``
 nodes (≥ 480 for the 0.5 % accuracy of that rule), and interpolates it
-trilinearly at eval:
+at eval — linearly on the two triangles of each (θi, θo) cell split along the
+diagonal θi = θo (B has a cusp there at φ = 0, the retro-reflection peak of i = o;
+bilinear interpolation across it was 1.7 % off at θi = θo = 85°), linearly in φ:
 
-    B ≈ T(cos θi) T(cos θo) · trilerp(R)(θi, θo, φ).
+    B ≈ T(cos θi) T(cos θo) · exp(interp(log R)(θi, θo, φ)).
 
 * The table is built in Dr.Jit **with AD attached** (no detach, no NumPy values):
   gradients of σ, γ and ni flow through every table entry (``dr.gather`` is
@@ -31,7 +33,7 @@ trilinearly at eval:
   θ node (``theta_max``) use the last node's ratio; ``T(cos θ)`` is evaluated exactly.
 * Trilinear gathers rather than ``dr.Texture3f``: the same code is generic over
   float32/float64 and scalar/LLVM/CUDA, and the (sorted) lookup stays exactly
-  reciprocal.  Cost per eval: 8 gathers, two Fresnel terms and three atan2.
+  reciprocal.  Cost per eval: 6 gathers, two Fresnel terms, three atan2, two logs, one exp.
 
 Valid for a spatially uniform, isotropic STD (σ, γ, ni not textured); the
 plugin falls back to the quadrature otherwise.
@@ -84,7 +86,7 @@ class BodyTable:
 
     def __init__(self, sigma, gamma, ni, gaf="smith", body_samples=DEFAULT_BUILD_SAMPLES,
                  n_theta=DEFAULT_TABLE_THETA, n_phi=DEFAULT_TABLE_PHI, theta_max=THETA_MAX_DEG,
-                 warp=0.3, log=True, phi_warp=0.5):
+                 warp=1.0, log=True, phi_warp=0.5):
         if n_theta < 2 or n_phi < 2:
             raise ValueError("BodyTable: n_theta and n_phi must be >= 2")
         self.n_theta, self.n_phi = int(n_theta), int(n_phi)
@@ -238,7 +240,7 @@ class BodyTable:
 
     # ------------------------------------------------------------------ eval
     def eval(self, wi, wo):
-        """``B(i, o)`` by trilinear interpolation of the ratio table (0 unless both
+        """``B(i, o)`` by interpolation of the (log) ratio table (0 unless both
         directions are above the surface)."""
         t = type(wi.z)
         u_t = dr.uint32_array_t(t)
@@ -261,14 +263,20 @@ class BodyTable:
         ka, fa = split(u0, nt)
         kb, fb = split(u1, nt)
         kc, fc = split(u2, nph)
+        # (θi, θo): the two triangles of each cell split along the diagonal θi = θo, on
+        # which B has a cusp at φ = 0 (the retro-reflection peak of i = o); φ: linear
+        upper = fa <= fb
+        w00 = 1 - dr.maximum(fa, fb)
+        w_mid = dr.abs(fb - fa)
+        w11 = dr.minimum(fa, fb)
         base = (ka * nt + kb) * nph + kc
+        mid = base + dr.select(upper, u_t(nph), u_t(nt * nph))
         res = 0
-        for da, wa in ((0, 1 - fa), (1, fa)):
-            for db, wb in ((0, 1 - fb), (1, fb)):
-                row = 0
-                for dc, wc in ((0, 1 - fc), (1, fc)):
-                    row = row + wc * dr.gather(t, self.values, base + ((da * nt + db) * nph + dc))
-                res = res + (wa * wb) * row
+        for off, wc in ((0, 1 - fc), (1, fc)):
+            v = w00 * dr.gather(t, self.values, base + off) + \
+                w_mid * dr.gather(t, self.values, mid + off) + \
+                w11 * dr.gather(t, self.values, base + ((nt + 1) * nph + off))
+            res = res + wc * v
         if self.log:
             res = dr.exp(res)
         trans = (1 - fresnel_dielectric(dr.maximum(ci, 0), self.ni)) * \

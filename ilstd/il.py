@@ -206,7 +206,7 @@ class InterfacedLambertian:
 
         breaks = _sort([radial.t_quantile(q) for q in _RADIAL_QUANTILES] +
                        [t_break(s_i, c_i), t_break(s_o, c_o)])
-        return dict(wi=wi, wo=wo, su=su, sv=sv, radial=radial, phi_i=phi_i, s_i=s_i, c_i=c_i,
+        return dict(wi=wi, wo=wo, su=su, sv=sv, sig_max=dr.maximum(su, sv), radial=radial, phi_i=phi_i, s_i=s_i, c_i=c_i,
                     phi_o=phi_o, s_o=s_o, c_o=c_o, edges=[0.0] + breaks + [1.0])
 
     def _body_ring(self, setup, panel, x_k, w_k):
@@ -215,7 +215,7 @@ class InterfacedLambertian:
         vec_t = type(wi)
         lo, hi = setup["edges"][panel], setup["edges"][panel + 1]
         per_node_g = self.gaf == "vcavity"
-        sig_max = dr.maximum(su, sv)
+        sig_max = setup["sig_max"]
         width = hi - lo
         tk = lo + width * x_k
         r, log_w = setup["radial"].r_and_log_weight(tk)
