@@ -79,7 +79,7 @@ class BodyTable:
     evaluated one radial node at a time (small kernels: a single kernel of the
     whole 480-node rule takes minutes to compile in forward or reverse mode);
     when σ, γ or ni carry AD, each ring's exact forward-mode derivatives
-    ``∂S/∂p`` (Dr.Jit AD) are accumulated, and the table is attached to the AD
+    ``∂S/∂p`` (Dr.Jit AD; only for the parameters that carry AD) are accumulated, and the table is attached to the AD
     graph as ``R + Σ_p ∂R/∂p (p − detach(p))`` (same primal; the adjoint of a
     table entry reaches σ, γ and ni through the exact Jacobian of the rule).
     """
@@ -129,7 +129,8 @@ class BodyTable:
         if not dr.is_jit_v(t):
             raise TypeError("BodyTable needs Dr.Jit array parameters (JIT variants)")
         params = [sigma, gamma, ni]
-        with_grad = any(dr.grad_enabled(p) for p in params)
+        diff = [k for k, p in enumerate(params) if dr.grad_enabled(p)]   # Jacobian columns needed
+        with_grad = bool(diff)
         wi, wo, full_idx = self._nodes(t)
 
         def model_of(ps):
@@ -139,9 +140,8 @@ class BodyTable:
         def fresh():       # detached copies; AD-enabled when derivatives are needed
             ps = [t(dr.detach(p)) for p in params]
             dr.make_opaque(*ps)
-            if with_grad:
-                for p in ps:
-                    dr.enable_grad(p)
+            for k in diff:
+                dr.enable_grad(ps[k])
             return ps
 
         def value_and_jac(fn):
@@ -151,7 +151,7 @@ class BodyTable:
             dr.eval(val)
             jac = []
             if with_grad:
-                for p in ps:
+                for p in (ps[k] for k in diff):
                     dr.forward_from(p, flags=dr.ADFlag.ClearInterior | dr.ADFlag.ClearInput)
                     g = dr.grad(y)
                     dr.eval(g)
@@ -165,7 +165,7 @@ class BodyTable:
             return model._body_post(wi, wo) / trans
 
         q_val, q_jac = value_and_jac(post)
-        s_val, s_jac = 0, [0, 0, 0]
+        s_val, s_jac = 0, [0] * len(diff)
         from .il import body_rule, _gauss_legendre
         n_s, _ = body_rule(self.body_samples)
         rule = _gauss_legendre(n_s)
@@ -188,7 +188,7 @@ class BodyTable:
         if with_grad:
             scale = 1 / ratio if self.log else 1
             value = t(value)
-            for p, js, jq in zip(params, s_jac, q_jac):
+            for p, js, jq in zip([params[k] for k in diff], s_jac, q_jac):
                 d_ratio = js * q_val + s_val * jq
                 value = value + (d_ratio * scale) * (p - dr.detach(p))
         values = dr.gather(t, value, full_idx)
