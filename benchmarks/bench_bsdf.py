@@ -7,8 +7,11 @@ process, one after the other:
 
 * ``roughplastic`` (C++, GGX, α = 0.3, int_ior 1.5)  — the reference;
 * ``ilstd`` with Kd = 0 (specular only; σ = 0.3, γ = 2, ni = 1.5);
-* ``ilstd`` with Kd = (0.6, 0.45, 0.3) and the default ``body_samples``;
-* ``ilstd`` with ``body_samples`` ∈ {80, 320, 480} (480 meets the 0.5 % body accuracy);
+* ``ilstd`` with Kd = (0.6, 0.45, 0.3) and the default body (``body='table'``, 96³
+  table built from 480 nodes, within 0.5 % of the brute force);
+* ``ilstd_table48``: a 48³ table; ``ilstd_quad180`` / ``ilstd_bs80`` / ``ilstd_bs320`` /
+  ``ilstd_bs480``: ``body='quadrature'`` with 180 / 80 / 320 / 480 nodes per eval
+  (the fallback for textured σ/γ and anisotropy; 480 meets the 0.5 % body accuracy);
 * eval throughput: ``bsdf.eval`` on a ``SurfaceInteraction3f`` with 2^22 lanes
   (random wi, wo in the upper hemisphere), ilstd vs roughplastic;
 * a ``prb`` forward+backward pass (d mean / d all parameters), ilstd vs roughplastic.
@@ -19,7 +22,7 @@ after ``dr.eval``; we report the median and the min.  Parameters are opaque
 (the plugin makes them so; wi/wo come from arrays), and seeds differ per run
 (Mitsuba makes the seed opaque, so no recompiles).
 
-Also printed: the body-term accuracy of each ``body_samples`` against the
+Also printed: the body-term accuracy of the quadrature at each ``body_samples`` against the
 independent float64 brute-force quadrature ``tests/bsdf_reference.py`` on a small
 grid of directions (median and max relative error of f_b).
 
