@@ -12,8 +12,10 @@ light and ``VIEWS`` cameras, rendered together every iteration (one batch, one l
   from Kd and σ).
 
 No environment: with only a point light, the ``prb`` image is noise-free up to the pixel jitter.
-Rendering: ``prb``, ``max_depth`` 2, variant ``llvm_ad_rgb``, ``BODY_SAMPLES`` body nodes (the
-reference is rendered with the same model; the body rule's accuracy is not what is tested).
+Rendering: ``prb``, ``max_depth`` 2, variant ``llvm_ad_rgb``, ``body='quadrature'`` with
+``BODY_SAMPLES`` = 80 nodes (the reference is rendered with the same model; the body rule's
+accuracy is not what is tested, and the default body table would be rebuilt with its Jacobian
+at every ``params.update()``, seconds per iteration).
 
 Loss: the mean squared difference of ``log(1 + img)`` over the pixels of all views (the log
 keeps the highlight peak from drowning the tails and the body), with **correlated sampling**:
@@ -30,7 +32,7 @@ decaying geometrically to ``DECAY`` × the start over the budget.
 Iteration budget (documented): ``ITERATIONS`` = 150 iterations, 3 views of ``RESOLUTION``² =
 24×24 pixels at ``SPP`` = 2 spp (one ``batch`` sensor: one render per iteration), 80 body nodes.
 The truth and the start (every parameter ≥ 30 % off) are ``TRUTH`` and ``START``.
-Measured (2-core machine at load average ≈ 4, 220 s in all, ~60 s of it compiling): the loss
+Measured (2-core machine at load average ≈ 4, 220 s in all, ~60 s of it compiling; the test: 136–167 s): the loss
 fell 3·10⁶× (1.07e-2 → 3.6e-9); σ 0.2500, γ 2.9955, ni 1.6006, Kd (0.6002, 0.3503, 0.2001):
 every parameter within 0.16 % of the truth.
 
@@ -58,7 +60,8 @@ VIEWS = (10.0, 90.0, 150.0)
 
 def _bsdf(p, body_samples):
     return {"type": "ilstd", "sigma": p["sigma"], "gamma": p["gamma"], "ni": p["ni"],
-            "kd": {"type": "rgb", "value": list(p["kd"])}, "body_samples": body_samples}
+            "kd": {"type": "rgb", "value": list(p["kd"])}, "body": "quadrature",
+            "body_samples": body_samples}
 
 
 def scene_dict(p, resolution=RESOLUTION, spp=SPP, body_samples=BODY_SAMPLES, views=VIEWS):
