@@ -162,23 +162,28 @@ def test_eval_brdf_matches_numpy_oracle():
 
 
 @pytest.mark.slow
-def test_measured_vinyl_gamma_free_beats_fixed():
-    """cg_sunflower (every 8th sample): γ free ≤ γ = 2 and γ = 100; ni and Kd plausible."""
+@pytest.mark.parametrize("material", ["cg_sunflower_rgb", "colodur_napoli_4f_rgb", "paper_white_rgb"])
+def test_measured_gamma_free_beats_fixed(material):
+    """Every 8th sample of each RGL material, with ``fit_measured``'s per-material options
+    (paper: ni ≤ 1.8): γ free ≤ γ = 2 and γ = 100; ni in [1.3, 1.8] and Kd in [0, 1]."""
     import os
     import sys
     root = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..")
-    path = os.path.join(root, "..", "shared", "data", "rgl", "cg_sunflower_rgb.bsdf")
+    path = os.path.join(root, "..", "shared", "data", "rgl", material + ".bsdf")
     if not os.path.exists(path):
         pytest.skip(f"measured data not found at {path}")
     sys.path.insert(0, os.path.join(root, "examples"))
-    from fit_measured import fit_material
-    fits, _ = fit_material(path, stride=8, max_steps=60, log=None)
+    from fit_measured import MATERIAL_OPTIONS, fit_material
+    fits, _ = fit_material(path, stride=8, max_steps=60, log=None,
+                           **MATERIAL_OPTIONS.get(material, {}))
     free = fits["free"]
     assert free.loss <= min(fits["ggx"].loss, fits["g100"].loss) * (1 + 1e-6), \
         {k: r.loss for k, r in fits.items()}
     p = free.params
     assert 1.3 <= p["ni"] <= 1.8, p
-    assert all(0 <= k <= 1 for k in p["kd"]) and p["kd"][0] > p["kd"][2], p   # yellow base
+    assert all(0 <= k <= 1 for k in p["kd"]), p
+    if material == "cg_sunflower_rgb":
+        assert p["kd"][0] > p["kd"][2], p   # yellow base
     assert fits["ggx"].params["gamma"] == 2.0 and fits["g100"].params["gamma"] == 100.0
 
 
