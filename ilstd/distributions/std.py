@@ -111,15 +111,16 @@ class STD(MicrofacetDistribution):
         """
         if self._regime == "exact":
             return self
-        twin = self.__dict__.get("_twin")
-        if twin is None:
-            twin = STD.__new__(STD)
-            sig = self.sigma_u if self.sigma_u is self.sigma_v else (self.sigma_u, self.sigma_v)
-            MicrofacetDistribution.__init__(twin, sig, validate=False)
-            g = self.gamma
-            twin._setup(dr.minimum(g, GAMMA_ASYMPTOTIC) if dr.is_array_v(g) else min(g, GAMMA_ASYMPTOTIC),
-                        "exact")
-            self._twin = twin
+        # Built on every call, never cached: a cached Dr.Jit variable first created inside
+        # one symbolic scope (a loop body, an if branch) must not be reused in another
+        # (invalid IR, "Instruction does not dominate all uses"); Dr.Jit's value
+        # numbering merges the repeated traces within one scope anyway.
+        twin = STD.__new__(STD)
+        sig = self.sigma_u if self.sigma_u is self.sigma_v else (self.sigma_u, self.sigma_v)
+        MicrofacetDistribution.__init__(twin, sig, validate=False)
+        g = self.gamma
+        twin._setup(dr.minimum(g, GAMMA_ASYMPTOTIC) if dr.is_array_v(g) else min(g, GAMMA_ASYMPTOTIC),
+                    "exact")
         return twin
 
     def _params_repr(self):
@@ -256,14 +257,14 @@ class STD(MicrofacetDistribution):
         return dr.select(s2 > 0, dr.maximum(res, 0), 0)
 
     def _cf_coefficients(self, terms):
-        key = terms
-        cache = self.__dict__.setdefault("_cf_cache", {})
-        if key not in cache:
-            g = self._g
-            ca = betacf_coefficients(g, -0.5, terms)
-            cb = betacf_coefficients(0.5, g - 1, terms)
-            cache[key] = list(zip(ca, cb))
-        return cache[key]
+        """Coefficient pairs (branch A, branch B) of the forward-recurrence fraction.
+
+        Traced afresh on every call (not cached on the object: see :meth:`_exact_twin`).
+        """
+        g = self._g
+        ca = betacf_coefficients(g, -0.5, terms)
+        cb = betacf_coefficients(0.5, g - 1, terms)
+        return list(zip(ca, cb))
 
     def _excess_exact(self, c, s):
         t = float_t(c, s)
