@@ -17,24 +17,29 @@ Rendering: ``prb``, ``max_depth`` 2, variant ``llvm_ad_rgb``, ``body='quadrature
 accuracy is not what is tested, and the default body table would be rebuilt with its Jacobian
 at every ``params.update()``, seconds per iteration).
 
-Loss: the mean squared difference of ``log(1 + img)`` over the pixels of all views (the log
-keeps the highlight peak from drowning the tails and the body), with **correlated sampling**:
-each iteration renders at the reference's spp and sampler seed, so the Monte Carlo noise
-cancels in ``img - ref`` and the loss is a smooth function of the parameters, zero at the truth.
-The adjoint pass uses one fixed seed ``seed_grad`` (Mitsuba requires it to differ from the
-primal seed): the gradient is then a deterministic field, and it vanishes at the truth because
-its factor ``img - ref`` does.
+Reference: an independent render of the truth at ``REF_SPP`` = 1024 spp with its own seed
+(a stand-in for a photograph: nothing of its noise is shared with the optimisation).
+
+Loss: a relative L2, ``mean(w · (img − ref)²)`` with fixed per-pixel weights
+``w = 1/(ref + 0.05)²`` taken from the reference (they balance the highlight against the tails
+and the body, as a log would). The loss is quadratic in the image, so with a fresh primal seed
+and a different adjoint seed (``seed_grad``) every iteration, ``prb``'s gradient is an unbiased
+estimate of the gradient of the expected loss. A log loss of a noisy image is biased: with the
+same independent reference, ``log(1 + img)`` at 2 spp ended σ 49 % and ni 9 % off, with γ
+running to 220. (Correlated sampling, i.e. rendering every iteration with the reference's own
+seed, hides that bias and recovers the truth to 0.2 %; it is not what a photograph allows.)
+The loss reported at the start and at the end (``loss_start``, ``loss_end``) is evaluated at
+``EVAL_SPP`` = 256 spp with one fixed seed, so that its noise floor is far below the start.
 
 Optimisation: ``mi.ad.Adam`` on unconstrained parameters (σ = e^p, γ = 1.5 + e^p,
 ni = 1 + e^p, Kd = sigmoid(p), as in :mod:`ilstd.fit`), per-parameter learning rates ``LR``,
 decaying geometrically to ``DECAY`` × the start over the budget.
 
 Iteration budget (documented): ``ITERATIONS`` = 150 iterations, 3 views of ``RESOLUTION``² =
-24×24 pixels at ``SPP`` = 2 spp (one ``batch`` sensor: one render per iteration), 80 body nodes.
-The truth and the start (every parameter ≥ 30 % off) are ``TRUTH`` and ``START``.
-Measured (2-core machine at load average ≈ 4, 220 s in all, ~60 s of it compiling; the test: 136–167 s): the loss
-fell 3·10⁶× (1.07e-2 → 3.6e-9); σ 0.2500, γ 2.9955, ni 1.6006, Kd (0.6002, 0.3503, 0.2001):
-every parameter within 0.16 % of the truth.
+24×24 pixels at ``SPP`` = 4 spp (one ``batch`` sensor: one render per iteration), 80 body nodes.
+The truth and the start (every parameter ≥ 30 % off) are ``TRUTH`` and ``START``; the
+result is the mean of the unconstrained parameters over the last ``AVERAGE`` = 30 iterations.
+Measured: see the README ("Inverse rendering") and ``tests/test_inverse_rendering.py``.
 
     python examples/inverse_rendering.py [--iterations N] [--resolution R] [--spp S]
 """
@@ -48,8 +53,11 @@ import time
 TRUTH = {"sigma": 0.25, "gamma": 3.0, "ni": 1.6, "kd": (0.6, 0.35, 0.2)}
 # Every parameter >= 30 % off the truth (σ +60 %, γ +67 %, ni +31 %, Kd -33 %, +71 %, +100 %).
 START = {"sigma": 0.4, "gamma": 5.0, "ni": 2.1, "kd": (0.4, 0.6, 0.4)}
-ITERATIONS, RESOLUTION, SPP, BODY_SAMPLES = 150, 24, 2, 80
-SEED = 12345
+ITERATIONS, RESOLUTION, SPP, BODY_SAMPLES = 150, 24, 4, 80
+REF_SPP, EVAL_SPP = 1024, 256
+SEED, REF_SEED, EVAL_SEED = 12345, 999, 7
+# The result is the mean of the parameters over the last AVERAGE iterations.
+AVERAGE = 30
 # Per-parameter Adam learning rates (on the unconstrained parameters) and their decay.
 LR = {"sigma": 0.1, "gamma": 0.15, "ni": 0.1, "kd": 0.1}
 DECAY = 0.05
@@ -107,8 +115,9 @@ def _keys(params):
 
 def run(iterations=ITERATIONS, resolution=RESOLUTION, spp=SPP, body_samples=BODY_SAMPLES,
         truth=TRUTH, start=START, lr=LR, decay=DECAY, views=VIEWS, log=print):
-    """Returns {'params', 'loss_history' (per iteration, before its step), 'loss_start',
-    'loss_end' (the loss at the start and at the final parameters), 'truth', 'time_s'}."""
+    """Returns {'params', 'loss_history' (per iteration, before its step, at ``spp``),
+    'loss_start', 'loss_end' (the loss at the start and at the final parameters, at
+    ``EVAL_SPP``), 'truth', 'time_s'}."""
     import drjit as dr
     import mitsuba as mi
     if not mi.variant() or "_ad_" not in mi.variant():
@@ -117,8 +126,9 @@ def run(iterations=ITERATIONS, resolution=RESOLUTION, spp=SPP, body_samples=BODY
     ilstd.register()
     t0 = time.time()
     scene = mi.load_dict(scene_dict(truth, resolution, spp, body_samples, views))
-    ref = dr.log(1 + dr.detach(mi.render(scene, spp=spp, seed=SEED)))
-    dr.eval(ref)
+    ref = dr.detach(mi.render(scene, spp=REF_SPP, seed=REF_SEED))
+    weight = 1 / dr.square(ref + 0.05)
+    dr.eval(ref, weight)
     params = mi.traverse(scene)
     keys = _keys(params)
     opt = mi.ad.Adam(lr=lr["sigma"])
@@ -131,18 +141,29 @@ def run(iterations=ITERATIONS, resolution=RESOLUTION, spp=SPP, body_samples=BODY
         return {"sigma": dr.exp(opt["sigma"]), "gamma": 1.5 + dr.exp(opt["gamma"]),
                 "ni": 1 + dr.exp(opt["ni"]), "kd": 1 / (1 + dr.exp(-opt["kd"]))}
 
-    def loss_at(it, grad):
+    def set_params(grad):
         for name, v in physical().items():
             params[keys[name]] = v if grad else dr.detach(v)
         params.update()
-        img = mi.render(scene, params, spp=spp, seed=SEED, seed_grad=SEED + 1)
-        return dr.mean(dr.square(dr.log(1 + img) - ref), axis=None)
 
+    def loss_of(img):
+        return dr.mean(weight * dr.square(img - ref), axis=None)
+
+    def eval_loss():
+        with dr.suspend_grad():
+            set_params(False)
+            return float(loss_of(mi.render(scene, params, spp=EVAL_SPP, seed=EVAL_SEED)).numpy().ravel()[0])
+
+    loss_start = eval_loss()
     history = []
+    avg = {k: dr.zeros(type(opt[k])) for k in ("sigma", "gamma", "ni", "kd")}
     for it in range(iterations):
         s = decay ** (it / max(iterations - 1, 1))
         opt.set_learning_rate({k: v * s for k, v in lr.items()})
-        loss = loss_at(it, True)
+        set_params(True)
+        # fresh primal and adjoint seeds: an unbiased gradient of the expected loss
+        img = mi.render(scene, params, spp=spp, seed=SEED + 2 * it, seed_grad=SEED + 2 * it + 1)
+        loss = loss_of(img)
         dr.backward(loss)
         opt.step()
         history.append(float(loss.numpy().ravel()[0]))
@@ -150,10 +171,16 @@ def run(iterations=ITERATIONS, resolution=RESOLUTION, spp=SPP, body_samples=BODY
             p = _to_float(physical())
             log(f"{it:4d} loss {history[-1]:.3e}  σ {p['sigma']:.4f} γ {p['gamma']:.3f} "
                 f"ni {p['ni']:.4f} kd {tuple(round(k, 4) for k in p['kd'])}  {time.time() - t0:.0f} s")
-    with dr.suspend_grad():
-        loss_end = float(loss_at(iterations, False).numpy().ravel()[0])
+        if it >= iterations - AVERAGE:
+            for k in avg:
+                avg[k] = avg[k] + dr.detach(opt[k]) / AVERAGE
+    # Iterate averaging (Polyak): the mean of the unconstrained parameters over the last
+    # AVERAGE iterations, whose noise Adam's normalised steps do not damp.
+    for k in avg:
+        opt[k] = type(opt[k])(avg[k])
+    loss_end = eval_loss()
     return {"params": _to_float(physical()), "loss_history": history, "truth": truth,
-            "loss_start": history[0], "loss_end": loss_end, "time_s": time.time() - t0}
+            "loss_start": loss_start, "loss_end": loss_end, "time_s": time.time() - t0}
 
 
 def _to_float(p):

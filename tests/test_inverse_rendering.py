@@ -1,10 +1,11 @@
 """Inverse rendering (issue 4, point 4): σ, γ, ni and Kd of a sphere from rendered images.
 
 ``examples/inverse_rendering.py``: ``mi.ad.Adam`` + ``prb``, one sphere under a point light seen
-from three phase angles (10°, 90°, 150°; one ``batch`` sensor), 3 × 24×24 pixels at 2 spp,
-correlated sampling (the reference's seed in every iteration), log image loss,
-``ITERATIONS`` = 150 iterations (the documented budget; ~4 min on the loaded 2-core machine).
-The start is ≥ 30 % off the truth on every parameter.  The loss must fall ≥ 100× and every
+from three phase angles (10°, 90°, 150°; one ``batch`` sensor), 3 × 24×24 pixels at 4 spp with a
+fresh seed every iteration, against an independent 1024-spp reference (its own seed), relative
+L2 loss (unbiased gradients), ``ITERATIONS`` = 150 iterations (the documented budget; ~2 min on
+the loaded 2-core machine), iterate averaging over the last 30.  The start is ≥ 30 % off the
+truth on every parameter.  The loss (at 256 spp, one fixed seed) must fall ≥ 100× and every
 parameter must end within 5 % of the truth.
 """
 import os
