@@ -189,8 +189,11 @@ class BodyTable:
             scale = 1 / ratio if self.log else 1
             value = t(value)
             for p, js, jq in zip([params[k] for k in diff], s_jac, q_jac):
-                d_ratio = js * q_val + s_val * jq
-                value = value + (d_ratio * scale) * (p - dr.detach(p))
+                coef = (js * q_val + s_val * jq) * scale
+                # An entry whose derivative is not finite (a node at a singular point of a
+                # kernel's derivative) gets none: ``inf · 0`` would make the primal NaN.
+                coef = dr.select(dr.isfinite(coef), coef, 0)
+                value = value + coef * (p - dr.detach(p))
         values = dr.gather(t, value, full_idx)
         dr.make_opaque(values)
         return values
