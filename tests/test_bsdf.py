@@ -209,14 +209,21 @@ _BODY_REF = {}
 
 
 def _body_reference(cases):
+    """Brute-force f_b for a case list, computed once per list object (the list is kept
+    alive beside its result, so its id cannot be reused by another list)."""
     key = id(cases)
     if key not in _BODY_REF:
-        _BODY_REF[key] = np.array([R.body(c[4], c[5], c[0], c[1], c[2], c[3], c[6], n_tau=10, n_phi=16)
-                                   for c in cases])
-    return _BODY_REF[key]
+        _BODY_REF[key] = (cases, np.array([R.body(c[4], c[5], c[0], c[1], c[2], c[3], c[6],
+                                                  n_tau=10, n_phi=16) for c in cases]))
+    return _BODY_REF[key][1]
 
 
 _GRID = default_grid()
+
+#: All σ×γ×ni×Kd(>0)×gaf at 4 direction pairs (the slow full-product tests).
+_FULL_PRODUCT = [(s, g, ni, kd, *dir_pair(*d), gaf)
+                 for s, g, ni, kd, gaf in itertools.product(SIGMAS, GAMMAS, NIS, KDS[1:], GAFS)
+                 for d in [(30, 60, 0), (60, 60, 180), (85, 40, 45), (20, 85, 135)]]
 
 
 def _body_errors(cases, ref, body_samples):
@@ -253,9 +260,7 @@ def test_body_kd_zero_and_directions_below():
 @pytest.mark.slow
 def test_body_bruteforce_full_product():
     """All σ×γ×ni×Kd(>0)×gaf at 4 direction pairs."""
-    cases = [(s, g, ni, kd, *dir_pair(*d), gaf)
-             for s, g, ni, kd, gaf in itertools.product(SIGMAS, GAMMAS, NIS, KDS[1:], GAFS)
-             for d in [(30, 60, 0), (60, 60, 180), (85, 40, 45), (20, 85, 135)]]
+    cases = _FULL_PRODUCT
     ref = _body_reference(cases)
     err = _body_errors(cases, ref, BODY_SAMPLES_ACCURATE)
     assert err.max() < FB_TOL, f"max fb error {err.max():.3g}; {np.mean(err > FB_TOL):.1%} above"
@@ -317,9 +322,7 @@ def test_body_table_bruteforce():
 @pytest.mark.slow
 def test_body_table_bruteforce_full_product():
     """Table: all σ×γ×ni×Kd(>0)×gaf at 4 direction pairs."""
-    cases = [(s, g, ni, kd, *dir_pair(*d), gaf)
-             for s, g, ni, kd, gaf in itertools.product(SIGMAS, GAMMAS, NIS, KDS[1:], GAFS)
-             for d in [(30, 60, 0), (60, 60, 180), (85, 40, 45), (20, 85, 135)]]
+    cases = _FULL_PRODUCT
     ref = _body_reference(cases)
     err = _table_errors(cases, ref)
     assert err.max() < FB_TOL, _report(cases, err)

@@ -180,12 +180,7 @@ def fit_brdf(wi, wo, f, *, init=None, fixed=None, solver="lm", loss="log_cos", g
     if not isinstance(body_samples, int) or isinstance(body_samples, bool) or body_samples < 1:
         raise ValueError(f"'body_samples' must be a positive integer, got {body_samples!r}")
     if ni_max is not None:
-        try:
-            ni_max = float(ni_max)
-        except (TypeError, ValueError):
-            raise ValueError(f"'ni_max' must be a number > 1, got {ni_max!r}") from None
-        if not (math.isfinite(ni_max) and ni_max > 1):
-            raise ValueError(f"'ni_max' must be a number > 1, got {ni_max!r}")
+        ni_max = _float_above("'ni_max'", ni_max, 1, "a number > 1")
     if max_steps is None:
         max_steps = 1500 if solver == "adam" else 200
     if not isinstance(max_steps, int) or isinstance(max_steps, bool) or max_steps < 1:
@@ -264,16 +259,21 @@ def _finish(model, free, fixed_v, y, status, steps, history, solver, loss, start
                      time_s=elapsed)
 
 
+def _float_above(name, v, lo, what):
+    """``float(v)``, which must be finite and > ``lo``; else ValueError "name must be what"."""
+    try:
+        v = float(v)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be {what}, got {v!r}") from None
+    if not (math.isfinite(v) and v > lo):
+        raise ValueError(f"{name} must be {what}, got {v!r}")
+    return v
+
+
 def _check_lr(lr, lr_decay):
     """{'sigma', 'gamma', 'ni', 'kd'} -> positive float learning rates."""
     def pos(name, v):
-        try:
-            v = float(v)
-        except (TypeError, ValueError):
-            raise ValueError(f"{name} must be a positive number, got {v!r}") from None
-        if not (math.isfinite(v) and v > 0):
-            raise ValueError(f"{name} must be a positive number, got {v!r}")
-        return v
+        return _float_above(name, v, 0, "a positive number")
     if isinstance(lr, dict):
         bad = set(lr) - set(PUBLIC_NAMES)
         if bad:
