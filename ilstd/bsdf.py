@@ -97,6 +97,8 @@ def _read_int(props, name, default, lo, hi):
     if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
         raise ValueError(f"ilstd: '{name}' must be an integer in [{lo}, {hi}], got {value!r}")
     return value
+
+
 # Floors applied while rendering (an optimiser may step a parameter out of range).
 _SIGMA_MIN, _GAMMA_MIN = 1e-4, 1.5 + 1e-4
 
@@ -211,8 +213,7 @@ def _define_class():
             self.table_theta = _read_int(props, "table_theta", DEFAULT_TABLE_THETA, 2, 512)
             self.table_phi = _read_int(props, "table_phi", DEFAULT_TABLE_PHI, 2, 512)
             self._table = None
-            self._ms = multiscatter.plugin_options(props, gaf=self.gaf, textured=any(
-                isinstance(getattr(self, n), mi.Texture) for n in self._roughness_params() + ("gamma",)))
+            self._ms = multiscatter.plugin_options(props, gaf=self.gaf, textured=textured)
 
             glossy = mi.BSDFFlags.GlossyReflection | mi.BSDFFlags.FrontSide
             diffuse = mi.BSDFFlags.DiffuseReflection | mi.BSDFFlags.FrontSide
