@@ -47,11 +47,17 @@ import drjit as dr
 from .fresnel import fresnel_dielectric
 
 __all__ = ["BodyTable", "DEFAULT_TABLE_THETA", "DEFAULT_TABLE_PHI", "DEFAULT_BUILD_SAMPLES",
-           "THETA_MAX_DEG"]
+           "DEFAULT_JAC_THETA", "DEFAULT_JAC_PHI", "THETA_MAX_DEG"]
 
 #: Default grid: θ nodes per direction and φ nodes on [0, π] (README trade-off table).
 DEFAULT_TABLE_THETA = 96
 DEFAULT_TABLE_PHI = 96
+#: Grid of the Jacobian columns (∂ log R/∂σ, γ, ni), interpolated onto the table's nodes
+#: (Smith masking; V-cavity keeps the table's grid): the derivatives are smooth, and the
+#: forward-mode passes cost ~1.5× the primal each, so the coarser grid makes a rebuild with
+#: gradients ~2.5× cheaper (max deviation from the 96³ Jacobian: 4e-4 of its maximum).
+DEFAULT_JAC_THETA = 48
+DEFAULT_JAC_PHI = 48
 #: Quadrature nodes per table entry (the polar rule meets 0.5 % at 480).
 DEFAULT_BUILD_SAMPLES = 480
 #: Last θ node (degrees).
@@ -81,15 +87,25 @@ class BodyTable:
     when σ, γ or ni carry AD, each ring's exact forward-mode derivatives
     ``∂S/∂p`` (Dr.Jit AD; only for the parameters that carry AD) are accumulated, and the table is attached to the AD
     graph as ``R + Σ_p ∂R/∂p (p − detach(p))`` (same primal; the adjoint of a
-    table entry reaches σ, γ and ni through the exact Jacobian of the rule).
+    table entry reaches σ, γ and ni through the exact Jacobian of the rule).  The
+    Jacobian is computed on a coarser grid (``jac_theta`` × ``jac_theta`` × ``jac_phi``,
+    default 48³; ignored for ``gaf='vcavity'``) and interpolated onto the table's nodes.
+    :meth:`rebind` re-attaches a stored table to new AD variables of the same parameter
+    values without any quadrature.
     """
 
     def __init__(self, sigma, gamma, ni, gaf="smith", body_samples=DEFAULT_BUILD_SAMPLES,
                  n_theta=DEFAULT_TABLE_THETA, n_phi=DEFAULT_TABLE_PHI, theta_max=THETA_MAX_DEG,
-                 warp=1.0, log=True, phi_warp=0.5):
+                 warp=1.0, log=True, phi_warp=0.5, jac_theta=DEFAULT_JAC_THETA, jac_phi=DEFAULT_JAC_PHI):
         if n_theta < 2 or n_phi < 2:
             raise ValueError("BodyTable: n_theta and n_phi must be >= 2")
         self.n_theta, self.n_phi = int(n_theta), int(n_phi)
+        # the Jacobian grid: never finer than the table; the table's own for V-cavity, whose
+        # per-node masking makes the derivatives less smooth (1.2 % of their maximum off at 48³)
+        if gaf == "vcavity":
+            jac_theta = jac_phi = None
+        self.jac_theta = min(int(jac_theta or n_theta), self.n_theta)
+        self.jac_phi = min(int(jac_phi or n_phi), self.n_phi)
         self.theta_max = math.radians(theta_max)
         self.warp = float(warp)
         self.log = bool(log)
@@ -123,15 +139,57 @@ class BodyTable:
         return wi, wo, u_t(np.asarray(full_idx, np.uint32))
 
     def _build(self, sigma, gamma, ni):
-        from .distributions import STD
-        from .il import InterfacedLambertian
         t = type(sigma)
         if not dr.is_jit_v(t):
             raise TypeError("BodyTable needs Dr.Jit array parameters (JIT variants)")
         params = [sigma, gamma, ni]
         diff = [k for k, p in enumerate(params) if dr.grad_enabled(p)]   # Jacobian columns needed
-        with_grad = bool(diff)
         wi, wo, full_idx = self._nodes(t)
+        coarse = diff and (self.jac_theta, self.jac_phi) != (self.n_theta, self.n_phi)
+        s_val, q_val, s_jac, q_jac = self._integrate(params, [] if coarse else diff, wi, wo)
+        ratio = s_val * q_val
+        value = dr.log(dr.maximum(ratio, 1e-30)) if self.log else ratio
+        dr.eval(value)
+        if coarse:
+            # the columns on the coarse grid, interpolated (like eval) at this table's nodes
+            jt = BodyTable.__new__(BodyTable)
+            jt.__dict__.update(self.__dict__)
+            jt.n_theta, jt.n_phi = self.jac_theta, self.jac_phi
+            cwi, cwo, cidx = jt._nodes(t)
+            cs, cq, csj, cqj = jt._integrate(params, diff, cwi, cwo)
+            ccols = jt._columns(diff, cs, cq, csj, cqj)
+            cols = {}
+            for k, c in ccols.items():
+                cols[k] = jt._interp(dr.gather(t, c, cidx), wi, wo)
+                dr.eval(cols[k])
+        else:
+            cols = self._columns(diff, s_val, q_val, s_jac, q_jac)
+        # kept for rebind(): the detached half table, its Jacobian columns, the index map
+        self._base, self._cols, self._full_idx = value, cols, full_idx
+        self._key = self._params_key(params)
+        return self._attach(params)
+
+    def _columns(self, diff, s_val, q_val, s_jac, q_jac):
+        """``∂(log) R/∂p`` for the parameters ``diff`` from the sums and their derivatives."""
+        ratio = s_val * q_val
+        scale = 1 / dr.maximum(ratio, 1e-30) if self.log else 1
+        cols = {}
+        for k, js, jq in zip(diff, s_jac, q_jac):
+            coef = (js * q_val + s_val * jq) * scale
+            # An entry whose derivative is not finite (a node at a singular point of a
+            # kernel's derivative) gets none: ``inf · 0`` would make the primal NaN.
+            coef = dr.select(dr.isfinite(coef), coef, 0)
+            dr.eval(coef)
+            cols[k] = coef
+        return cols
+
+    def _integrate(self, params, diff, wi, wo):
+        """``(S, Q, [∂S/∂p], [∂Q/∂p])`` at the nodes ``(wi, wo)``, derivatives for the
+        parameter indices ``diff`` (detached values)."""
+        from .distributions import STD
+        from .il import InterfacedLambertian
+        t = type(params[0])
+        with_grad = bool(diff)
 
         def model_of(ps):
             return InterfacedLambertian(STD(ps[0], ps[1], validate=False), ps[2], 1.0, gaf=self.gaf,
@@ -179,24 +237,42 @@ class BodyTable:
                 s_val = s_val + v
                 s_jac = [a + b for a, b in zip(s_jac, j)] if with_grad else s_jac
                 dr.eval(s_val, *s_jac) if with_grad else dr.eval(s_val)
-        ratio = s_val * q_val
-        if self.log:
-            ratio = dr.maximum(ratio, 1e-30)
-            value = dr.log(ratio)
-        else:
-            value = ratio
-        if with_grad:
-            scale = 1 / ratio if self.log else 1
-            value = t(value)
-            for p, js, jq in zip([params[k] for k in diff], s_jac, q_jac):
-                coef = (js * q_val + s_val * jq) * scale
-                # An entry whose derivative is not finite (a node at a singular point of a
-                # kernel's derivative) gets none: ``inf · 0`` would make the primal NaN.
-                coef = dr.select(dr.isfinite(coef), coef, 0)
-                value = value + coef * (p - dr.detach(p))
-        values = dr.gather(t, value, full_idx)
+        return s_val, q_val, s_jac, q_jac
+
+    @staticmethod
+    def _params_key(params):
+        return tuple(float(dr.detach(p)[0]) for p in params)
+
+    def _attach(self, params):
+        """The full table from the stored half table, attached to the AD graph of the
+        parameters that carry AD: ``R + Σ_p ∂R/∂p (p − detach(p))``."""
+        value = self._base
+        t = type(value)
+        for k, coef in self._cols.items():
+            p = params[k]
+            if dr.grad_enabled(p):
+                value = t(value) + coef * (p - dr.detach(p))
+        values = dr.gather(t, value, self._full_idx)
         dr.make_opaque(values)
         return values
+
+    def can_rebind(self, sigma, gamma, ni):
+        """True when the table was built for these values of σ, γ, ni and holds the
+        Jacobian columns of every one of them that carries AD now."""
+        params = [sigma, gamma, ni]
+        try:
+            if self._params_key(params) != self._key:
+                return False
+        except (TypeError, IndexError):
+            return False
+        return all(k in self._cols for k, p in enumerate(params) if dr.grad_enabled(p))
+
+    def rebind(self, sigma, gamma, ni):
+        """Re-attach the stored table to (new AD variables of) the same parameter values
+        (no quadrature: a few gathers); see :meth:`can_rebind`."""
+        self.ni = ni              # the exact T(cos θ) factors of eval use it
+        self.values = self._attach([sigma, gamma, ni])
+        return self
 
     def _s_of_theta(self, th, cos_th):
         """Warped θ coordinate ``s(θ) = θ − β log cos θ`` (node spacing ∝ 1/(1 + β tan θ):
@@ -245,6 +321,16 @@ class BodyTable:
     def eval(self, wi, wo):
         """``B(i, o)`` by interpolation of the (log) ratio table (0 unless both
         directions are above the surface)."""
+        ci, co = wi.z, wo.z
+        res = self._interp(self.values, wi, wo)
+        if self.log:
+            res = dr.exp(res)
+        trans = (1 - fresnel_dielectric(dr.maximum(ci, 0), self.ni)) * \
+            (1 - fresnel_dielectric(dr.maximum(co, 0), self.ni))
+        return dr.select((ci > 0) & (co > 0), res * trans, 0)
+
+    def _interp(self, values, wi, wo):
+        """Interpolation of a full table ``values`` of this grid at ``(wi, wo)``."""
         t = type(wi.z)
         u_t = dr.uint32_array_t(t)
         nt, nph = self.n_theta, self.n_phi
@@ -276,15 +362,11 @@ class BodyTable:
         mid = base + dr.select(upper, u_t(nph), u_t(nt * nph))
         res = 0
         for off, wc in ((0, 1 - fc), (1, fc)):
-            v = w00 * dr.gather(t, self.values, base + off) + \
-                w_mid * dr.gather(t, self.values, mid + off) + \
-                w11 * dr.gather(t, self.values, base + ((nt + 1) * nph + off))
+            v = w00 * dr.gather(t, values, base + off) + \
+                w_mid * dr.gather(t, values, mid + off) + \
+                w11 * dr.gather(t, values, base + ((nt + 1) * nph + off))
             res = res + wc * v
-        if self.log:
-            res = dr.exp(res)
-        trans = (1 - fresnel_dielectric(dr.maximum(ci, 0), self.ni)) * \
-            (1 - fresnel_dielectric(dr.maximum(co, 0), self.ni))
-        return dr.select((ci > 0) & (co > 0), res * trans, 0)
+        return res
 
 
 def _vector3_t(t):

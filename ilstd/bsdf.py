@@ -76,7 +76,7 @@ from __future__ import annotations
 import drjit as dr
 import mitsuba as mi
 
-from .distributions import STD
+from .distributions import GGX, STD
 from .fresnel import diffuse_reflectance_internal
 from .body_table import BodyTable, DEFAULT_BUILD_SAMPLES, DEFAULT_TABLE_PHI, DEFAULT_TABLE_THETA
 from .il import DEFAULT_BODY_SAMPLES, GAF_OPTIONS, InterfacedLambertian
@@ -105,10 +105,7 @@ _SIGMA_MIN, _GAMMA_MIN = 1e-4, 1.5 + 1e-4
 
 def _read_scalar_or_texture(props, name, default, lo, hi=None, *, strict_lo=True):
     """A float parameter stored as an opaque ``mi.Float``, or a ``mi.Texture``."""
-    if not props.has_property(name):
-        value = default
-    else:
-        value = props.get(name)
+    value = props.get(name) if name in props else default
     if isinstance(value, mi.Texture):
         return value
     if isinstance(value, bool) or not isinstance(value, (int, float)):
@@ -173,11 +170,11 @@ def _define_class():
             unknown = sorted(set(props.keys()) - _KNOWN)
             if unknown:
                 raise ValueError(f"ilstd: unknown parameter(s) {unknown}; expected a subset of {sorted(_KNOWN)}")
-            if props.has_property("sigma") and (props.has_property("sigma_u") or props.has_property("sigma_v")):
+            if "sigma" in props and ("sigma_u" in props or "sigma_v" in props):
                 raise ValueError("ilstd: give either 'sigma' or 'sigma_u' and 'sigma_v', not both")
-            self.anisotropic = props.has_property("sigma_u") or props.has_property("sigma_v")
+            self.anisotropic = "sigma_u" in props or "sigma_v" in props
             if self.anisotropic:
-                if not (props.has_property("sigma_u") and props.has_property("sigma_v")):
+                if not ("sigma_u" in props and "sigma_v" in props):
                     raise ValueError("ilstd: anisotropy needs both 'sigma_u' and 'sigma_v'")
                 self.sigma_u = _read_scalar_or_texture(props, "sigma_u", 0.3, 0.0)
                 self.sigma_v = _read_scalar_or_texture(props, "sigma_v", 0.3, 0.0)
@@ -250,29 +247,49 @@ def _define_class():
             self._ni = ni
             self._r_i = diffuse_reflectance_internal(ni)
             dr.make_opaque(self._r_i)
+            self._ggx = self._gamma_is_two()
             self._uniform_dist = None
+            std_dist = None
             if not any(isinstance(getattr(self, n), mi.Texture)
                        for n in self._roughness_params() + ("gamma",)):
-                self._uniform_dist = self._distribution(None, True)
+                std_dist = self._distribution(None, True, ggx=False)
+                self._uniform_dist = self._distribution(None, True) if self._ggx else std_dist
             self._kd_zero = _is_constant_zero(self.kd)
-            if self._use_table and (self._table is None or not keys or
-                                    any(not str(k).startswith("kd") for k in keys)):
-                dist = self._uniform_dist
-                self._table = BodyTable(dist.sigma_u, dist.gamma, self._ni, self.gaf, self.body_samples,
-                                        self.table_theta, self.table_phi)
+            if self._use_table:
+                # rebuilt only when σ, γ or ni changed value or a Jacobian column is missing;
+                # otherwise the stored table is re-attached to the current AD variables
+                dist = std_dist
+                if self._table is not None and self._table.can_rebind(dist.sigma_u, dist.gamma, self._ni):
+                    self._table.rebind(dist.sigma_u, dist.gamma, self._ni)
+                else:
+                    self._table = BodyTable(dist.sigma_u, dist.gamma, self._ni, self.gaf, self.body_samples,
+                                            self.table_theta, self.table_phi)
             if self._ms is not None:
-                self._ms.update(self._uniform_dist, self._ni, self._r_i, self.gaf, self.body_samples)
+                self._ms.update(std_dist, self._ni, self._r_i, self.gaf, self.body_samples)
+
+        def _gamma_is_two(self):
+            """True when γ is a uniform, exact 2.0 that carries no gradient (checked at load
+            and on every update): STD is then exactly GGX (formulas.md §2.4), and the
+            closed-form GGX kernels (rational D, algebraic Λ, Heitz's visible normals) are
+            used instead of the general STD ones (continued-fraction Λ, Newton sampler).
+            Not with ``multiscatter`` (its walk keeps the STD kernels)."""
+            g = self.gamma
+            if self._ms is not None or isinstance(g, mi.Texture) or dr.grad_enabled(g) or dr.width(g) != 1:
+                return False
+            return float(dr.detach(g)[0]) == 2.0
 
         def _value(self, name, si, active):
             v = getattr(self, name)
             return v.eval_1(si, active) if isinstance(v, mi.Texture) else v
 
-        def _distribution(self, si, active):
+        def _distribution(self, si, active, ggx=None):
             if self.anisotropic:
                 sigma = (dr.maximum(self._value("sigma_u", si, active), _SIGMA_MIN),
                          dr.maximum(self._value("sigma_v", si, active), _SIGMA_MIN))
             else:
                 sigma = dr.maximum(self._value("sigma", si, active), _SIGMA_MIN)
+            if self._ggx if ggx is None else ggx:
+                return GGX(sigma, validate=False)
             gamma = dr.maximum(self._value("gamma", si, active), _GAMMA_MIN)
             return STD(sigma, gamma, validate=False)
 
@@ -288,6 +305,8 @@ def _define_class():
                 ctx.is_enabled(mi.BSDFFlags.DiffuseReflection, 1)
 
         def _p_spec(self, model, wi, has_s, has_b):
+            if self._kd_zero and has_s:     # Kd ≡ 0: no body lobe to choose (P_s = 1, a constant)
+                return 1.0
             return sampling.specular_probability(model, wi, dr.mean(model.kd), has_s, has_b)
 
         def eval_pdf(self, ctx, si, wo, active=True):

@@ -451,6 +451,60 @@ def test_kd0_gamma2_matches_roughconductor(sigma, ni):
     assert np.max(rel_err(fs[big], e2[big])) < FS_TOL
 
 
+@pytest.mark.parametrize("kd,gaf", [(0.0, "smith"), (0.6, "smith_separable"), (0.6, "vcavity")])
+def test_gamma2_closed_form_kernels_match_std(kd, gaf):
+    """γ = 2 exactly (no gradient) runs the closed-form GGX kernels; eval and pdf equal those
+    of the general STD kernels (γ one float32 ulp above 2) within 1e-4, and a gradient on γ
+    switches back to STD."""
+    n = 4000
+    wi, wo = vec3(_random_dirs(n, 5)), vec3(_random_dirs(n, 6))
+    si = make_si(wi)
+    ctx = mi.BSDFContext()
+    d = {"type": "ilstd", "sigma": 0.3, "ni": 1.5, "kd": kd, "gaf": gaf}
+    fast = mi.load_dict({**d, "gamma": 2.0})
+    gen = mi.load_dict({**d, "gamma": float(np.nextafter(np.float32(2), np.float32(3)))})
+    assert type(fast._uniform_dist).__name__ == "GGX" and type(gen._uniform_dist).__name__ == "STD"
+    e1, e2 = np.array(fast.eval(ctx, si, wo)), np.array(gen.eval(ctx, si, wo))
+    p1, p2 = np.array(fast.pdf(ctx, si, wo)), np.array(gen.pdf(ctx, si, wo))
+    big = e2 > 1e-4 * e2.max()
+    assert np.max(rel_err(e1[big], e2[big])) < 1e-4
+    assert np.max(rel_err(p1[p2 > 0], p2[p2 > 0])) < 1e-4
+    params = mi.traverse(fast)
+    dr.enable_grad(params["gamma"])
+    params.update()
+    assert type(fast._uniform_dist).__name__ == "STD"
+    dr.disable_grad(params["gamma"])
+    params.update()
+    assert type(fast._uniform_dist).__name__ == "GGX"
+
+
+def test_body_table_rebind_without_rebuild():
+    """params.update() without a change of σ, γ or ni re-attaches the stored table (no
+    rebuild) and gives the same gradients as a fresh build; a changed value rebuilds it."""
+    wi, wo = vec3([dir_pair(30, 50, 40)[0]]), vec3([dir_pair(30, 50, 40)[1]])
+    ctx = mi.BSDFContext()
+    bsdf = mi.load_dict({"type": "ilstd", "sigma": 0.3, "gamma": 3.0, "kd": 0.5})
+    params = mi.traverse(bsdf)
+    keys = ("sigma", "gamma", "ni")
+    grads = []
+    for _ in range(2):
+        for k in keys:
+            dr.enable_grad(params[k])
+        params.update()
+        dr.backward(dr.sum(bsdf.eval(ctx, make_si(wi), wo), axis=None))
+        grads.append([float(dr.grad(params[k])[0]) for k in keys])
+        for k in keys:
+            dr.disable_grad(params[k])
+        params.update()
+        if not hasattr(bsdf, "_first_table"):
+            bsdf._first_table = bsdf._table
+    assert bsdf._table is bsdf._first_table
+    assert grads[0] == grads[1] and all(g != 0 for g in grads[0])
+    params["sigma"] = mi.Float(0.31)
+    params.update()
+    assert bsdf._table is not bsdf._first_table
+
+
 def test_ni1_smooth_matches_diffuse():
     n = 2000
     wi, wo = vec3(_random_dirs(n, 3)), vec3(_random_dirs(n, 4))
