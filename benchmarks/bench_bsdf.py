@@ -6,21 +6,28 @@ both with the material under test, a procedural sky envmap and a point light),
 process, one after the other:
 
 * ``roughplastic`` (C++, GGX, α = 0.3, int_ior 1.5)  — the reference;
-* ``ilstd`` with Kd = 0 (specular only; σ = 0.3, γ = 2, ni = 1.5);
+* ``ilstd`` with Kd = 0 (specular only; σ = 0.3, γ = 2, ni = 1.5): at γ = 2 exactly the
+  plugin runs the closed-form GGX kernels (STD is GGX there);
 * ``ilstd`` with Kd = (0.6, 0.45, 0.3) and the default body (``body='table'``, 96³
   table built from 480 nodes, within 0.5 % of the brute force);
+* ``ilstd_kd0_std`` / ``ilstd_default_std``: the same at γ = 2 + 2^-22 (one float32 ulp
+  above 2), which runs the general STD kernels (continued-fraction Λ, Newton visible
+  sampler): the cost of any other γ;
 * ``ilstd_table48``: a 48³ table; ``ilstd_quad180`` / ``ilstd_bs80`` / ``ilstd_bs320`` /
   ``ilstd_bs480``: ``body='quadrature'`` with 180 / 80 / 320 / 480 nodes per eval
   (the fallback for textured σ/γ and anisotropy; 480 meets the 0.5 % body accuracy);
 * eval throughput: ``bsdf.eval`` on a ``SurfaceInteraction3f`` with 2^22 lanes
   (random wi, wo in the upper hemisphere), ilstd vs roughplastic;
-* a ``prb`` forward+backward pass (d mean / d all parameters), ilstd vs roughplastic.
+* a ``prb`` forward+backward pass (d mean / d all parameters), ilstd vs roughplastic,
+  each pass as in tests/test_render_gradients.py (enable gradients, ``params.update()``,
+  render, backward, disable, ``params.update()``); for ilstd also with a small σ step
+  before each pass (an optimiser step: the body table is rebuilt with its Jacobian).
 
-Method (mitsuba-notes §2): every case is warmed up by one untimed run (it
-compiles the kernels), then timed ``--reps`` times with ``dr.sync_thread()``
-after ``dr.eval``; we report the median and the min.  Parameters are opaque
-(the plugin makes them so; wi/wo come from arrays), and seeds differ per run
-(Mitsuba makes the seed opaque, so no recompiles).
+Method (mitsuba-notes §2): every case is loaded and warmed up by one untimed render (it
+compiles the kernels), then the cases are timed round-robin, ``--reps`` rounds, with
+``dr.sync_thread()`` after ``dr.eval``; we report the median and the min (and every
+time).  Parameters are opaque (the plugin makes them so; wi/wo come from arrays), and
+seeds differ per run (Mitsuba makes the seed opaque, so no recompiles).
 
 Also printed: the body-term accuracy of the quadrature at each ``body_samples`` against the
 independent float64 brute-force quadrature ``tests/bsdf_reference.py`` on a small
@@ -29,7 +36,7 @@ grid of directions (median and max relative error of f_b).
 Usage::
 
     DRJIT_LIBLLVM_PATH=/usr/lib/x86_64-linux-gnu/libLLVM.so.19.1 \\
-        .venv/bin/python benchmarks/bench_bsdf.py [--res 256] [--spp 64] [--reps 4]
+        .venv/bin/python benchmarks/bench_bsdf.py [--res 256] [--spp 64] [--reps 5]
 
 ``--quick`` runs a 64×64 / 8 spp smoke version.  The run takes a few minutes at
 the default size; it is not part of CI.
@@ -51,6 +58,8 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.join(HERE, ".."))
 
 KD = [0.6, 0.45, 0.3]
+#: float32 successor of 2.0 (2 + 2^-22): forces the general STD kernels at (almost) γ = 2.
+GAMMA_STD = float(np.nextafter(np.float32(2.0), np.float32(3.0)))
 
 
 def materials():
@@ -60,6 +69,10 @@ def materials():
                          "diffuse_reflectance": {"type": "rgb", "value": KD}},
         "ilstd_kd0": {**base, "kd": {"type": "rgb", "value": 0.0}},
         "ilstd_default": {**base, "kd": {"type": "rgb", "value": KD}},            # body='table'
+        # γ one float32 ulp above 2: the general STD kernels (continued-fraction Λ, Newton
+        # visible sampler) instead of the closed-form GGX ones used at γ = 2 exactly
+        "ilstd_kd0_std": {**base, "gamma": GAMMA_STD, "kd": {"type": "rgb", "value": 0.0}},
+        "ilstd_default_std": {**base, "gamma": GAMMA_STD, "kd": {"type": "rgb", "value": KD}},
         "ilstd_table48": {**base, "kd": {"type": "rgb", "value": KD}, "table_theta": 48, "table_phi": 48},
         "ilstd_quad180": {**base, "kd": {"type": "rgb", "value": KD}, "body": "quadrature"},
         "ilstd_bs80": {**base, "kd": {"type": "rgb", "value": KD}, "body": "quadrature", "body_samples": 80},
@@ -83,20 +96,36 @@ def _timeit(fn, reps):
     return dict(first=warm, median=statistics.median(ts), min=min(ts), all=ts)
 
 
-def bench_render(bsdf, res, spp, reps, max_depth=6):
+def bench_renders(mats, res, spp, reps, max_depth=6):
+    """Render every case once untimed (compile), then ``reps`` rounds in which each case is
+    timed once, round-robin (a drift of the machine's load hits all cases alike)."""
     import drjit as dr
     import mitsuba as mi
     from benchmarks.scene import make_scene
-    scene = make_scene(bsdf, res=res, integrator="path", max_depth=max_depth)
-
-    def run(seed=0):
-        img = mi.render(scene, spp=spp, seed=seed)
+    out = {}
+    scenes = {}
+    for name, mat in mats.items():
+        t0 = time.perf_counter()
+        scenes[name] = make_scene(mat, res=res, integrator="path", max_depth=max_depth)
+        dr.sync_thread()
+        load = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        img = mi.render(scenes[name], spp=spp, seed=0)
         dr.eval(img)
-        run.mean = float(dr.mean(img, axis=None).array[0]) if seed == 0 else run.mean
-    run.mean = None
-    r = _timeit(run, reps)
-    r["mean"] = run.mean
-    return r
+        dr.sync_thread()
+        first = time.perf_counter() - t0
+        out[name] = dict(load=load, first=first, all=[], mean=float(dr.mean(img, axis=None).array[0]))
+        print(f"#   {name}: load {load:.2f} s, first render {first:.2f} s", flush=True)
+    for i in range(reps):
+        for name, scene in scenes.items():
+            t0 = time.perf_counter()
+            img = mi.render(scene, spp=spp, seed=i + 1)
+            dr.eval(img)
+            dr.sync_thread()
+            out[name]["all"].append(time.perf_counter() - t0)
+    for r in out.values():
+        r["median"], r["min"] = statistics.median(r["all"]), min(r["all"])
+    return out
 
 
 def bench_eval(bsdf_dict, n, reps):
@@ -126,24 +155,40 @@ def bench_eval(bsdf_dict, n, reps):
     return r
 
 
-def bench_prb(bsdf, keys, res, spp, reps, max_depth=6):
+def bench_prb(bsdf, keys, res, spp, reps, max_depth=6, step_key=None):
+    """One ``prb`` forward+backward pass: enable the gradients, ``params.update()``, render,
+    backward, disable, ``params.update()`` (as tests/test_render_gradients.py does).
+    ``step_key``: before each pass, change that parameter by a small step (an optimiser
+    step: the body table is rebuilt with its Jacobian); otherwise the values stay the same
+    and ilstd re-attaches its stored table."""
     import drjit as dr
     import mitsuba as mi
     from benchmarks.scene import make_scene
     scene = make_scene(bsdf, res=res, integrator="prb", max_depth=max_depth)
     params = mi.traverse(scene)
+    x0 = float(params[step_key][0]) if step_key else None
 
     def run(seed=0):
+        if step_key:
+            params[step_key] = type(params[step_key])(x0 * (1 + 1e-3 * (seed + 1)))
         for k in keys:
             dr.enable_grad(params[k])
+        t0 = time.perf_counter()
         params.update()
+        dr.sync_thread()
+        run.update.append(time.perf_counter() - t0)
         img = mi.render(scene, params, spp=spp, seed=seed, seed_grad=seed + 100)
         dr.backward(dr.mean(img, axis=None))
         grads = [dr.grad(params[k]) for k in keys]
         dr.eval(*grads)
         for k in keys:
             dr.disable_grad(params[k])
-    return _timeit(run, reps)
+        params.update()
+    run.update = []
+    r = _timeit(run, reps)
+    r["update_first"] = run.update[0]
+    r["update_median"] = statistics.median(run.update[1:])
+    return r
 
 
 def body_accuracy(body_samples_list, gaf="smith"):
@@ -199,18 +244,20 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--res", type=int, default=256)
     ap.add_argument("--spp", type=int, default=64)
-    ap.add_argument("--reps", type=int, default=4, help="timed runs per case (after one warm-up)")
+    ap.add_argument("--reps", type=int, default=5, help="timed rounds (after one warm-up per case)")
     ap.add_argument("--eval-log2", type=int, default=22)
     ap.add_argument("--prb-res", type=int, default=128)
     ap.add_argument("--prb-spp", type=int, default=16)
+    ap.add_argument("--prb-reps", type=int, default=3)
     ap.add_argument("--variant", default="llvm_ad_rgb")
-    ap.add_argument("--cases", default="roughplastic,ilstd_kd0,ilstd_default,ilstd_table48,ilstd_quad180,"
-                                       "ilstd_bs480")
+    ap.add_argument("--cases", default="roughplastic,ilstd_kd0,ilstd_kd0_std,ilstd_default,ilstd_default_std,"
+                                       "ilstd_quad180")
     ap.add_argument("--no-accuracy", action="store_true")
     ap.add_argument("--quick", action="store_true", help="64x64, 8 spp, 2^18 eval queries, 2 reps")
     args = ap.parse_args(argv)
     if args.quick:
         args.res, args.spp, args.reps, args.eval_log2, args.prb_res, args.prb_spp = 64, 8, 2, 18, 32, 8
+        args.prb_reps = 2
 
     import drjit as dr
     import mitsuba as mi
@@ -228,26 +275,30 @@ def main(argv=None):
         print(f"# git: {rev}")
     except OSError:
         pass
+    print(f"# load average: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
     print(f"# render: {args.res}x{args.res}, {args.spp} spp, path max_depth 6; "
-          f"1 warm-up + {args.reps} timed runs each\n")
+          f"1 warm-up + {args.reps} timed rounds (cases round-robin)\n")
 
-    rows = {}
-    print("| case | first (s, compile) | median (s) | min (s) | ratio vs roughplastic (median / min) | mean pixel |")
-    print("|---|---|---|---|---|---|")
+    rows = bench_renders({name: mats[name] for name in cases}, args.res, args.spp, args.reps)
+    ref = rows.get("roughplastic")
+    print("\n| case | load (s) | first (s, compile) | median (s) | min (s) | ratio vs roughplastic "
+          "(median / min) | mean pixel |")
+    print("|---|---|---|---|---|---|---|")
     for name in cases:
-        r = bench_render(mats[name], args.res, args.spp, args.reps)
-        rows[name] = r
-        ref = rows.get("roughplastic")
-        ratio = (f"{r['median'] / ref['median']:.2f}x / {r['min'] / ref['min']:.2f}x" if ref else "-")
-        print(f"| {name} | {r['first']:.2f} | {r['median']:.3f} | {r['min']:.3f} | {ratio} | {r['mean']:.4f} |",
-              flush=True)
+        r = rows[name]
+        ratio = f"{r['median'] / ref['median']:.2f}x / {r['min'] / ref['min']:.2f}x" if ref else "-"
+        print(f"| {name} | {r['load']:.2f} | {r['first']:.2f} | {r['median']:.3f} | {r['min']:.3f} | {ratio} | "
+              f"{r['mean']:.4f} |", flush=True)
+    print("# all times (s): " + "; ".join(f"{n}: " + ", ".join(f"{x:.3f}" for x in rows[n]["all"])
+                                         for n in cases))
 
     n = 1 << args.eval_log2
     print(f"\n## eval throughput, 2^{args.eval_log2} queries\n")
     print("| bsdf | first (s) | median (s) | min (s) | Mqueries/s | ratio vs roughplastic |")
     print("|---|---|---|---|---|---|")
     ev = {}
-    for name in ("roughplastic", "ilstd_kd0", "ilstd_default", "ilstd_quad180"):
+    for name in ("roughplastic", "ilstd_kd0", "ilstd_kd0_std", "ilstd_default", "ilstd_default_std",
+                 "ilstd_quad180"):
         r = bench_eval(mats[name], n, args.reps)
         ev[name] = r
         ratio = f"{r['median'] / ev['roughplastic']['median']:.1f}x"
@@ -255,15 +306,19 @@ def main(argv=None):
               flush=True)
 
     print(f"\n## prb forward+backward, {args.prb_res}x{args.prb_res}, {args.prb_spp} spp, d mean / d all params\n")
-    print("| bsdf | first (s) | median (s) | min (s) | ratio |")
-    print("|---|---|---|---|---|")
+    print("| bsdf | first (s) | median (s) | min (s) | ratio (median) | params.update() first / median (s) |")
+    print("|---|---|---|---|---|---|")
     pr = {}
-    for name, keys in (("roughplastic", ("mat.alpha", "mat.diffuse_reflectance.value")),
-                       ("ilstd_default", ("mat.sigma", "mat.gamma", "mat.ni", "mat.kd.value"))):
-        r = bench_prb(mats[name], keys, args.prb_res, args.prb_spp, max(2, args.reps // 2))
-        pr[name] = r
-        print(f"| {name} | {r['first']:.2f} | {r['median']:.3f} | {r['min']:.3f} | "
-              f"{r['median'] / pr['roughplastic']['median']:.2f}x |", flush=True)
+    il_keys = ("mat.sigma", "mat.gamma", "mat.ni", "mat.kd.value")
+    for label, name, keys, step in (
+            ("roughplastic", "roughplastic", ("mat.alpha", "mat.diffuse_reflectance.value"), None),
+            ("ilstd_default", "ilstd_default", il_keys, None),
+            ("ilstd_default, σ step before each pass", "ilstd_default", il_keys, "mat.sigma")):
+        r = bench_prb(mats[name], keys, args.prb_res, args.prb_spp, args.prb_reps, step_key=step)
+        pr[label] = r
+        print(f"| {label} | {r['first']:.2f} | {r['median']:.3f} | {r['min']:.3f} | "
+              f"{r['median'] / pr['roughplastic']['median']:.2f}x | "
+              f"{r['update_first']:.2f} / {r['update_median']:.3f} |", flush=True)
 
     if not args.no_accuracy:
         print("\n## body term accuracy vs tests/bsdf_reference.py (ni 1.5, Kd 1, smith; "
