@@ -224,14 +224,25 @@ class MicrofacetDistribution:
             inv = 1 / dr.select(has_phi, lxy, 1)
             cos_p = dr.select(has_phi, wx * inv, 1)
             sin_p = dr.select(has_phi, wy * inv, 0)
-            xs, ys = self._sample_visible_slopes(cos_s, sin_s, u1, u2)
+            area_u = None
+            if type(self)._sample_visible_slopes is MicrofacetDistribution._sample_visible_slopes:
+                xs, ys, area_u = self._sample_visible_slopes_area(cos_s, sin_s, u1, u2)
+            else:
+                xs, ys = self._sample_visible_slopes(cos_s, sin_s, u1, u2)
             sx = (cos_p * xs - sin_p * ys) * self.sigma_u
             sy = (sin_p * xs + cos_p * ys) * self.sigma_v
         vec_t = type(wi)
         k = dr.maximum(dr.maximum(dr.abs(sx), dr.abs(sy)), 1)
         ik = 1 / k
         m = dr.normalize(vec_t(-sx * ik, -sy * ik, ik))
-        return m, self.pdf(wi, m, visible)
+        if not visible or area_u is None:
+            return m, self.pdf(wi, m, visible)
+        # pdf(wi, m) with σ_t(wi) = |wi_s| σ_t(unit-roughness direction) (homogeneous of
+        # degree one), reusing the area of the inversion instead of a second Λ
+        dot = dr.dot(wi, m)
+        ok = (m.z > 0) & (dot > 0) & (area_u > 0)
+        log_q = self._log_eval(m) - dr.log(dr.maximum(area_u, tiny(t))) - dr.log(norm)
+        return m, dr.select(ok, dr.exp(dr.minimum(log_q, _log_max(t))) * dot, 0)
 
     def _sample_r(self, u):
         """Unit-roughness slope radius with radial CDF ``u`` (clamped to finite)."""
@@ -253,41 +264,82 @@ class MicrofacetDistribution:
         safeguarded Newton iteration on ``log C − log u`` in ``ξ = asinh(x)``
         (power-law tails of ``C`` become linear there, and slopes up to the clamp
         are resolved in float32), then draw the second slope from its conditional
-        distribution.
+        distribution.  See :meth:`_sample_visible_slopes_area`.
         """
-        t = float_t(cos_s, u1)
+        x, y, _ = self._sample_visible_slopes_area(cos_s, sin_s, u1, u2)
+        return x, y
+
+    def _visible_setup(self, cos_s, sin_s):
+        """``(μ, σ_t, log Φ)`` of the unit-roughness direction ``(sin_s, 0, cos_s)`` (§5.2):
+        ``μ = cot θ`` (clamped), its projected area ``σ_t = c⁺ + A`` and
+        ``log Φ = log(σ_t/sin θ)``, the normalisation of the visible-slope CDF."""
+        t = float_t(cos_s, sin_s)
         mu_max = 1e150 if is_double(t) else 1e15
-        xmax = _slope_max(t)
         mu = dr.clip(cos_s / dr.maximum(sin_s, 1 / mu_max), -mu_max, mu_max)
         c = dr.abs(cos_s)
         area = self._excess(c, sin_s)
         area = dr.select(cos_s > 0, c + area, area)
         log_phi = dr.log(dr.maximum(area, tiny(t))) - dr.log(dr.maximum(sin_s, 1 / mu_max))
-        log_u = dr.log(u1)
+        return mu, area, log_phi
 
-        def residual(xi):
-            return self._visible_residual(xi, mu, log_phi, log_u)
+    def _visible_first_slope(self, mu, log_phi, log_u, u1, cos_s, steps=None, start=None):
+        """Detached ``ξ* = asinh x̃*`` solving ``log C(x̃) = log u`` (safeguarded Newton).
 
+        ``start``: ``(ξ₀, steps, clamp)`` from :meth:`_visible_start`; with ``clamp`` a
+        Newton step that leaves the bracket is clamped into it (a close start), else
+        the bracket is bisected (the generic GGX-mapped start).
+        """
+        t = float_t(mu, log_u)
+        xmax = _slope_max(t)
         with dr.suspend_grad():
             lo = -dr.asinh(xmax) + 0 * mu
             hi = dr.asinh(dr.minimum(mu, xmax))
-            s0 = dr.asinh(dr.clip(self._visible_guess(_ggx_visible_slope_x(mu, u1)), -xmax, xmax))
-            s = dr.clip(s0, lo + 1e-3 * (hi - lo), hi - 1e-3 * (hi - lo))
-            for _ in range(self._newton_steps(t)):
-                f, df = residual(s)
+            if start is None:
+                start = self._visible_start(mu, u1, log_u, cos_s, t)
+            s0, n_steps, clamp = start
+            if steps is not None:
+                n_steps = steps
+            if clamp:
+                s = dr.clip(s0, lo, hi)
+            else:
+                s = dr.clip(s0, lo + 1e-3 * (hi - lo), hi - 1e-3 * (hi - lo))
+            for _ in range(n_steps):
+                f, df = self._visible_residual(s, mu, log_phi, log_u)
                 lo = dr.select(f < 0, s, lo)
                 hi = dr.select(f >= 0, s, hi)
                 s_new = s - f / dr.maximum(df, tiny(t))
-                inside = (s_new >= lo) & (s_new <= hi)
-                s = dr.select(inside, s_new, 0.5 * (lo + hi))
-            xi0 = s
+                if clamp:
+                    # A close start: keep it where the step leaves the bracket, or where
+                    # |f| is at the rounding level of log C (u → 1 at small θ, where
+                    # log C ≈ log u ≈ 0 is the difference of two O(log Φ) numbers).
+                    noise = (2.0 ** -21 if not is_double(t) else 1e-13) * (1 + dr.abs(log_phi))
+                    s = dr.select((s_new >= lo) & (s_new <= hi) & (dr.abs(f) > noise), s_new, s)
+                else:
+                    inside = (s_new >= lo) & (s_new <= hi)
+                    s = dr.select(inside, s_new, 0.5 * (lo + hi))
+        return s
+
+    def _visible_start(self, mu, u1, log_u, cos_s, t):
+        """Newton's start for the first visible slope: ``(ξ₀, steps, clamp)``; by default
+        :meth:`_visible_guess` of the closed-form GGX visible slope."""
+        xmax = _slope_max(t)
+        s0 = dr.asinh(dr.clip(self._visible_guess(_ggx_visible_slope_x(mu, u1)), -xmax, xmax))
+        return s0, self._newton_steps(t), False
+
+    def _sample_visible_slopes_area(self, cos_s, sin_s, u1, u2):
+        """``(x̃, ỹ, σ_t)``: the visible slopes of :meth:`_sample_visible_slopes` and the
+        unit-roughness projected area computed on the way (reused by :meth:`sample`)."""
+        t = float_t(cos_s, u1)
+        mu, area, log_phi = self._visible_setup(cos_s, sin_s)
+        log_u = dr.log(u1)
+        xi0 = self._visible_first_slope(mu, log_phi, log_u, u1, cos_s)
         xi = xi0
         if self._needs_grad():
-            f, df = residual(xi0)
+            f, df = self._visible_residual(xi0, mu, log_phi, log_u)
             # where σ_t underflows (wi far below the horizon) the CDF is noise: no derivative
             xi = _implicit_step(xi0, f, df, area > (1e-280 if is_double(t) else 1e-30))
         x = dr.sinh(xi)
-        return x, self._conditional_slope(x, u2)
+        return x, self._conditional_slope(x, u2), area
 
     def _newton_steps(self, t):
         """Newton steps of the first visible slope for array type ``t``."""

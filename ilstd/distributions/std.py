@@ -37,7 +37,7 @@ from .._validate import as_values, check_range, check_width
 from ..special import betacf, betacf_coefficients, betacf_select, betacf_wallis, betainc
 from .base import MicrofacetDistribution, _NEWTON_STEPS, _implicit_step, softplus
 
-__all__ = ["STD", "GAMMA_ASYMPTOTIC"]
+__all__ = ["STD", "GAMMA_ASYMPTOTIC", "prepare_tables"]
 
 #: Above this γ, float32 kernels evaluate STD by its 1/γ expansion around
 #: Beckmann (the continued fraction loses float32 precision there: 2.6e-3 at
@@ -444,8 +444,57 @@ class STD(MicrofacetDistribution):
         gauss = dr.sqrt(1 + dr.log(dr.maximum(ax * ax, 1)))
         return dr.select(ax > 1, dr.sign(x_ggx) * dr.maximum(power, gauss), x_ggx)
 
+    def _t_residuals(self, t):
+        """``(tail(z) − q, density(z))`` of the Student-t quantile, ν = 2γ − 1 (§5.2):
+        the float32 one-log form in the exact regime, else the reference (whose
+        derivatives stay finite at any γ, for mixed lanes)."""
+        g = self._g
+        nu = 2 * g - 1
+        log_b = self._log_r + 0.5 * _LOG_PI          # log B(γ − ½, ½)
+
+        def residual_exact(z, q):
+            z2 = z * z
+            l1p = log1p(z2 / nu)
+            tail = 0.5 * betainc(g - 0.5, 0.5, nu / (nu + z2), z2 / (nu + z2), log_beta_ab=log_b,
+                                 log_x=-l1p, log_y=-log1p(nu / dr.maximum(z2, tiny(t))))
+            dens = dr.exp(-log_b - 0.5 * dr.log(nu) - g * l1p)
+            return tail - q, dens
+
+        inv_beta = dr.exp(-log_b)
+        ah = g - 0.5
+
+        def residual_fast(z, q):
+            # float32: tail = ½ I_x(γ − ½, ½), x = ν/(ν + z²), front = x^(γ−½) √y/B,
+            # density x^(γ−½) √(1/(ν + z²))/B: one log, one exp, one sqrt (§5.2)
+            z2 = z * z
+            inv = 1 / (nu + z2)
+            x, y = nu * inv, z2 * inv
+            xa = dr.exp(ah * dr.log(dr.maximum(x, tiny(t))))
+            rs = dr.sqrt(inv)
+            lo = x < (ah + 1) / (ah + 2.5)
+            h = betacf_select(lo, ah, 0.5, 0.5, ah, dr.select(lo, x, y), _FAST_TERMS)
+            val = xa * (z * rs) * inv_beta * h / dr.select(lo, ah, 0.5)
+            tail = 0.5 * dr.select(lo, val, 1 - val)
+            return tail - q, xa * rs * inv_beta
+
+        return residual_fast if self._regime == "exact" and not is_double(t) else residual_exact
+
     def _conditional_slope(self, x, u):
-        """ỹ | x̃ is Student-t with ν = 2γ − 1 and scale √((γ − 1 + x̃²)/ν) (§5.2)."""
+        """ỹ | x̃ is Student-t with ν = 2γ − 1 and scale √((γ − 1 + x̃²)/ν) (§5.2).
+
+        The quantile ``z`` of ``q = min(u, 1 − u)``: float32 with a table
+        (:func:`prepare_tables`) starts from its bilinear interpolation and takes
+        one Newton step (two in the mixed regime); otherwise (float64, or no table
+        inside a symbolic scope) from the Cornish–Fisher expansion with the
+        safeguarded Newton iteration in ``atan z`` (:meth:`_conditional_slope_reference`).
+        """
+        return self._conditional_slope_impl(x, u, self._tables(float_t(x, u)))
+
+    def _conditional_slope_reference(self, x, u):
+        """:meth:`_conditional_slope` without the tables (the reference)."""
+        return self._conditional_slope_impl(x, u, None)
+
+    def _conditional_slope_impl(self, x, u, tab):
         t = float_t(x, u)
         g = self._g
         nu = 2 * g - 1
@@ -453,62 +502,71 @@ class STD(MicrofacetDistribution):
         q = dr.clip(dr.minimum(u, 1 - u), eps, 0.5)
         sign = dr.select(u > 0.5, 1.0, -1.0)
         # Cornish–Fisher expansion of the t quantile about the normal quantile.
-        n = math.sqrt(2) * dr.erfinv(1 - 2 * q)
-        n2 = n * n
-        z0 = n + n * (n2 + 1) / (4 * nu) + n * (5 * n2 * n2 + 16 * n2 + 3) / (96 * nu * nu)
+        def cornish_fisher():
+            n = math.sqrt(2) * dr.erfinv(1 - 2 * q)
+            n2 = n * n
+            return n + n * (n2 + 1) / (4 * nu) + n * (5 * n2 * n2 + 16 * n2 + 3) / (96 * nu * nu)
         if self._regime == "asymptotic":
-            z = z0
+            z = cornish_fisher()
         else:
-            log_b = self._log_r + 0.5 * _LOG_PI          # log B(γ − ½, ½)
-
-            def residual_exact(z):
-                z2 = z * z
-                l1p = log1p(z2 / nu)
-                tail = 0.5 * betainc(g - 0.5, 0.5, nu / (nu + z2), z2 / (nu + z2), log_beta_ab=log_b,
-                                     log_x=-l1p, log_y=-log1p(nu / dr.maximum(z2, tiny(t))))
-                dens = dr.exp(-log_b - 0.5 * dr.log(nu) - g * l1p)
-                return tail - q, dens
-
-            inv_beta = dr.exp(-log_b)
-            ah = g - 0.5
-
-            def residual_fast(z):
-                # float32: tail = ½ I_x(γ − ½, ½), x = ν/(ν + z²), front = x^(γ−½) √y/B,
-                # density x^(γ−½) √(1/(ν + z²))/B: one log, one exp, one sqrt (§5.2)
-                z2 = z * z
-                inv = 1 / (nu + z2)
-                x, y = nu * inv, z2 * inv
-                xa = dr.exp(ah * dr.log(dr.maximum(x, tiny(t))))
-                rs = dr.sqrt(inv)
-                lo = x < (ah + 1) / (ah + 2.5)
-                h = betacf_select(lo, ah, 0.5, 0.5, ah, dr.select(lo, x, y), _FAST_TERMS)
-                val = xa * (z * rs) * inv_beta * h / dr.select(lo, ah, 0.5)
-                tail = 0.5 * dr.select(lo, val, 1 - val)
-                return tail - q, xa * rs * inv_beta
-
-            # mixed regime: the reference residual, whose derivatives stay finite at any γ
-            residual = residual_fast if self._regime == "exact" and not is_double(t) else residual_exact
-
+            residual = self._t_residuals(t)
             with dr.suspend_grad():
-                lo, hi = 0.0, 0.5 * math.pi
-                s = dr.clip(dr.atan(z0), 0, 0.5 * math.pi * 0.999)
-                for _ in range(_T_QUANTILE_STEPS[is_double(t)]):
-                    z = dr.tan(s)
-                    f, dens = residual(z)
-                    lo = dr.select(f > 0, s, lo)
-                    hi = dr.select(f <= 0, s, hi)
-                    s_new = s + f / dr.maximum(dens * (1 + z * z), tiny(t))
-                    inside = (s_new >= lo) & (s_new <= hi)
-                    s = dr.select(inside, s_new, 0.5 * (lo + hi))
-                z_star = dr.tan(s)
+                if tab is not None:
+                    z_star = tab.t_quantile(nu, q)
+                    for _ in range(_T_TABLE_NEWTON_STEPS if self._regime == "exact" else 2):
+                        f, dens = residual(z_star, q)
+                        z_star = dr.clip(z_star + f / dr.maximum(dens, tiny(t)), 0.5 * z_star, 2 * z_star)
+                else:
+                    z_star = _t_newton(residual, q, dr.atan(cornish_fisher()), _T_QUANTILE_STEPS[is_double(t)])
             z = z_star
             if self._needs_grad():
                 # implicit step in s = atan z, where ∂f/∂s = −dens (1 + z²) stays representable
-                f, dens = residual(z_star)
-                z = dr.tan(_implicit_step(s, -f, dens * (1 + z_star * z_star)))
+                f, dens = residual(z_star, q)
+                z = dr.tan(_implicit_step(dr.atan(z_star), -f, dens * (1 + z_star * z_star)))
             if self._regime == "mixed":
-                z = dr.select(g > GAMMA_ASYMPTOTIC, z0, z)
+                z = dr.select(g > GAMMA_ASYMPTOTIC, cornish_fisher(), z)
         return sign * z * (hypot(dr.sqrt(self._a), x) / dr.sqrt(nu))
+
+    # ------------------------------------------- table-started visible sampling
+    _use_tables = True
+
+    def _tables(self, t):
+        """The starting-point tables for type ``t`` (float32 Dr.Jit types only), or None."""
+        if not self._use_tables or is_double(t) or self._regime == "asymptotic":
+            return None
+        return _get_tables(t)
+
+    def _visible_start(self, mu, u1, log_u, cos_s, t):
+        tab = self._tables(t)
+        if tab is None:
+            return super()._visible_start(mu, u1, log_u, cos_s, t)
+        s0 = tab.first_slope(self._g, dr.asinh(mu), u1, log_u)
+        return s0, (_TABLE_NEWTON_STEPS if self._regime == "exact" else 2), True
+
+    def _sample_visible_slopes_reference(self, cos_s, sin_s, u1, u2):
+        """The visible slopes by the Newton iterations from the generic starts (no tables)."""
+        self._use_tables = False
+        try:
+            return self._sample_visible_slopes(cos_s, sin_s, u1, u2)
+        finally:
+            del self._use_tables
+
+
+def _t_newton(residual, q, s, steps, lo=0.0, hi=0.5 * math.pi, evaluate=False):
+    """Safeguarded Newton iteration for the t quantile in ``s = atan z``; returns ``z``."""
+    t = float_t(s, q)
+    s = dr.clip(s, 0, 0.5 * math.pi * 0.999)
+    for _ in range(steps):
+        z = dr.tan(s)
+        f, dens = residual(z, q)
+        lo = dr.select(f > 0, s, lo)
+        hi = dr.select(f <= 0, s, hi)
+        s_new = s + f / dr.maximum(dens * (1 + z * z), tiny(t))
+        inside = (s_new >= lo) & (s_new <= hi)
+        s = dr.select(inside, s_new, 0.5 * (lo + hi))
+        if evaluate:
+            dr.eval(s, lo, hi)
+    return dr.tan(s)
 
 
 def _log_x(m, su, sv, inv_a, need_log=True):
@@ -577,3 +635,195 @@ def _regime(gamma):
     if (vals > GAMMA_ASYMPTOTIC).all():
         return "asymptotic"
     return "mixed"
+
+
+# ------------------------------------------------------------ starting-point tables
+#: Newton steps of the first visible slope from the table start (float32, exact regime).
+_TABLE_NEWTON_STEPS = 1
+
+#: First visible slope ξ = asinh x̃ on a grid of (g = 1/(γ − 1), η = asinh μ = asinh cot θ of
+#: the stretched direction (ξ's upper bound), p = logit u₁).  p is piecewise uniform: steps of 1 in the lower tail
+#: p < −20 (where ξ is linear in p: C ∝ |x̃|^(3 − 2γ)), 1/4 above.
+_FS_G = (1 / (GAMMA_ASYMPTOTIC - 1), 1 / 0.51, 40)
+_FS_C = (-36.0, -4.0, 10.0, 0.5, 4.0)          # η: low, switch, high, 1/step below, 1/step above
+_FS_P = (-70.0, -20.0, 17.0, 1.0, 4.0)          # p: the same
+#: Student-t quantile as ζ/λ, ζ = asinh z, on a grid of (c = 1/ν, λ = −log 2q): z ∝ λ near
+#: q = ½ (where the relative error of z matters), log z ≈ λ c + const in the tail.
+_TQ_C = (1 / (2 * GAMMA_ASYMPTOTIC - 1), 0.5, 129)
+_TQ_L = (0.0, 15.5, 1025)
+#: Newton steps of the t quantile from its table (float32, exact regime): none, the table
+#: is within 2e-5 relative of the float64 quantile (tests/test_distributions.py).
+_T_TABLE_NEWTON_STEPS = 0
+
+#: Newton steps of the float64 solutions the tables are built from.
+_BUILD_STEPS = 60
+
+_TABLES = {}
+
+
+def _two_step_nodes(spec):
+    """Nodes of a grid with two uniform steps, ``spec = (low, switch, high, 1/step₁, 1/step₂)``."""
+    import numpy as np
+    x0, xm, x1, k1, k2 = spec
+    n1, n2 = int(round((xm - x0) * k1)), int(round((x1 - xm) * k2))
+    return np.concatenate([x0 + np.arange(n1) / k1, xm + np.arange(n2 + 1) / k2])
+
+
+def _two_step_index(x, spec):
+    """Cell index and weight of ``x`` on :func:`_two_step_nodes` (``x`` clamped to the grid)."""
+    x0, xm, x1, k1, k2 = spec
+    n1, n2 = int(round((xm - x0) * k1)), int(round((x1 - xm) * k2))
+    x = dr.clip(x, x0, x1)
+    f = dr.select(x < xm, (x - x0) * k1, n1 + (x - xm) * k2)
+    i = dr.minimum(dr.floor(f), n1 + n2 - 1)
+    return i, f - i, n1 + n2 + 1
+
+
+def _fs_nodes():
+    import numpy as np
+    g0, g1, ng = _FS_G
+    return np.linspace(g0, g1, ng), _two_step_nodes(_FS_C), _two_step_nodes(_FS_P)
+
+
+def _grid_index(x, x0, x1, n, t):
+    """Cell index and weight of ``x`` on the uniform grid of ``n`` nodes over [x0, x1]."""
+    f = (dr.clip(x, x0, x1) - x0) * ((n - 1) / (x1 - x0))
+    i = dr.minimum(dr.floor(f), n - 2)
+    return i, f - i
+
+
+class _Tables:
+    """The evaluated tables of one float32 Dr.Jit type (see :func:`prepare_tables`)."""
+
+    def __init__(self, t, first, tq):
+        self.t, self.first, self.tq = t, first, tq
+        self.u = dr.uint32_array_t(t)
+
+    def first_slope(self, g, eta, u1, log_u):
+        """Trilinear interpolation of ξ at (γ, η = asinh μ, u₁), ``log_u = log u₁``."""
+        t = self.t
+        g0, g1, ng = _FS_G
+        gc = 1 / (as_type(t, g) - 1) if dr.is_array_v(g) else t(1 / (g - 1))
+        ig, wg = _grid_index(gc, g0, g1, ng, t)
+        ic, wc, nc = _two_step_index(eta, _FS_C)
+        p = log_u - dr.log(dr.maximum(1 - u1, tiny(t)))
+        ip, wp, np_ = _two_step_index(p, _FS_P)
+        base = self.u((ig * nc + ic) * np_ + ip)
+        sg, sc = nc * np_, np_
+        out = 0
+        for dg, fg in ((0, 1 - wg), (sg, wg)):
+            acc = 0
+            for dc, fc in ((0, 1 - wc), (sc, wc)):
+                i = base + (dg + dc)
+                v0 = dr.gather(t, self.first, i)
+                v1 = dr.gather(t, self.first, i + 1)
+                acc = acc + fc * dr.fma(wp, v1 - v0, v0)
+            out = out + fg * acc
+        return out
+
+    def t_quantile(self, nu, q):
+        """Bilinear interpolation of the t quantile ``z(ν, q)``, ``q ≤ ½``."""
+        t = self.t
+        c0, c1, nc = _TQ_C
+        l0, l1, nl = _TQ_L
+        c = 1 / as_type(t, nu) if dr.is_array_v(nu) else t(1 / nu)
+        ic, wc = _grid_index(c, c0, c1, nc, t)
+        lam = -dr.log(2 * q)
+        il, wl = _grid_index(lam, l0, l1, nl, t)
+        i = self.u(ic * nl + il)
+        v00, v01 = dr.gather(t, self.tq, i), dr.gather(t, self.tq, i + 1)
+        v10, v11 = dr.gather(t, self.tq, i + nl), dr.gather(t, self.tq, i + nl + 1)
+        r0 = dr.fma(wl, v01 - v00, v00)
+        zeta = lam * dr.fma(wc, dr.fma(wl, v11 - v10, v10) - r0, r0)
+        e = dr.exp(zeta)
+        return 0.5 * (e - 1 / e)
+
+
+def _build_tables(t):
+    """Solve the grid nodes in float64 (exact regime, ``_BUILD_STEPS`` safeguarded Newton
+    steps from the generic starts) and store them as type ``t``, evaluated."""
+    import numpy as np
+    from .base import _slope_max
+    t64 = dr.float64_array_t(t)
+    with dr.suspend_grad():
+        # first visible slope
+        g, c, p = _fs_nodes()
+        G, C, P = (a.ravel() for a in np.meshgrid(g, c, p, indexing="ij"))
+        mu_n = np.sinh(C)
+        cos = mu_n / np.sqrt(1 + mu_n * mu_n)
+        d = STD.__new__(STD)
+        MicrofacetDistribution.__init__(d, 1.0, validate=False)
+        d._setup(t64(1 + 1 / G), "exact")
+        cs, ss = t64(cos), t64(1 / np.sqrt(1 + mu_n * mu_n))
+        mu, _, log_phi = d._visible_setup(cs, ss)
+        log_u = t64(-np.log1p(np.exp(-P)))
+        u = t64(1 / (1 + np.exp(-P)))
+        xmax = _slope_max(t)                  # the float32 clamp
+        lo = -dr.asinh(xmax) + 0 * mu
+        hi = dr.asinh(dr.minimum(mu, xmax))
+        s = MicrofacetDistribution._visible_start(d, mu, u, log_u, cs, t64)[0]
+        s = dr.clip(s, lo + 1e-3 * (hi - lo), hi - 1e-3 * (hi - lo))
+        dr.eval(mu, log_phi, log_u, lo, hi, s)
+        for _ in range(_BUILD_STEPS):
+            f, df = d._visible_residual(s, mu, log_phi, log_u)
+            lo = dr.select(f < 0, s, lo)
+            hi = dr.select(f >= 0, s, hi)
+            s_new = s - f / dr.maximum(df, 1e-300)
+            inside = (s_new >= lo) & (s_new <= hi)
+            s = dr.select(inside, s_new, 0.5 * (lo + hi))
+            dr.eval(s, lo, hi)
+        first = t(s)
+        # Student-t quantile
+        c0, c1, nc = _TQ_C
+        l0, l1, nl = _TQ_L
+        CC, LL = (a.ravel() for a in np.meshgrid(np.linspace(c0, c1, nc), np.linspace(l0, l1, nl),
+                                                  indexing="ij"))
+        d = STD.__new__(STD)
+        MicrofacetDistribution.__init__(d, 1.0, validate=False)
+        nu = 1 / CC
+        d._setup(t64(0.5 * (nu + 1)), "exact")
+        LL = np.maximum(LL, 1e-6)              # ζ/λ is stored: its limit at λ = 0
+        q = t64(0.5 * np.exp(-LL))
+        nu64 = t64(nu)
+        n = math.sqrt(2) * dr.erfinv(1 - 2 * q)
+        n2 = n * n
+        z0 = n + n * (n2 + 1) / (4 * nu64) + n * (5 * n2 * n2 + 16 * n2 + 3) / (96 * nu64 * nu64)
+        dr.eval(q, z0)
+        z = _t_newton(d._t_residuals(t64), q, dr.atan(z0), _BUILD_STEPS, evaluate=True)
+        tq = t(dr.asinh(z) / t64(LL))
+        dr.eval(first, tq)
+    return _Tables(t, first, tq)
+
+
+def _get_tables(t):
+    """The tables of float32 type ``t``, built on first use outside a symbolic scope;
+    None inside one when :func:`prepare_tables` was not called for ``t`` beforehand."""
+    tab = _TABLES.get(t)
+    if tab is None and not dr.flag(dr.JitFlag.SymbolicScope):
+        tab = _TABLES[t] = _build_tables(t)
+    return tab
+
+
+def prepare_tables(float_type=None):
+    """Build (once) the starting-point tables of float32 STD visible sampling for
+    ``float_type`` (a float32 Dr.Jit array type, e.g. ``mi.Float`` of an llvm/cuda
+    variant; default: ``mi.Float`` of the current Mitsuba variant).
+
+    Call it outside any symbolic scope (before a Mitsuba render or a ``dr.while_loop``
+    that samples STD): inside one the tables cannot be built, and sampling falls back
+    to the Newton iterations from generic starts (correct, ~10× slower).  Float64 and
+    Python-float types need no table; for them this does nothing.  Returns True when
+    the tables exist for ``float_type`` afterwards.
+    """
+    if float_type is None:
+        import mitsuba as mi
+        float_type = mi.Float
+    t = float_t(float_type()) if dr.is_array_v(float_type) else float_type
+    if t is float or is_double(t):
+        return False
+    if dr.flag(dr.JitFlag.SymbolicScope):
+        if t not in _TABLES:
+            raise RuntimeError("ilstd.distributions.std.prepare_tables: called inside a symbolic "
+                               "scope (call it before the loop or render)")
+        return True
+    return _get_tables(t) is not None
