@@ -255,9 +255,10 @@ def _define_class():
                 std_dist = self._distribution(None, True, ggx=False)
                 self._uniform_dist = self._distribution(None, True) if self._ggx else std_dist
             self._kd_zero = _is_constant_zero(self.kd)
-            if self._use_table:
+            if self._use_table and not self._kd_zero:
                 # rebuilt only when σ, γ or ni changed value or a Jacobian column is missing;
-                # otherwise the stored table is re-attached to the current AD variables
+                # otherwise the stored table is re-attached to the current AD variables.  Not
+                # built while Kd is a constant 0 (the body is skipped; a Kd update builds it).
                 dist = std_dist
                 if self._table is not None and self._table.can_rebind(dist.sigma_u, dist.gamma, self._ni):
                     self._table.rebind(dist.sigma_u, dist.gamma, self._ni)
@@ -372,7 +373,7 @@ def _define_class():
         def to_string(self):
             rough = ", ".join(f"{n}={getattr(self, n)}" for n in self._roughness_params())
             return (f"ILSTD[{rough}, gamma={self.gamma}, ni={self.ni}, kd={self.kd}, "
-                    f"gaf='{self.gaf}', body='{self.body}' ({'table' if self._table is not None else 'quadrature'}), "
+                    f"gaf='{self.gaf}', body='{self.body}' ({'table' if self._table is not None else 'none: Kd = 0' if self._use_table else 'quadrature'}), "
                     f"body_samples={self.body_samples}]")
 
     return ILSTDBSDF

@@ -505,6 +505,22 @@ def test_body_table_rebind_without_rebuild():
     assert bsdf._table is not bsdf._first_table
 
 
+def test_kd0_builds_no_table_until_kd_changes():
+    """A constant Kd = 0 skips the body (and its table); setting Kd > 0 builds the table, and
+    eval then equals that of a plugin loaded with that Kd."""
+    wi, wo = vec3([dir_pair(30, 50, 40)[0]]), vec3([dir_pair(30, 50, 40)[1]])
+    ctx = mi.BSDFContext()
+    bsdf = mi.load_dict({"type": "ilstd", "sigma": 0.3, "gamma": 3.0, "kd": 0.0})
+    assert bsdf._table is None and bsdf._kd_zero
+    params = mi.traverse(bsdf)
+    params["kd.value"] = mi.Float(0.5)
+    params.update()
+    assert bsdf._table is not None
+    ref = mi.load_dict({"type": "ilstd", "sigma": 0.3, "gamma": 3.0, "kd": 0.5})
+    assert np.allclose(np.array(bsdf.eval(ctx, make_si(wi), wo)), np.array(ref.eval(ctx, make_si(wi), wo)),
+                       rtol=1e-6, atol=0)
+
+
 def test_ni1_smooth_matches_diffuse():
     n = 2000
     wi, wo = vec3(_random_dirs(n, 3)), vec3(_random_dirs(n, 4))
