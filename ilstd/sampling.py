@@ -35,7 +35,9 @@ def specular_probability(model, wi, kd_mean, has_specular=True, has_body=True):
     if not has_specular:
         return 0.0
     t = float_t(wi)
-    f = fresnel_dielectric(wi.z, model.ni)
+    # F(max(cos θi, 0)): the same expression as the body table's T(cos θi), which Dr.Jit's
+    # value numbering then evaluates once (only wi above the surface is ever used)
+    f = fresnel_dielectric(dr.maximum(wi.z, 0), model.ni)
     r_s = f
     r_b = (1 - f) * kd_mean * (1 - model.r_i) / (1 - kd_mean * model.r_i)
     total = r_s + r_b
