@@ -77,6 +77,7 @@ import drjit as dr
 import mitsuba as mi
 
 from .distributions import GGX, STD
+from .distributions.std import prepare_tables as prepare_std_tables
 from .fresnel import diffuse_reflectance_internal
 from .body_table import BodyTable, DEFAULT_BUILD_SAMPLES, DEFAULT_TABLE_PHI, DEFAULT_TABLE_THETA
 from .il import DEFAULT_BODY_SAMPLES, GAF_OPTIONS, InterfacedLambertian
@@ -248,6 +249,10 @@ def _define_class():
             self._r_i = diffuse_reflectance_internal(ni)
             dr.make_opaque(self._r_i)
             self._ggx = self._gamma_is_two()
+            if not self._ggx and not dr.flag(dr.JitFlag.SymbolicScope):
+                # the starting-point tables of STD visible sampling must exist before a render
+                # traces the sampler in a symbolic loop (else it falls back to plain Newton)
+                prepare_std_tables(mi.Float)
             self._uniform_dist = None
             std_dist = None
             if not any(isinstance(getattr(self, n), mi.Texture)
@@ -277,7 +282,7 @@ def _define_class():
             g = self.gamma
             if self._ms is not None or isinstance(g, mi.Texture) or dr.grad_enabled(g) or dr.width(g) != 1:
                 return False
-            return float(dr.detach(g)[0]) == 2.0
+            return float(dr.detach(g)[0] if dr.is_array_v(g) else g) == 2.0
 
         def _value(self, name, si, active):
             v = getattr(self, name)
