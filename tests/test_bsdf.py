@@ -16,6 +16,8 @@ Bigger sweeps are marked ``slow``.
 from __future__ import annotations
 
 import itertools
+import os
+import sys
 import math
 
 import drjit as dr
@@ -519,6 +521,32 @@ def test_kd0_builds_no_table_until_kd_changes():
     ref = mi.load_dict({"type": "ilstd", "sigma": 0.3, "gamma": 3.0, "kd": 0.5})
     assert np.allclose(np.array(bsdf.eval(ctx, make_si(wi), wo)), np.array(ref.eval(ctx, make_si(wi), wo)),
                        rtol=1e-6, atol=0)
+
+
+@pytest.mark.parametrize("gamma", [2.0, pytest.param(3.0, marks=pytest.mark.xfail(
+    reason="scalar_rgb, γ != 2: STD.eval returns a 3-vector for a scalar Vector3f, so pdf is "
+           "one too (ilstd/distributions/std.py; found 2026-12-15)", strict=False))])
+def test_scalar_variant_point_queries(gamma):
+    """scalar_rgb (a subprocess: the variant is per process here): eval, pdf and sample of one
+    query are consistent (bs.pdf = pdf, weight = eval/pdf)."""
+    import subprocess
+    code = (
+        "import mitsuba as mi, math\n"
+        "mi.set_variant('scalar_rgb')\n"
+        "import ilstd\n"
+        "ctx = mi.BSDFContext()\n"
+        "si = mi.SurfaceInteraction3f(); si.wi = mi.Vector3f(0.3, 0.0, math.sqrt(1 - 0.09))\n"
+        "si.n = mi.Normal3f(0, 0, 1); si.sh_frame = mi.Frame3f(si.n)\n"
+        f"for g in ({gamma!r},):\n"
+        "    b = mi.load_dict({'type': 'ilstd', 'sigma': 0.3, 'gamma': g, 'kd': 0.5})\n"
+        "    bs, w = b.sample(ctx, si, 0.3, mi.Point2f(0.4, 0.7))\n"
+        "    v, p = b.eval(ctx, si, bs.wo), b.pdf(ctx, si, bs.wo)\n"
+        "    assert p > 0 and abs(bs.pdf - p) <= 1e-5 * p, (bs.pdf, p)\n"
+        "    assert all(abs(w[k] - v[k] / p) <= 1e-4 * abs(w[k]) for k in range(3)), (w, v, p)\n"
+        "print('ok')\n")
+    env = dict(os.environ)
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=600)
+    assert res.returncode == 0 and "ok" in res.stdout, res.stderr[-2000:]
 
 
 def test_ni1_smooth_matches_diffuse():
