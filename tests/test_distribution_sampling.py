@@ -162,3 +162,90 @@ def test_sampling_deterministic():
     a = np.array(d.sample(wi, u, True)[0])
     b = np.array(d.sample(wi, u, True)[0])
     assert np.array_equal(a, b)
+
+
+# ----------------------------------------------------------------- table-started sampler
+def _wi_grid(T, n, rng):
+    c = 10 ** rng.uniform(-3, 0, n)
+    c = np.where(rng.random(n) < 0.1, -c, c)          # some directions below the horizon
+    phi = rng.uniform(0, 2 * np.pi, n)
+    s = np.sqrt(1 - c * c)
+    return T.Array3f(T.Float(s * np.cos(phi)), T.Float(s * np.sin(phi)), T.Float(c))
+
+
+@pytest.mark.parametrize('gamma', [1.6, 2.0, 4.0, 30.0, 200.0, 1000.0])
+def test_table_sampler_matches_reference(gamma):
+    """float32 visible sampling from the tables (std.prepare_tables) agrees with the Newton
+    reference from generic starts and with the float64 sampler, to the tolerance of
+    test_fast_visible_sampling_matches_float64; its pdf is pdf(wi, m)."""
+    from ilstd.distributions.std import prepare_tables
+    assert prepare_tables(F32.Float)
+    rng = np.random.default_rng(21)
+    n = 20000
+    wi = _wi_grid(F32, n, rng)
+    u = rng.random((2, n)).astype(np.float32)
+    U = F32.Array2f(F32.Float(u[0]), F32.Float(u[1]))
+    d = STD(0.3, F32.Float(gamma))
+    m, p = d.sample(wi, U, True)
+    d_ref = STD(0.3, F32.Float(gamma))
+    d_ref._use_tables = False
+    m_ref = np.array(d_ref.sample(wi, U, True)[0], dtype=np.float64)
+    wi64 = F64.Array3f(*(F64.Float(np.array(c, dtype=np.float64)) for c in wi))
+    m64 = np.array(STD(0.3, F64.Float(gamma)).sample(wi64, F64.Array2f(*u.astype(np.float64)), True)[0])
+    a = np.array(m, dtype=np.float64)
+    up = np.array(wi.z) > 0
+    assert np.all(np.isfinite(a))
+    # γ > 30: the float32 continued fraction's own error (2.6e-3 at γ = 1000, std.py) dominates
+    tol = 3e-4 if gamma <= 30 else 3e-3
+    assert np.max(np.linalg.norm(a - m64, axis=0)[up]) < tol
+    assert np.max(np.linalg.norm(a - m_ref, axis=0)[up]) < tol
+    # below the horizon: the CDF is resolved less well by both samplers; same normals
+    assert np.quantile(np.linalg.norm(a - m64, axis=0)[~up], 0.99) < 1e-3
+    pa, pb = np.array(p, dtype=np.float64), np.array(d.pdf(wi, m, True), dtype=np.float64)
+    rel = np.where(pb > 0, np.abs(pa / np.where(pb > 0, pb, 1) - 1), 0)
+    assert np.all(np.isfinite(pa)) and np.all((pa > 0) == (pb > 0))
+    assert rel[up].max() < 1e-5
+    # below the horizon σ_t(wi) = A(wi) is small and computed from differently scaled inputs
+    # (sample: unit-roughness direction; pdf: wi), so only where it is a normal float32
+    normal = ~up & (np.array(d.projected_area(wi)) > 1e-30)
+    assert rel[normal].max() < 1e-4
+
+
+def test_table_sampler_in_symbolic_scope():
+    """Inside a symbolic loop the prepared tables are used (same samples as outside); without
+    them the sampler falls back to the Newton reference (no table built, no error)."""
+    import ilstd.distributions.std as std_mod
+    Float, UInt = mi.Float, mi.UInt32
+    std_mod.prepare_tables(Float)
+    rng = np.random.default_rng(5)
+    n = 4096
+    wi = _wi_grid(F32, n, rng)
+    wi = mi.Vector3f(wi.x, wi.y, wi.z)
+    u = mi.Point2f(Float(rng.random(n)), Float(rng.random(n)))
+    d = STD(opaque(0.3), opaque(2.5))
+
+    def in_loop():
+        i = dr.zeros(UInt, n)
+        out = dr.zeros(mi.Vector3f, n)
+
+        def body(i, out):
+            m, _ = d.sample(wi, u, True)
+            return i + 1, m
+        _, out = dr.while_loop((i, out), lambda i, out: i < 1, body)
+        return np.array(out)
+
+    outside = np.array(d.sample(wi, u, True)[0])
+    assert np.allclose(in_loop(), outside, atol=1e-6)
+    saved = std_mod._TABLES.pop(Float)
+    try:
+        loop_ref = in_loop()
+        assert Float not in std_mod._TABLES
+        d._use_tables = False
+        ref = np.array(d.sample(wi, u, True)[0])
+        del d._use_tables
+        assert np.allclose(loop_ref, ref, atol=1e-6)
+        with pytest.raises(RuntimeError):            # (re-raised by dr.while_loop)
+            dr.while_loop((dr.zeros(UInt, 1),), lambda i: i < 1,
+                          lambda i: (std_mod.prepare_tables(Float), i + 1)[1:])
+    finally:
+        std_mod._TABLES[Float] = saved
