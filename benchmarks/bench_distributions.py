@@ -128,12 +128,31 @@ def run(log2n=22, reps=9, variant="llvm_ad_rgb", sigma=0.3, gamma=4.0):
     cpp_all = mi.MicrofacetDistribution(mi.MicrofacetType.GGX, alpha, False)
     ggx = GGX(alpha)
     std = STD(alpha, g)
+    from ilstd.distributions.std import prepare_tables
+    prepare_tables(mi.Float)          # the visible-sampling start tables, built once (~1 s)
+    k_pow = dr.opaque(mi.Float, gamma - 2)
+
+    def floor_ggx():
+        # GGX D(m) as a plain Dr.Jit kernel (what the C++ kernel does)
+        b = m.z * m.z + (m.x * m.x + m.y * m.y) / (alpha * alpha)
+        return 1 / (dr.pi * alpha * alpha * b * b)
+
+    def floor_pow():
+        # the same plus the one power x^(γ−2) that STD's D needs, with Dr.Jit's exp/log
+        b = m.z * m.z + (m.x * m.x + m.y * m.y) / (alpha * alpha * (g - 1))
+        x = m.z * m.z / b
+        return dr.exp(k_pow * dr.log(x)) / (dr.pi * alpha * alpha * b * b)
 
     cases = {
         "eval": {
             "cpp": lambda: cpp_vis.eval(m),
             "ggx": lambda: ggx.eval(m),
             "std": lambda: std.eval(m),
+        },
+        "eval floor (GGX kernel / + one pow)": {
+            "cpp": lambda: cpp_vis.eval(m),
+            "ggx": floor_ggx,
+            "std": floor_pow,
         },
         "smith_g1": {
             "cpp": lambda: cpp_vis.smith_g1(wi, m_vis),
@@ -225,6 +244,12 @@ kernel launch; the last column compares Dr.Jit's kernel execution times only. Me
 - commit: {meta['commit']}, {meta['date']}
 
 {table(meta, results)}
+
+The row "eval floor" is what is physically achievable for STD's D with Dr.Jit's
+transcendentals: its "ilstd GGX" column is GGX's D written as a plain Dr.Jit kernel, its
+"ilstd STD" column the same kernel plus the one power x^(γ−2) (`dr.exp(k * dr.log(x))`)
+that STD's D needs and GGX's does not. STD visible sampling starts from tables built once per
+float type (`ilstd.distributions.std.prepare_tables`, called before timing).
 
 The last column is the number of operations in the traced kernels (Dr.Jit's kernel
 history), a load-independent measure of the work; it includes the operations on the
