@@ -25,6 +25,14 @@ with the continued fraction evaluated by the forward recurrence
 (:meth:`STD._excess_exact`, :meth:`STD._visible_cdf_log`, Lentz's ``betacf``), and
 tests/test_distributions.py compares each fast form with its reference.
 ``D`` uses the power form of :meth:`STD.eval` in both precisions.
+
+float32 visible sampling starts both inversions from tables that depend on no parameter
+(:func:`prepare_tables`: the first slope ξ = asinh x̃ over (1/(γ − 1), asinh μ, logit u₁),
+trilinear, then one Newton step; the t quantile over (1/ν, −log 2q), bilinear, no Newton
+step), built once per float32 Dr.Jit type in float64 by the reference iterations and
+evaluated outside any symbolic scope.  Without a table (float64, Python floats, or inside a
+symbolic scope before :func:`prepare_tables` was called) the Newton iterations from the
+generic starts run (``STD._use_tables = False`` selects them; the tests compare the two).
 """
 from __future__ import annotations
 
@@ -50,7 +58,8 @@ GAMMA_ASYMPTOTIC = 1000.0
 _FAST_TERMS = 13
 _FAST_KAPPA = 0.66
 
-#: Newton steps of the first visible slope in float32 (:meth:`STD._visible_residual_fast`):
+#: Newton steps of the first visible slope in float32 without a table (the reference path;
+#: with a table: ``_TABLE_NEWTON_STEPS``) (:meth:`STD._visible_residual_fast`):
 #: as many as the float64-style sampler had; with 8, max |Δm| against the float64 sampler
 #: equals that of the previous float32 sampler, also for u1 in the far tails (7 steps:
 #: up to 2× larger at θ = 45°, u1 → 1).
