@@ -76,8 +76,7 @@ from __future__ import annotations
 import drjit as dr
 import mitsuba as mi
 
-from .distributions import GGX, STD
-from .distributions.std import prepare_tables as prepare_std_tables
+from .distributions import GGX, STD, prepare_tables as prepare_std_tables
 from .fresnel import diffuse_reflectance_internal
 from .body_table import BodyTable, DEFAULT_BUILD_SAMPLES, DEFAULT_TABLE_PHI, DEFAULT_TABLE_THETA
 from .il import DEFAULT_BODY_SAMPLES, GAF_OPTIONS, InterfacedLambertian
