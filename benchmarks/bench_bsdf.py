@@ -11,7 +11,7 @@ process, one after the other:
 * ``ilstd`` with Kd = (0.6, 0.45, 0.3) and the default body (``body='table'``, 96³
   table built from 480 nodes, within 0.5 % of the brute force);
 * ``ilstd_kd0_std`` / ``ilstd_default_std``: the same at γ = 2 + 2^-22 (one float32 ulp
-  above 2), which runs the general STD kernels (continued-fraction Λ, Newton visible
+  above 2), which runs the general STD kernels (continued-fraction Λ, STD visible
   sampler): the cost of any other γ;
 * ``ilstd_table48``: a 48³ table; ``ilstd_quad180`` / ``ilstd_bs80`` / ``ilstd_bs320`` /
   ``ilstd_bs480``: ``body='quadrature'`` with 180 / 80 / 320 / 480 nodes per eval
@@ -69,7 +69,7 @@ def materials():
                          "diffuse_reflectance": {"type": "rgb", "value": KD}},
         "ilstd_kd0": {**base, "kd": {"type": "rgb", "value": 0.0}},
         "ilstd_default": {**base, "kd": {"type": "rgb", "value": KD}},            # body='table'
-        # γ one float32 ulp above 2: the general STD kernels (continued-fraction Λ, Newton
+        # γ one float32 ulp above 2: the general STD kernels (continued-fraction Λ, STD
         # visible sampler) instead of the closed-form GGX ones used at γ = 2 exactly
         "ilstd_kd0_std": {**base, "gamma": GAMMA_STD, "kd": {"type": "rgb", "value": 0.0}},
         "ilstd_default_std": {**base, "gamma": GAMMA_STD, "kd": {"type": "rgb", "value": KD}},
