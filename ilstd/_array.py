@@ -20,10 +20,13 @@ def float_t(*args):
     """Return the scalar floating-point array type shared by ``args``.
 
     Vectors (e.g. ``Array3f``) map to their component type (``Float``).  Python
-    floats map to ``float``.  The first Dr.Jit argument decides.
+    floats, and the non-JIT arrays of Mitsuba's scalar variants (``ScalarVector3f``),
+    map to ``float``.  The first Dr.Jit argument decides.
     """
     for a in args:
         t = type(a)
+        if dr.is_array_v(t) and not dr.is_jit_v(t):
+            return float      # Mitsuba's scalar variants: ScalarVector3f etc. hold Python floats
         if dr.is_array_v(t):
             while dr.depth_v(t) > 1:
                 t = dr.value_t(t)

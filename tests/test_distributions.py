@@ -537,3 +537,33 @@ def test_fast_radial_sample_matches_reference(gamma):
         ok = ref_t > 0
         assert np.all(np.isfinite(r)) and np.max(np.abs(r[ok] / ref_t[ok] - 1)) < tol, T.name
     assert np.all(ref[u == 1] == 0)
+
+
+def test_scalar_variant_kernels_return_scalars():
+    """Mitsuba's scalar_rgb arrays (ScalarVector3f, non-JIT) are kernels of Python floats:
+    D, Λ, pdf and sample return scalars equal to the float64 LLVM kernels (a subprocess:
+    the variant is per process)."""
+    import subprocess
+    import sys
+    code = (
+        "import mitsuba as mi, drjit as dr\n"
+        "mi.set_variant('scalar_rgb')\n"
+        "from ilstd.distributions import STD\n"
+        "d = STD(0.3, 3.0)\n"
+        "m = dr.normalize(mi.Vector3f(0.1, 0.2, 0.97)); wi = dr.normalize(mi.Vector3f(0.3, 0.1, 0.8))\n"
+        "out = [d.eval(m), d.smith_lambda(wi), d.pdf(wi, m)]\n"
+        "mm, p = d.sample(wi, mi.Point2f(0.3, 0.6), True)\n"
+        "out += [p, mm[0], mm[1], mm[2]]\n"
+        "assert all(isinstance(v, float) for v in out), [type(v) for v in out]\n"
+        "print(repr([float(v) for v in out]))\n")
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=600)
+    assert res.returncode == 0, res.stderr[-2000:]
+    vals = eval(res.stdout.strip().splitlines()[-1])
+    d = STD(0.3, F64.Float(3.0))
+    n = np.array([0.1, 0.2, 0.97]); n /= np.linalg.norm(n)
+    w = np.array([0.3, 0.1, 0.8]); w /= np.linalg.norm(w)
+    M, W = F64.Array3f(*map(float, n)), F64.Array3f(*map(float, w))
+    mm, p = d.sample(W, F64.Array2f(0.3, 0.6), True)
+    ref = [d.eval(M)[0], d.smith_lambda(W)[0], d.pdf(W, M)[0], p[0], mm.x[0], mm.y[0], mm.z[0]]
+    # the scalar variant normalises its inputs in float32 (ScalarVector3f)
+    assert np.allclose(vals, ref, rtol=1e-5, atol=1e-9), (vals, ref)
