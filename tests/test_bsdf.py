@@ -523,9 +523,7 @@ def test_kd0_builds_no_table_until_kd_changes():
                        rtol=1e-6, atol=0)
 
 
-@pytest.mark.parametrize("gamma", [2.0, pytest.param(3.0, marks=pytest.mark.xfail(
-    reason="scalar_rgb, γ != 2: STD.eval returns a 3-vector for a scalar Vector3f, so pdf is "
-           "one too (ilstd/distributions/std.py; found 2026-12-15)", strict=False))])
+@pytest.mark.parametrize("gamma", [2.0, 3.0])
 def test_scalar_variant_point_queries(gamma):
     """scalar_rgb (a subprocess: the variant is per process here): eval, pdf and sample of one
     query are consistent (bs.pdf = pdf, weight = eval/pdf)."""
