@@ -211,6 +211,32 @@ def test_table_sampler_matches_reference(gamma):
     assert rel[normal].max() < 1e-4
 
 
+@pytest.mark.parametrize('gamma', [1.5001, 1.6, 2.0, 4.0, 30.0, 200.0, 999.0])
+def test_table_t_quantile_density(gamma):
+    """The density of the table-sampled conditional slope is the Student-t density that
+    ``pdf`` assumes: ``dq/dz`` of the interpolated quantile (forward-mode AD through the
+    table map), against scipy's t density at the returned ``z``; and the tail probability
+    at ``z`` is ``q``.  (Bilinear interpolation failed this: a 0.5 % saw-tooth in the density
+    and a 1e-3 tail bias; the bicubic leaves float32 noise, amplified by ν in the far tail.)"""
+    from scipy import stats
+    from ilstd.distributions import std as std_mod
+    assert std_mod.prepare_tables(F32.Float)
+    tab = std_mod._get_tables(F32.Float)
+    nu = 2 * gamma - 1
+    qn = np.concatenate([np.geomspace(1e-7, 1e-3, 4000), np.linspace(1e-3, 0.4999, 8000)])
+    q = F32.Float(qn)
+    dr.enable_grad(q)
+    z = tab.t_quantile(nu, q)
+    dr.forward_from(q)
+    zn = np.array(dr.detach(z), dtype=np.float64)
+    ratio = np.abs(1 / (np.array(dr.grad(z), dtype=np.float64) * stats.t.pdf(zn, nu))) - 1
+    tail = qn < 1e-3
+    assert np.max(np.abs(ratio[~tail])) < 5e-4
+    assert np.sqrt(np.mean(ratio[tail] ** 2)) < 4e-4
+    assert np.max(np.abs(ratio[tail])) < 2e-3
+    assert np.max(np.abs(stats.t.sf(zn, nu) / qn - 1)) < 5e-5
+
+
 def test_table_sampler_in_symbolic_scope():
     """Inside a symbolic loop the prepared tables are used (same samples as outside); without
     them the sampler falls back to the Newton reference (no table built, no error)."""

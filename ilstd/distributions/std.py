@@ -660,8 +660,10 @@ _FS_P = (-70.0, -20.0, 17.0, 1.0, 4.0)          # p: the same
 #: q = ½ (where the relative error of z matters), log z ≈ λ c + const in the tail.
 _TQ_C = (1 / (2 * GAMMA_ASYMPTOTIC - 1), 0.5, 129)
 _TQ_L = (0.0, 15.5, 1025)
-#: Newton steps of the t quantile from its table (float32, exact regime): none, the table
-#: is within 2e-5 relative of the float64 quantile (tests/test_distributions.py).
+#: Newton steps of the t quantile from its table (float32, exact regime): none.  The bicubic
+#: table's tail probability is within 2e-5 of q and its density within 5e-4 of the t density
+#: (2e-3 in the far tail q < 1e-3, at γ = 200; test_table_t_quantile_density), while a
+#: float32 Newton step is limited by the continued fraction's own error (1e-3 at γ = 1000).
 _T_TABLE_NEWTON_STEPS = 0
 
 #: Newton steps of the float64 solutions the tables are built from.
@@ -731,21 +733,41 @@ class _Tables:
         return out
 
     def t_quantile(self, nu, q):
-        """Bilinear interpolation of the t quantile ``z(ν, q)``, ``q ≤ ½``."""
+        """The t quantile ``z(ν, q)``, ``q ≤ ½``: bicubic (4-point Lagrange in ``c = 1/ν``
+        and in ``λ = −log 2q``) interpolation of ``ζ/λ``, ``ζ = asinh z``.
+
+        The sampled density is that of the interpolant, ``dq/dz``: bilinear interpolation
+        put a saw-tooth of up to 0.5 % on it (1.9e-3 rms at γ = 200) and a smooth 1e-3
+        bias on the tail probability, although ``z`` was within 4e-4; the bicubic is within
+        ~1e-4 of the exact density (tests/test_distribution_sampling.py).
+        """
         t = self.t
         c0, c1, nc = _TQ_C
         l0, l1, nl = _TQ_L
         c = 1 / as_type(t, nu) if dr.is_array_v(nu) else t(1 / nu)
-        ic, wc = _grid_index(c, c0, c1, nc, t)
+        ic, wc = _cubic_stencil(c, c0, c1, nc)
         lam = -dr.log(2 * q)
-        il, wl = _grid_index(lam, l0, l1, nl, t)
+        il, wl = _cubic_stencil(lam, l0, l1, nl)
         i = self.u(ic * nl + il)
-        v00, v01 = dr.gather(t, self.tq, i), dr.gather(t, self.tq, i + 1)
-        v10, v11 = dr.gather(t, self.tq, i + nl), dr.gather(t, self.tq, i + nl + 1)
-        r0 = dr.fma(wl, v01 - v00, v00)
-        zeta = lam * dr.fma(wc, dr.fma(wl, v11 - v10, v10) - r0, r0)
-        e = dr.exp(zeta)
+        zeta_l = 0
+        for a in range(4):
+            row = 0
+            for b in range(4):
+                row = dr.fma(wl[b], dr.gather(t, self.tq, i + (a * nl + b)), row)
+            zeta_l = dr.fma(wc[a], row, zeta_l)
+        e = dr.exp(lam * zeta_l)
         return 0.5 * (e - 1 / e)
+
+
+def _cubic_stencil(x, x0, x1, n):
+    """First node and the four 4-point Lagrange weights of ``x`` on the uniform grid of
+    ``n`` nodes over [x0, x1] (``x`` clamped; the stencil shifted inside at the ends)."""
+    f = (dr.clip(x, x0, x1) - x0) * ((n - 1) / (x1 - x0))
+    i0 = dr.clip(dr.floor(f) - 1, 0, n - 4)
+    y = f - i0                                       # position in the stencil i0 … i0 + 3
+    y1, y2, y3 = y - 1, y - 2, y - 3
+    return i0, (-(y1 * y2 * y3) * (1 / 6), (y * y2 * y3) * 0.5,
+                -(y * y1 * y3) * 0.5, (y * y1 * y2) * (1 / 6))
 
 
 def _build_tables(t):
