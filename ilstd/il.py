@@ -206,8 +206,9 @@ class InterfacedLambertian:
 
         breaks = _sort([radial.t_quantile(q) for q in _RADIAL_QUANTILES] +
                        [t_break(s_i, c_i), t_break(s_o, c_o)])
-        return dict(wi=wi, wo=wo, su=su, sv=sv, sig_max=dr.maximum(su, sv), radial=radial, phi_i=phi_i, s_i=s_i, c_i=c_i,
-                    phi_o=phi_o, s_o=s_o, c_o=c_o, edges=[0.0] + breaks + [1.0])
+        return dict(wi=wi, wo=wo, su=su, sv=sv, sig_max=dr.maximum(su, sv), radial=radial,
+                    phi_i=phi_i, s_i=s_i, c_i=c_i, phi_o=phi_o, s_o=s_o, c_o=c_o,
+                    edges=[0.0] + breaks + [1.0])
 
     def _body_ring(self, setup, panel, x_k, w_k):
         """Contribution of the radial node ``x_k`` (weight ``w_k``) of panel ``panel``."""

@@ -181,15 +181,20 @@ class MicrofacetDistribution:
         ``visible=True``: ``D_wi(m) = ⟨wi, m⟩⁺ D(m) / σ_t(wi)`` (formulas.md §4), valid
         for ``wi`` in either hemisphere.  ``visible=False``: ``D(m) cos θm`` (§5.1).
         """
-        t = float_t(m)
         if not visible:
             return self.eval(m) * dr.maximum(m.z, 0)
-        area = self.projected_area(wi)
-        # D/σ_t in log space: both underflow together for wi far below the horizon
-        # (σ_t ~ 1e-300), where the quotient's derivative would overflow.
+        return self._visible_pdf(wi, m, self.projected_area(wi))
+
+    def _visible_pdf(self, wi, m, area, log_scale=0.0):
+        """``⟨wi, m⟩⁺ D(m) / (σ_t e^log_scale)`` given the projected area ``σ_t``.
+
+        D/σ_t in log space: both underflow together for wi far below the horizon
+        (σ_t ~ 1e-300), where the quotient's derivative would overflow.
+        """
+        t = float_t(m)
         dot = dr.dot(wi, m)
         ok = (m.z > 0) & (dot > 0) & (area > 0)
-        log_q = self._log_eval(m) - dr.log(dr.maximum(area, tiny(t)))
+        log_q = self._log_eval(m) - dr.log(dr.maximum(area, tiny(t))) - log_scale
         return dr.select(ok, dr.exp(dr.minimum(log_q, _log_max(t))) * dot, 0)
 
     # -------------------------------------------------------------- sampling
@@ -224,11 +229,7 @@ class MicrofacetDistribution:
             inv = 1 / dr.select(has_phi, lxy, 1)
             cos_p = dr.select(has_phi, wx * inv, 1)
             sin_p = dr.select(has_phi, wy * inv, 0)
-            area_u = None
-            if type(self)._sample_visible_slopes is MicrofacetDistribution._sample_visible_slopes:
-                xs, ys, area_u = self._sample_visible_slopes_area(cos_s, sin_s, u1, u2)
-            else:
-                xs, ys = self._sample_visible_slopes(cos_s, sin_s, u1, u2)
+            xs, ys, area_u = self._sample_visible_slopes(cos_s, sin_s, u1, u2)
             sx = (cos_p * xs - sin_p * ys) * self.sigma_u
             sy = (sin_p * xs + cos_p * ys) * self.sigma_v
         vec_t = type(wi)
@@ -239,10 +240,7 @@ class MicrofacetDistribution:
             return m, self.pdf(wi, m, visible)
         # pdf(wi, m) with σ_t(wi) = |wi_s| σ_t(unit-roughness direction) (homogeneous of
         # degree one), reusing the area of the inversion instead of a second Λ
-        dot = dr.dot(wi, m)
-        ok = (m.z > 0) & (dot > 0) & (area_u > 0)
-        log_q = self._log_eval(m) - dr.log(dr.maximum(area_u, tiny(t))) - dr.log(norm)
-        return m, dr.select(ok, dr.exp(dr.minimum(log_q, _log_max(t))) * dot, 0)
+        return m, self._visible_pdf(wi, m, area_u, dr.log(norm))
 
     def _sample_r(self, u):
         """Unit-roughness slope radius with radial CDF ``u`` (clamped to finite)."""
@@ -256,18 +254,6 @@ class MicrofacetDistribution:
         log_c = dr.log(dr.maximum(mu * f2 - j, tiny(t))) - log_phi
         log_dc = dr.log(dr.maximum(mu - x, tiny(t))) + dr.log(dr.maximum(p2, tiny(t))) - log_phi
         return log_c, log_dc
-
-    def _sample_visible_slopes(self, cos_s, sin_s, u1, u2):
-        """Unit-roughness visible slopes for a direction in the xz-plane (§5.2).
-
-        Default: invert ``C(x) = (μ F2(x) − J(x)) / Φ(μ)`` for the first slope by a
-        safeguarded Newton iteration on ``log C − log u`` in ``ξ = asinh(x)``
-        (power-law tails of ``C`` become linear there, and slopes up to the clamp
-        are resolved in float32), then draw the second slope from its conditional
-        distribution.  See :meth:`_sample_visible_slopes_area`.
-        """
-        x, y, _ = self._sample_visible_slopes_area(cos_s, sin_s, u1, u2)
-        return x, y
 
     def _visible_setup(self, cos_s, sin_s):
         """``(μ, σ_t, log Φ)`` of the unit-roughness direction ``(sin_s, 0, cos_s)`` (§5.2):
@@ -326,9 +312,17 @@ class MicrofacetDistribution:
         s0 = dr.asinh(dr.clip(self._visible_guess(_ggx_visible_slope_x(mu, u1)), -xmax, xmax))
         return s0, self._newton_steps(t), False
 
-    def _sample_visible_slopes_area(self, cos_s, sin_s, u1, u2):
-        """``(x̃, ỹ, σ_t)``: the visible slopes of :meth:`_sample_visible_slopes` and the
-        unit-roughness projected area computed on the way (reused by :meth:`sample`)."""
+    def _sample_visible_slopes(self, cos_s, sin_s, u1, u2):
+        """``(x̃, ỹ, σ_t)``: unit-roughness visible slopes for the direction
+        ``(sin_s, 0, cos_s)`` (§5.2), and its projected area computed on the way (reused
+        by :meth:`sample` for the pdf; ``None`` from samplers that do not compute it).
+
+        Default: invert ``C(x) = (μ F2(x) − J(x)) / Φ(μ)`` for the first slope by a
+        safeguarded Newton iteration on ``log C − log u`` in ``ξ = asinh(x)``
+        (power-law tails of ``C`` become linear there, and slopes up to the clamp
+        are resolved in float32), then draw the second slope from its conditional
+        distribution.
+        """
         t = float_t(cos_s, u1)
         mu, area, log_phi = self._visible_setup(cos_s, sin_s)
         log_u = dr.log(u1)

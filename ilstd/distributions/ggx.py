@@ -58,7 +58,8 @@ class GGX(MicrofacetDistribution):
         return (1 - u) / u
 
     def _sample_visible_slopes(self, cos_s, sin_s, u1, u2):
-        """Heitz (2018), 'Sampling the GGX distribution of visible normals'.
+        """Heitz (2018), 'Sampling the GGX distribution of visible normals' (no area:
+        :meth:`sample` computes the pdf from scratch).
 
         In the standard configuration ``V = (sin θ, 0, cos θ)``, with the tangent
         frame ``T1 = (0, 1, 0)``, ``T2 = V × T1 = (−cos θ, 0, sin θ)``.
@@ -73,4 +74,4 @@ class GGX(MicrofacetDistribution):
         nx = -cos_s * t2 + n3 * sin_s
         ny = t1
         nz = dr.maximum(sin_s * t2 + n3 * cos_s, 1e-150 if is_double(t) else 1e-18)
-        return -nx / nz, -ny / nz
+        return -nx / nz, -ny / nz, None

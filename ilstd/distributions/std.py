@@ -491,20 +491,14 @@ class STD(MicrofacetDistribution):
     def _conditional_slope(self, x, u):
         """ỹ | x̃ is Student-t with ν = 2γ − 1 and scale √((γ − 1 + x̃²)/ν) (§5.2).
 
-        The quantile ``z`` of ``q = min(u, 1 − u)``: float32 with a table
-        (:func:`prepare_tables`) starts from its bilinear interpolation and takes
-        one Newton step (two in the mixed regime); otherwise (float64, or no table
-        inside a symbolic scope) from the Cornish–Fisher expansion with the
-        safeguarded Newton iteration in ``atan z`` (:meth:`_conditional_slope_reference`).
+        The quantile ``z`` of ``q = min(u, 1 − u)``: float32 with the tables
+        (:func:`prepare_tables`) by their bicubic interpolation (no Newton step in the
+        exact regime, two in the mixed one); otherwise (float64, ``_use_tables = False``,
+        or no table inside a symbolic scope) from the Cornish–Fisher expansion with the
+        safeguarded Newton iteration in ``atan z``, the reference.
         """
-        return self._conditional_slope_impl(x, u, self._tables(float_t(x, u)))
-
-    def _conditional_slope_reference(self, x, u):
-        """:meth:`_conditional_slope` without the tables (the reference)."""
-        return self._conditional_slope_impl(x, u, None)
-
-    def _conditional_slope_impl(self, x, u, tab):
         t = float_t(x, u)
+        tab = self._tables(t)
         g = self._g
         nu = 2 * g - 1
         eps = 1e-15 if is_double(t) else 1e-7
@@ -551,14 +545,6 @@ class STD(MicrofacetDistribution):
             return super()._visible_start(mu, u1, log_u, cos_s, t)
         s0 = tab.first_slope(self._g, dr.asinh(mu), u1, log_u)
         return s0, (_TABLE_NEWTON_STEPS if self._regime == "exact" else 2), True
-
-    def _sample_visible_slopes_reference(self, cos_s, sin_s, u1, u2):
-        """The visible slopes by the Newton iterations from the generic starts (no tables)."""
-        self._use_tables = False
-        try:
-            return self._sample_visible_slopes(cos_s, sin_s, u1, u2)
-        finally:
-            del self._use_tables
 
 
 def _t_newton(residual, q, s, steps, lo=0.0, hi=0.5 * math.pi, evaluate=False):
