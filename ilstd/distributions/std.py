@@ -41,6 +41,7 @@ import math
 import drjit as dr
 
 from .._array import as_type, float_t, is_double, lgamma64, log1p, log1p_sq, hypot, tiny, to_float
+from .._fastmath import exp2, fast_path, log2_1m
 from .._validate import as_values, check_range, check_width
 from ..special import betacf, betacf_coefficients, betacf_select, betacf_wallis, betainc
 from .base import MicrofacetDistribution, _NEWTON_STEPS, _implicit_step, softplus
@@ -109,6 +110,8 @@ class STD(MicrofacetDistribution):
         self._regime = regime or ("exact" if is_double(t) else _regime(gamma))
         self._inv_a = 1 / self._a
         self._inv_norm = 1 / (math.pi * self.sigma_u * self.sigma_v)
+        self._inv_su = 1 / self.sigma_u
+        self._inv_sv = self._inv_su if self.sigma_v is self.sigma_u else 1 / self.sigma_v
 
     def _exact_twin(self):
         """This distribution with γ clamped to ``GAMMA_ASYMPTOTIC``, in the exact regime.
@@ -148,11 +151,18 @@ class STD(MicrofacetDistribution):
         ``x^γ/m_z⁴ = x^(γ−2)/b²``: one ``log`` (of ``x``, see :func:`_log_x`), one
         ``exp`` and one division.  No slope ``ρ/m_z`` is formed, so values and
         derivatives stay finite down to ``m_z`` = 1e-30 (float32) / 1e-200 (float64).
+        float32 JIT kernels take the power as ``exp2((γ − 2) log2 x)`` with the bit-split
+        kernels of :mod:`ilstd._fastmath` (:func:`_log2_x_fast`); others use Dr.Jit's
+        ``exp``/``log`` (:func:`_log_x`).
         The reference is the generic log-space form of the base class
         (:meth:`MicrofacetDistribution._log_eval` with :meth:`_log_p22_log`).
         """
-        log_x, inv_b = _log_x(m, self.sigma_u, self.sigma_v, self._inv_a)
-        d = dr.exp((self._g - 2) * log_x) * dr.square(inv_b) * self._inv_norm
+        if fast_path(m.z):
+            log2_x, inv_b = _log2_x_fast(m, self._inv_su, self._inv_sv, self._inv_a)
+            d = exp2((self._g - 2) * log2_x) * dr.square(inv_b) * self._inv_norm
+        else:
+            log_x, inv_b = _log_x(m, self.sigma_u, self.sigma_v, self._inv_a)
+            d = dr.exp((self._g - 2) * log_x) * dr.square(inv_b) * self._inv_norm
         return dr.select(m.z > 0, d, 0)
 
     def _log_eval(self, m):
@@ -591,6 +601,22 @@ def _log_x(m, su, sv, inv_a, need_log=True):
     off = dr.select(tiny_z, as_type(t, 2 * math.log(k)), as_type(t, 0.0))
     log_x = dr.select(near1, big_l + delta * dr.fma(y, 1 + y, 1), big_l - off)
     return log_x, inv_b
+
+
+def _log2_x_fast(m, inv_su, inv_sv, inv_a):
+    """``(log2 x, 1/b)`` of :func:`_log_x` for float32 JIT arrays, by :func:`~ilstd._fastmath.log2_1m`.
+
+    ``y = (ρ²/a)/b`` and ``x = m_z²/b`` are two ratios with full relative precision, so
+    ``log2_1m`` needs no rounding correction; ``m_z`` is scaled by 2⁶⁴ below 1e-15 as in
+    :func:`_log_x`.
+    """
+    mz = dr.maximum(m.z, 1e-30)
+    rho2a = (dr.square(m.x * inv_su) + dr.square(m.y * inv_sv)) * inv_a
+    inv_b = 1 / dr.fma(mz, mz, rho2a)
+    tiny_z = mz < 1e-15
+    mzs = mz * dr.select(tiny_z, 18446744073709551616.0, 1.0)
+    log2_x = log2_1m(dr.square(mzs) * inv_b, rho2a * inv_b) - dr.select(tiny_z, 128.0, 0.0)
+    return log2_x, inv_b
 
 
 def _t_weights(x, sa, t):

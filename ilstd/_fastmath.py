@@ -1,0 +1,146 @@
+"""Cheap float32 ``log2`` and ``exp2`` for the hot STD kernels (issue 2's speed goals).
+
+STD's D and Λ each need one non-integer power (``x^(γ−2)``, ``w^(γ−1)``, formulas.md §2.1,
+§3.4).  Dr.Jit's ``exp``/``log`` handle every special case (NaN, ±∞, negative and subnormal
+arguments) and cost as much as all the rest of a GGX kernel (``benchmarks/bench_pow_floor.py``).
+The kernels here handle only what the callers pass, positive finite numbers, and do it with
+integer bit operations and one polynomial each:
+
+- :func:`log2`: ``x = 2^e · m`` with ``m ∈ [√½, √2)`` split off by bit operations, then
+  ``log2 m = f · P8(f)``, ``f = m − 1`` (exact by Sterbenz), ``P8`` the degree-8 minimax
+  polynomial of ``log2(1 + f)/f`` in relative error (2.2e-8 before rounding).
+- :func:`log2_1m`: ``log2 x`` for ``x = 1 − y`` given both; for ``y < 1 − √½`` it uses
+  ``f = −y`` directly, so the rounding of ``x`` (which an exponent ``γ − 1`` up to 1000 would
+  amplify) never enters.  The ``log u + δ/u`` correction of the reference forms is not needed.
+- :func:`exp2`: ``2^p = 2^n · (1 + g Q5(g))``, ``n = round(p)``, ``g = p − n ∈ [−½, ½]``, ``Q5``
+  the degree-5 minimax polynomial of ``(2^g − 1)/g`` in relative error, so ``exp2(0) = 1``
+  exactly; ``2^n`` is built from the exponent bits.
+
+Dr.Jit's LLVM kernels flush subnormal numbers to zero (inputs and results; measured), as its
+CUDA kernels do, so nothing here handles them: ``exp2`` returns 0 below ``p ≈ −126.5`` and
+``log2`` returns about −127 for arguments below ``2^−126``.
+
+Measured in float32 against float64 NumPy (tests/test_fastmath.py): ``log2`` within 1.4e-7
+relative (within 3e-8 absolute where ``|log2 x| < 1``), ``exp2`` within 1.2e-7 relative, both
+≈ 1–2 ulp, the accuracy of Dr.Jit's own functions.
+
+Only float32 JIT arrays take the fast path; float64 and Python floats get Dr.Jit's (or
+``math``'s) functions, so every kernel stays generic.  Derivatives are exact: where an input
+carries a gradient, the fast value is given the derivative of the plain formula
+(``1/(x ln 2)``, ``2^p ln 2``).  The coefficients are reproduced by ``python -m
+ilstd._fastmath`` (a linear-programming minimax fit; needs SciPy).
+"""
+from __future__ import annotations
+
+import math
+
+import drjit as dr
+
+from ._array import float_t, is_double, log1p, replace_grad
+
+__all__ = ["log2", "log2_1m", "exp2", "fast_path"]
+
+_LN2 = math.log(2.0)
+
+#: ``log2(1 + f)/f ≈ Σ c_k f^k`` on ``f ∈ [√½ − 1, √2 − 1]`` (minimax, relative error 2.2e-8).
+_LOG2_POLY = (1.4426950216293335, -0.7213472723960876, 0.48091036081314087, -0.36070516705513,
+              0.2879178822040558, -0.23896697163581848, 0.2157958298921585, -0.20695938169956207,
+              0.12500272691249847)
+
+#: ``(2^g − 1)/g ≈ Σ c_k g^k`` on ``g ∈ [−½, ½]`` (minimax, relative error of ``2^g`` 1e-9).
+_EXP2_POLY = (0.6931471824645996, 0.24022646248340607, 0.05550353601574898, 0.00961850956082344,
+              0.0013394553679972887, 0.00015353277558460832)
+
+_SQRT_HALF_BITS = 0x3F3504F3           # bits of √½ (rounded down) in float32
+_ONE_MINUS_SQRT_HALF = 1 - math.sqrt(0.5)
+
+
+def fast_path(*args) -> bool:
+    """True when the arguments are float32 JIT arrays, where the bit-split kernels apply."""
+    t = float_t(*args)
+    return t is not float and not is_double(t) and dr.is_jit_v(t)
+
+
+def _horner(x, coefs):
+    p = coefs[-1]
+    for c in coefs[-2::-1]:
+        p = dr.fma(p, x, c)
+    return p
+
+
+def _split(x):
+    """``(e, f)`` with ``x = 2^e (1 + f)``, ``1 + f ∈ [√½, √2)``, for a positive normal float32 ``x``."""
+    t = type(x)
+    i32 = dr.int32_array_t(t)
+    bits = dr.reinterpret_array(i32, x)
+    e = (bits - _SQRT_HALF_BITS) >> 23                      # arithmetic shift: floor
+    m = dr.reinterpret_array(t, bits - (e << 23))
+    return t(e), m - 1
+
+
+def log2(x):
+    """``log2 x`` for positive finite ``x``; below ``2^−126`` (0 included) a number near −127
+    instead of −∞ (callers select such lanes away)."""
+    if not fast_path(x):
+        return dr.log2(x)
+    e, f = _split(dr.detach(x))
+    return replace_grad(e + f * _horner(f, _LOG2_POLY), x, 1 / (x * _LN2))
+
+
+def log2_1m(x, y):
+    """``log2 x`` for ``x = 1 − y ∈ (0, 1]``, given both ``x`` and ``y ≥ 0`` (each with its own
+    full relative precision, e.g. ``w`` and ``v = 1 − w`` formed as two ratios).
+
+    Where ``y < 1 − √½`` the reduced argument is ``f = −y`` itself, so ``log2 x`` keeps the full
+    relative precision of ``y`` however close ``x`` is to 1.  The derivative is taken from ``x``.
+    """
+    if not fast_path(x, y):
+        ln = dr.select(y < 0.5, log1p(-y), dr.log(x))
+        return ln * (1 / _LN2)
+    xd, yd = dr.detach(x), dr.detach(y)
+    near1 = yd < _ONE_MINUS_SQRT_HALF
+    e, f = _split(xd)
+    f = dr.select(near1, -yd, f)
+    e = dr.select(near1, 0.0, e)
+    val = e + f * _horner(f, _LOG2_POLY)
+    return replace_grad(val, x, 1 / (x * _LN2))
+
+
+def exp2(p):
+    """``2^p`` for finite ``p``: 0 below ``p ≈ −126.5``, saturating at ``2^127`` above 127."""
+    if not fast_path(p):
+        return dr.exp2(p)
+    t = type(p)
+    pd = dr.clip(dr.detach(p), -127.0, 127.0)
+    n = dr.round(pd)
+    g = pd - n
+    scale = dr.reinterpret_array(t, (dr.int32_array_t(t)(n) + 127) << 23)    # 2^n; 0 at n = −127
+    val = dr.fma(g, _horner(g, _EXP2_POLY), 1.0) * scale
+    return replace_grad(val, p, val * _LN2)
+
+
+def _fit():                                                    # pragma: no cover - dev tool
+    """Recompute the coefficients: minimax in relative error by linear programming."""
+    import numpy as np
+    from scipy.optimize import linprog
+
+    def minimax(func, weight, lo, hi, deg, n=3000):
+        x = 0.5 * (lo + hi) + 0.5 * (hi - lo) * np.cos(np.pi * (np.arange(n) + 0.5) / n)
+        v = np.vander(x, deg + 1, increasing=True) * weight(x)[:, None]
+        b = func(x) * weight(x)
+        a = np.block([[v, -np.ones((n, 1))], [-v, -np.ones((n, 1))]])
+        cost = np.zeros(deg + 2)
+        cost[-1] = 1
+        r = linprog(cost, A_ub=a, b_ub=np.concatenate([b, -b]),
+                    bounds=[(None, None)] * (deg + 1) + [(0, None)], method="highs")
+        return [float(c) for c in r.x[:-1].astype(np.float32)], r.x[-1]
+
+    lo, hi = math.sqrt(0.5) - 1, math.sqrt(2) - 1
+    g = lambda f: np.log2(1 + f) / f
+    print("log2:", minimax(g, lambda f: 1 / g(f), lo, hi, 8))
+    q = lambda f: np.expm1(f * _LN2) / f
+    print("exp2:", minimax(q, lambda f: np.abs(f) / 2 ** f, -0.5, 0.5, 5))
+
+
+if __name__ == "__main__":                                     # pragma: no cover
+    _fit()
