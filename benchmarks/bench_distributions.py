@@ -112,7 +112,7 @@ def build_inputs(mi, dr, n, seed=0):
     return wi, m, m_vis, u
 
 
-def run(log2n=22, reps=9, variant="llvm_ad_rgb", sigma=0.3, gamma=4.0):
+def run(log2n=22, reps=9, variant="llvm_ad_rgb", sigma=0.3, gamma=4.0, only=None):
     import drjit as dr
     import mitsuba as mi
 
@@ -181,6 +181,9 @@ def run(log2n=22, reps=9, variant="llvm_ad_rgb", sigma=0.3, gamma=4.0):
         },
     }
 
+    if only:
+        # --only: the operations whose name starts with one of the given prefixes
+        cases = {op: impls for op, impls in cases.items() if any(op.startswith(o) for o in only)}
     dr.set_flag(dr.JitFlag.KernelHistory, True)
     results = {}
     for op, impls in cases.items():
@@ -298,8 +301,12 @@ def main(argv=None):
     p.add_argument("--write", metavar="PATH", help="write the Markdown report to PATH")
     p.add_argument("--readme", metavar="PATH",
                    help="also replace the table between the benchmark markers of PATH (README.md)")
+    p.add_argument("--only", metavar="OPS",
+                   help="comma-separated prefixes of the operations to time, e.g. "
+                        "'smith_lambda,smith_g1' (default: all)")
     args = p.parse_args(argv)
-    meta, results = run(args.log2n, args.reps, args.variant, args.sigma, args.gamma)
+    only = [o.strip() for o in args.only.split(",")] if args.only else None
+    meta, results = run(args.log2n, args.reps, args.variant, args.sigma, args.gamma, only)
     print(machine_line(meta))
     print(table(meta, results))
     if args.write:

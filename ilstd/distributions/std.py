@@ -45,6 +45,7 @@ from .._fastmath import exp2, fast_path, log2_1m
 from .._validate import as_values, check_range, check_width
 from ..special import betacf, betacf_coefficients, betacf_select, betacf_wallis, betainc
 from .base import MicrofacetDistribution, _NEWTON_STEPS, _implicit_step, softplus
+from . import std_lambda as _lambda
 
 __all__ = ["STD", "GAMMA_ASYMPTOTIC", "prepare_tables"]
 
@@ -112,6 +113,10 @@ class STD(MicrofacetDistribution):
         self._inv_norm = 1 / (math.pi * self.sigma_u * self.sigma_v)
         self._inv_su = 1 / self.sigma_u
         self._inv_sv = self._inv_su if self.sigma_v is self.sigma_u else 1 / self.sigma_v
+        # float32 Λ by the per-γ Chebyshev fit (std_lambda.py), where γ is one known value
+        self._lambda_fit = None
+        if self._regime == "exact" and _lambda.can_fit(t, gamma):
+            self._lambda_fit = _lambda.fit(t, g)
 
     def _exact_twin(self):
         """This distribution with γ clamped to ``GAMMA_ASYMPTOTIC``, in the exact regime.
@@ -215,11 +220,18 @@ class STD(MicrofacetDistribution):
         return self._excess_sq(c, s * s, s)
 
     def _excess_sq(self, c, s2, s=None):
-        """``A = cos θ · Λ`` from ``s²`` (float32: :meth:`_excess_fast`, which needs no ``s``;
-        float64: :meth:`_excess_exact`, the reference)."""
-        if is_double(float_t(c, s2)):
+        """``A = cos θ · Λ`` from ``s²``.
+
+        float32: the per-γ Chebyshev fit of :mod:`~ilstd.distributions.std_lambda` where it was
+        made (float32 JIT type, γ of width 1 in the exact regime, built outside a symbolic
+        scope), else :meth:`_excess_fast` (which needs no ``s``); float64:
+        :meth:`_excess_exact`, the reference."""
+        t = float_t(c, s2)
+        if is_double(t):
             s = dr.sqrt(s2) if s is None else s
             exact = lambda: self._excess_exact(c, s)
+        elif self._lambda_fit is not None and self._lambda_fit.t is t:
+            return _lambda.excess(self._lambda_fit, self._a, c, s2)
         else:
             exact = lambda: self._exact_twin()._excess_fast(c, s2)
         if self._regime == "exact":

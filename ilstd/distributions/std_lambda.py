@@ -1,0 +1,201 @@
+"""STD's float32 Smith Λ by a per-γ Chebyshev fit (issue 2).
+
+The excess ``A = cos θ · Λ`` is evaluated in the cancellation-free form of formulas.md §3.4
+(§3.6 for the overflow-free variables): with ``c = cos θ``, ``s² = σ_ω² sin²θ``, ``a = γ − 1``,
+``den = c² + a s²``, ``w = a s²/den``, ``v = c²/den`` and ``C = Γ(γ − ½)/(4√π Γ(γ))``,
+
+    A = C · w^(γ−1) · √den · B(w),      B(w) = 2/(2γ − 3) + (w/γ) ₂F₁(1, γ − ½; γ + 1; w).
+
+All factors are positive (no cancellation, also at grazing angles).  ``B`` is smooth but has a
+``√v`` part at ``w → 1`` and its branch points at ``μ² = −a`` (``μ = c/s = cot θ/σ_ω``), so it
+is fitted in the variable
+
+    y = c / √(c² + k² s²) = μ/√(μ² + k²) ∈ [0, 1]     (y = 0 grazing, y = 1 normal incidence),
+
+with ``k = min(√a, K_MAX)`` (a detached number: it only reparametrises the fit; for ``k = √a``,
+``y = √v`` and ``B(y)`` is analytic except at ``y = −1`` and ``∞``), as
+
+    B = B₀ + w_k · P(2y − 1),     B₀ = 2/(2γ − 3),  w_k = 1 − y² = k² s²/(c² + k² s²),
+
+``P`` the degree-``DEGREE`` Chebyshev interpolant of ``(B − B₀)/w_k`` at the Chebyshev points
+(first kind) in ``y``.  Splitting off ``B₀`` keeps float32's relative precision where ``B`` is
+close to ``B₀`` (near normal incidence ``B/B₀`` spans ``2(γ − 1)``): ``P`` itself varies by
+a factor ≤ ~20, so its Clenshaw rounding stays at float32 level.
+
+Measured fit error of ``B`` (float64, against a 2000-step continued-fraction reference, on
+6000 points of ``y ∈ [0, 1]``): ≤ 1.5e-7 relative for every γ ∈ (1.5, 1000] (2e-15 at
+γ = 1.5 + 1e-6, ≤ 2e-9 for γ ≤ 1.6, ≤ 1e-7 at γ = 2…4, ≤ 1.4e-7 at γ = 10…1000, max at
+γ ≈ 1000); float32 ``A`` is within ~2e-7 of the float64 reference plus the float32 rounding of
+the exponent ``(γ − 1) log w`` (tests/test_distributions.py).
+
+The coefficients depend on γ only.  :func:`fit` computes them once per distribution (outside
+any symbolic scope): the node values in float64 from the reference machinery (Lentz's
+continued fraction :func:`~ilstd.special.betacf`, ``NODE_CF_STEPS`` steps: the float64 default
+of 30 is only 1e-6 accurate at γ = 1000; the two branches of formulas.md §3.6), then the
+coefficients as a constant matrix times the node vector in Dr.Jit operations, so derivatives
+with respect to γ flow through them; ``C`` is folded in, and the results are float32,
+evaluated and opaque (a new γ recompiles no kernel).  :func:`excess` is the per-lane kernel
+(Clenshaw's recurrence, one ``rsqrt``, one ``sqrt``, one division and one power by
+:mod:`ilstd._fastmath`).  :meth:`STD._excess_fast` (the 13-term continued fraction) stays the
+reference for per-lane γ, inside symbolic scopes and where no fit was made.
+"""
+from __future__ import annotations
+
+import math
+
+import drjit as dr
+import numpy as np
+
+from .._array import tiny
+from .._fastmath import exp2, log2_1m
+from ..special import betacf
+
+__all__ = ["LambdaFit", "fit", "excess", "DEGREE", "K_MAX", "NODE_CF_STEPS", "can_fit"]
+
+#: Degree of the Chebyshev interpolant (``DEGREE + 1`` coefficients).  Measured max relative
+#: fit error over γ ∈ (1.5, 1000]: 11: 6.6e-7, 12: 1.5e-7 (with ``K_MAX`` = 1.6).
+DEGREE = 12
+
+#: Upper bound of the scale ``k`` of the fit variable ``y = μ/√(μ² + k²)``.  ``k = √a`` is best
+#: for small γ (no branch point of ``B`` in the finite ``y`` plane); for large γ, ``B`` varies
+#: on the scale ``μ ~ 1`` (Beckmann), and ``k ≈ 1.5–1.8`` is best (max fit error 1.5e-7 at
+#: 1.5, 1.4e-7 at 1.8, 3e-6 at 1.2, 6e-7 at 2.2).
+K_MAX = 1.6
+
+#: Lentz steps of the float64 node values (120: ≤ 1.2e-11 relative at γ = 1000; 30: 9e-7).
+NODE_CF_STEPS = 120
+
+_SQRT_PI = math.sqrt(math.pi)
+
+
+def _chebyshev_setup(n):
+    """Nodes ``y_j`` on [0, 1] (Chebyshev points of the first kind) and the matrix ``M`` with
+    ``c_k = Σ_j M[k, j] f(y_j)`` the coefficients of the interpolant ``Σ_k c_k T_k(2y − 1)``."""
+    j = np.arange(n + 1)
+    theta = np.pi * (j + 0.5) / (n + 1)
+    y = 0.5 * (1 + np.cos(theta))
+    m = 2.0 / (n + 1) * np.cos(np.outer(np.arange(n + 1), theta))
+    m[0] *= 0.5
+    return y, m
+
+
+_NODES, _MATRIX = _chebyshev_setup(DEGREE)
+
+
+class LambdaFit:
+    """The per-γ constants of :func:`excess` (float32 width-1 opaque Dr.Jit arrays).
+
+    - ``coefs``: ``C · c_k``, the Chebyshev coefficients of ``P`` times ``C``;
+    - ``cb0``: ``C · B₀ = C · 2/(2γ − 3)``;
+    - ``k2``: ``k²`` (no derivative), ``gamma``: the γ they were made for (a Python float).
+    """
+
+    __slots__ = ("t", "coefs", "cb0", "k2", "gamma")
+
+    def __init__(self, t, coefs, cb0, k2, gamma):
+        self.t, self.coefs, self.cb0, self.k2, self.gamma = t, coefs, cb0, k2, gamma
+
+    def __repr__(self):
+        return f"LambdaFit(gamma={self.gamma:g}, degree={len(self.coefs) - 1}, k2={self.k2[0]:g})"
+
+
+def can_fit(t, gamma):
+    """Whether :func:`fit` applies: a float32 JIT type ``t``, a γ of width 1 and no symbolic
+    scope (a fit cannot be evaluated while a loop or call is being recorded)."""
+    if t is float or not dr.is_jit_v(t) or dr.type_v(t) != dr.VarType.Float32:
+        return False
+    if dr.is_array_v(gamma) and dr.width(gamma) != 1:
+        return False
+    return not dr.flag(dr.JitFlag.SymbolicScope)
+
+
+def fit(t, g):
+    """The :class:`LambdaFit` of γ = ``g`` (``t``: the float32 array type; ``g``: a Python
+    float or a width-1 array, possibly carrying a gradient), or None where γ is outside
+    (1.5, ``GAMMA_ASYMPTOTIC``] (the callers check the regime too).
+
+    Node values ``(B(y_j) − B₀)/w_k(y_j)`` in float64 with AD: branch A of formulas.md §3.6
+    (``w ≤ w_s = (γ + 1)/(γ + 1.5)``) as ``(w/γ) H(γ, −½, w)`` directly (no ``w^(γ−1)``, which
+    underflows at large γ), branch B as ``B − B₀ = 2 − √v w^(1−γ)/(2C) + 4 a v H(½, a, v)``
+    (``A_B/(C w^(γ−1) √den) − B₀``; ``4a/(2γ − 3) − B₀ = 2``).
+    """
+    from .std import GAMMA_ASYMPTOTIC
+    t64 = dr.float64_array_t(t)
+    if dr.is_array_v(g):
+        gval = float(dr.detach(g)[0])
+    else:
+        gval = float(g)
+    if not (1.5 < gval <= GAMMA_ASYMPTOTIC):
+        return None
+    if dr.is_array_v(g):
+        g64 = t64(g)
+        # a literal γ would make the node kernel depend on its value: store it instead
+        dr.make_opaque(g64)
+    else:
+        g64 = dr.opaque(t64, gval)
+    a = g64 - 1
+    k2 = float(np.float32(min(gval - 1, K_MAX * K_MAX)))
+    y = _NODES
+    wk = 1 - y * y
+    mu2 = t64(k2 * y * y / wk)
+    den = mu2 + a
+    w, v = a / den, mu2 / den
+    w_s = (g64 + 1) / (g64 + 1.5)
+    branch_a = w <= w_s
+    h = betacf(dr.select(branch_a, g64, 0.5), dr.select(branch_a, -0.5, a),
+               dr.select(branch_a, dr.minimum(w, w_s), dr.minimum(v, 1 - w_s)), steps=NODE_CF_STEPS)
+    c = dr.exp(dr.lgamma(g64 - 0.5) - dr.lgamma(g64)) / (4 * _SQRT_PI)
+    diff_a = (w / g64) * h
+    diff_b = 2 - dr.sqrt(v) * dr.exp(-a * dr.log(w)) / (2 * c) + 4 * a * v * h
+    p = dr.select(branch_a, diff_a, diff_b) / t64(wk)
+    u32 = dr.uint32_array_t(t64)
+    pj = [dr.gather(t64, p, u32(j)) for j in range(len(y))]
+    coefs = []
+    for row in _MATRIX:
+        ck = pj[0] * float(row[0])
+        for mj, q in zip(row[1:], pj[1:]):
+            ck = dr.fma(q, float(mj), ck)
+        coefs.append(t(c * ck))
+    cb0 = t(c * (2 / (2 * g64 - 3)))
+    k2v = dr.opaque(t, k2)
+    dr.eval(coefs, cb0)
+    for x in coefs + [cb0]:
+        dr.make_opaque(x)
+    return LambdaFit(t, coefs, cb0, k2v, gval)
+
+
+def power(a, w, v):
+    """``w^a`` for ``w = 1 − v`` given both (each with full relative precision): the one
+    power of :func:`excess`, by :mod:`ilstd._fastmath` (``exp2(a log2 w)``)."""
+    return exp2(a * log2_1m(w, v))
+
+
+def clenshaw(coefs, x):
+    """``Σ_k coefs[k] T_k(x)`` by Clenshaw's recurrence (stable for ``x ∈ [−1, 1]``)."""
+    n = len(coefs) - 1
+    if n == 0:
+        return coefs[0] + 0 * x
+    x2 = x + x
+    b2 = coefs[n]
+    b1 = dr.fma(x2, b2, coefs[n - 1])
+    for k in range(n - 2, 0, -1):
+        b1, b2 = dr.fma(x2, b1, coefs[k] - b2), b1
+    return dr.fma(x, b1, coefs[0] - b2)
+
+
+def excess(lf, a, c, s2):
+    """``A = cos θ · Λ`` (float32) from ``c = cos θ ≥ 0`` and ``s² = σ_ω² sin²θ`` with the fit
+    ``lf`` of γ (``a = γ − 1``, with its gradient): ``A = w^a √den (C B₀ + w_k C P(2y − 1))``."""
+    t = type(c) if dr.is_array_v(c) else type(s2)
+    eps = tiny(t)
+    c2 = c * c
+    as2 = a * s2
+    den = dr.maximum(c2 + as2, eps)
+    inv_den = 1 / den
+    e = power(a, as2 * inv_den, c2 * inv_den)               # w^(γ−1)
+    k2s2 = lf.k2 * s2
+    r = dr.rsqrt(dr.maximum(c2 + k2s2, eps))
+    y = c * r
+    wk = k2s2 * (r * r)                                     # 1 − y², with full precision
+    b = dr.fma(wk, clenshaw(lf.coefs, dr.fma(2, y, -1)), lf.cb0)
+    return dr.select(s2 > 0, e * dr.sqrt(den) * b, 0)
