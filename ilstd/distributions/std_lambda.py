@@ -183,6 +183,23 @@ def clenshaw(coefs, x):
     return dr.fma(x, b1, coefs[0] - b2)
 
 
+def _ratio_w(a, c, s2, as2, inv_den):
+    """``w = a s²/(c² + a s²)`` with the derivative written cancellation-free.
+
+    The automatic derivative of ``as2 · inv_den`` with respect to ``a`` is a difference,
+    ``s²/den − a s⁴/den²``, of two terms that cancel to ``w v/a`` (``v = 1 − w``): float32
+    loses ``log₁₀(1/v)`` digits, which the exponent ``a`` (where ``v ~ 1/a``) and the
+    cancellation of ``log w + v`` in ``∂(a log w)/∂a`` amplify to a 30 % error of ``∂Λ/∂γ``
+    at γ = 1000.  Here ``dw = (s² c² da + a c² ds² − 2 a s² c dc)/den²``, each a product.
+    """
+    w = as2 * inv_den
+    if not (dr.grad_enabled(a) or dr.grad_enabled(c) or dr.grad_enabled(s2)):
+        return w
+    ad, cd, sd = dr.detach(a), dr.detach(c), dr.detach(s2)
+    k = dr.square(dr.detach(inv_den)) * cd
+    return dr.detach(w) + (k * cd) * (sd * (a - ad) + ad * (s2 - sd)) - (2 * ad * sd * k) * (c - cd)
+
+
 def excess(lf, a, c, s2):
     """``A = cos θ · Λ`` (float32) from ``c = cos θ ≥ 0`` and ``s² = σ_ω² sin²θ`` with the fit
     ``lf`` of γ (``a = γ − 1``, with its gradient): ``A = w^a √den (C B₀ + w_k C P(2y − 1))``."""
@@ -192,7 +209,7 @@ def excess(lf, a, c, s2):
     as2 = a * s2
     den = dr.maximum(c2 + as2, eps)
     inv_den = 1 / den
-    e = power(a, as2 * inv_den, c2 * inv_den)               # w^(γ−1)
+    e = power(a, _ratio_w(a, c, s2, as2, inv_den), c2 * inv_den)     # w^(γ−1)
     k2s2 = lf.k2 * s2
     r = dr.rsqrt(dr.maximum(c2 + k2s2, eps))
     y = c * r
