@@ -462,6 +462,133 @@ def test_fast_lambda_matches_exact(gamma):
     assert np.all(fast[~ok] < 1e-29)
 
 
+FIT_GAMMAS = [1.5 + 1e-6, 1.55, 2.0, 3.0, 4.0, 10.0, 30.0, 100.0, 200.0, 1000.0]
+
+
+def _fit_inputs():
+    """float32 (cos θ, s² = sin²θ) at σ tanθ = 1e-3 … 1e3 and θ = 90°, and the same values
+    in float64 (the reference sees exactly the float32 inputs)."""
+    t = np.logspace(-3, 3, 2001)
+    th = np.arctan(t)
+    c = np.append(np.cos(th), 0.0).astype(np.float32)
+    s2 = np.append(np.sin(th) ** 2, 1.0).astype(np.float32)
+    return c, s2, c.astype(np.float64), s2.astype(np.float64)
+
+
+@pytest.mark.parametrize('gamma', FIT_GAMMAS)
+def test_lambda_fit_matches_exact(gamma):
+    """The float32 per-γ Chebyshev fit of A = cos θ · Λ (std_lambda.py) against the float64
+    two-branch reference (150 continued-fraction steps: accurate to 1e-11 at γ = 1000).
+
+    Where the exponent E = (γ − 1) log w of w^(γ−1) is small (|E| ≤ 2, Λ not exponentially
+    small) the error is that of float32 arithmetic, measured ≤ 4.5e-7 (γ = 1000: 4.5e-7,
+    γ = 3: 4.4e-7, γ ≤ 2: ≤ 2.7e-7).  Elsewhere the float32 rounding of w and of E, amplified
+    by the exponent, adds up to ~3e-7 |E| (measured 1.6e-5 at γ = 100, |E| = 46, A ~ 1e-20).
+    """
+    c32, s2_32, c, s2 = _fit_inputs()
+    g32 = float(np.float32(gamma))
+    ref = np.array(STD(1.0, F64.Float(g32))._excess_exact(F64.Float(c), F64.Float(np.sqrt(s2)), steps=150))
+    d = STD(1.0, op(F32, gamma))
+    assert d._lambda_fit is not None
+    fit = np.array(d._excess_sq(F32.Float(c32), F32.Float(s2_32)), dtype=np.float64)
+    a = g32 - 1
+    e = np.abs(a * np.log(a * s2 / (c * c + a * s2)))
+    ok = ref > 1e-30
+    rel = np.abs(fit[ok] / ref[ok] - 1)
+    small = e[ok] <= 2
+    assert rel[small].max() < 1.5e-6, rel[small].max()
+    assert np.all(rel <= 1e-6 + 5e-7 * e[ok]), np.max(rel - 5e-7 * e[ok])
+    assert np.all(fit[~ok] < 1e-29) and np.all(np.isfinite(fit))
+    assert fit[-1] == pytest.approx(ref[-1], rel=1e-6)          # θ = 90°: c = 0
+
+
+def _kernel_ops(fn):
+    dr.set_flag(dr.JitFlag.KernelHistory, True)
+    try:
+        dr.kernel_history()
+        dr.eval(fn())
+        hist = dr.kernel_history()
+    finally:
+        dr.set_flag(dr.JitFlag.KernelHistory, False)
+    return [k for k in hist if k['type'] == dr.KernelType.JIT]
+
+
+def test_lambda_fit_is_used():
+    """Where the fit applies (float32 JIT, one γ ≤ 1000, outside a symbolic scope) Λ's kernel is
+    a fraction of the continued fraction's (measured: 142 vs 927 IR operations), elsewhere
+    the reference paths run unchanged."""
+    w = vec(F32, random_dirs(1000, np.random.default_rng(5)))
+    d = STDo(F32, 0.3, 4.0)
+    assert d._lambda_fit is not None
+    fit_ops = sum(k['operation_count'] for k in _kernel_ops(lambda: d.smith_lambda(w)))
+    per_lane = STD(op(F32, 0.3), F32.Float(np.full(1000, 4.0)))        # per-lane γ: no fit
+    assert per_lane._lambda_fit is None
+    cf_ops = sum(k['operation_count'] for k in _kernel_ops(lambda: per_lane.smith_lambda(w)))
+    assert fit_ops < 250 < 600 < cf_ops, (fit_ops, cf_ops)
+    lam_fit = np.array(d.smith_lambda(w), dtype=np.float64)
+    lam_cf = np.array(per_lane.smith_lambda(w), dtype=np.float64)
+    sel = lam_cf > 1e-20
+    assert np.max(np.abs(lam_fit[sel] / lam_cf[sel] - 1)) < 2e-5
+    for other in (STDo(F64, 0.3, 4.0), STD(0.3, 4.0), STDo(F32, 0.3, 2000.0)):
+        assert other._lambda_fit is None
+    # inside a symbolic scope no fit is made (it could not be evaluated there)
+    made = []
+
+    def body(i, acc):
+        dd = STD(op(F32, 0.3), op(F32, 4.0), validate=False)
+        made.append(dd._lambda_fit)
+        return i + 1, acc + dd.smith_lambda(w)
+
+    i, acc = dr.while_loop((dr.llvm.ad.UInt32(0), F32.Float(np.zeros(1000))),
+                           lambda i, acc: i < 1, body)
+    assert made and all(m is None for m in made)
+    assert np.allclose(np.array(acc, dtype=np.float64), lam_cf, rtol=2e-6, atol=0)
+
+
+def test_lambda_fit_no_recompile():
+    """A new γ (also one with another fit scale k) compiles no new kernel: the coefficients and
+    k² are opaque, and the float64 node kernel takes γ as an opaque value too."""
+    w = vec(F32, random_dirs(500, np.random.default_rng(6)))
+    run = lambda g: _kernel_ops(lambda: (lambda d: (d.smith_lambda(w), d.smith_g1(w, w)))(
+        STD(op(F32, 0.3), op(F32, g))))
+    run(3.0)
+    run(40.0)                                       # warm: node, coefficient and Λ kernels
+    for g in (2.5, 7.0, 300.0):
+        hist = run(g)
+        assert hist and all(k['cache_hit'] for k in hist), (g, hist)
+
+
+@pytest.mark.parametrize('gamma', [1.5 + 1e-6, 1000.0])
+@pytest.mark.parametrize('sigma', [1e-4, 1.0])
+def test_lambda_fit_extremes(gamma, sigma):
+    """Finite values and σ, γ gradients at the extremes (σ = 1e-4, cos θ = 1e-7 and 0,
+    γ = 1.5 + 1e-6 and 1000), values against the float64 reference."""
+    cos_t = np.array([1.0, 0.999, 0.5, 1e-3, 1e-7, 0.0])
+    w = np.stack([np.sqrt(1 - cos_t ** 2), np.zeros_like(cos_t), cos_t])
+    sigma, gamma = float(np.float32(sigma)), float(np.float32(gamma))    # the float32 values
+    ref = np.array(STDo(F64, sigma, gamma).projected_area(vec(F64, w.astype(np.float32))))
+    for which in ('sigma', 'gamma'):
+        for mode in ('forward', 'backward'):
+            s, g = F32.Float(sigma), F32.Float(gamma)
+            p = s if which == 'sigma' else g
+            dr.enable_grad(p)
+            d = STD(s, g)
+            assert d._lambda_fit is not None
+            out = [d.projected_area(vec(F32, w)), d.smith_g1(vec(F32, w), vec(F32, [0, 0, 1])),
+                   d.smith_lambda(vec(F32, w[:, :-1]))]
+            vals = [np.array(o, dtype=np.float64) for o in out]
+            assert all(np.all(np.isfinite(v)) for v in vals)
+            sel = ref > 1e-30
+            assert np.max(np.abs(vals[0][sel] / ref[sel] - 1)) < 1e-5
+            if mode == 'forward':
+                dr.forward(p)
+                grads = [np.array(dr.grad(o), dtype=np.float64) for o in out]
+            else:
+                dr.backward(sum(dr.sum(o) for o in out))
+                grads = [np.array(dr.grad(p), dtype=np.float64)]
+            assert all(np.all(np.isfinite(gr)) for gr in grads), (which, mode, grads)
+
+
 @pytest.mark.parametrize('gamma', [1.5 + 1e-6, 1.55, 2.0, 4.0, 200.0, 1e6])
 def test_fast_eval_matches_log_space_reference(gamma):
     from ilstd.distributions.base import MicrofacetDistribution as Base

@@ -297,7 +297,9 @@ class STD(MicrofacetDistribution):
         cb = betacf_coefficients(0.5, g - 1, terms)
         return list(zip(ca, cb))
 
-    def _excess_exact(self, c, s):
+    def _excess_exact(self, c, s, steps=None):
+        """``A = cos θ · Λ`` by the two branches of formulas.md §3.6 (the reference; ``steps``:
+        continued-fraction steps, default :data:`~ilstd.special.DEFAULT_CF_STEPS`)."""
         t = float_t(c, s)
         g, a, C = as_type(t, self._g), as_type(t, self._a), self._c
         s2, c2 = s * s, c * c
@@ -307,7 +309,7 @@ class STD(MicrofacetDistribution):
         branch_a = w <= w_s
         # One continued fraction per lane, with the arguments of either branch.
         h = betacf(dr.select(branch_a, g, 0.5), dr.select(branch_a, -0.5, a),
-                   dr.select(branch_a, dr.minimum(w, w_s), dr.minimum(v, 1 - w_s)))
+                   dr.select(branch_a, dr.minimum(w, w_s), dr.minimum(v, 1 - w_s)), steps)
         # log w = −log1p(1/q), log v = −log1p(q), q = (γ − 1) t²: precise in float32,
         # where a rounding error of w is amplified by the exponent γ − 1.
         eps = tiny(t)
