@@ -3,6 +3,8 @@
 Forward (dr.forward) and reverse (dr.backward) mode against Richardson-extrapolated
 central differences (relative step 1e-3, see :func:`fd`); tolerance 1e-5 relative (with a floor of 1e-5 of
 the largest derivative of the batch, where a derivative crosses zero).
+:func:`test_lambda_fit_gradients` checks the float32 Chebyshev-fit Λ (std_lambda.py) the
+same way against the float64 reference (tolerance 1e-3).
 """
 import drjit as dr
 import numpy as np
@@ -136,3 +138,60 @@ def test_sample_gradients(sigma, gamma, visible, which):
     ad = np.array(dr.grad(m), dtype=np.float64)
     scale = np.maximum(np.abs(ref), 1e-5 * np.abs(ref).max())
     assert (np.abs(ad - ref) / scale).max() < 1e-4
+
+
+# ------------------------------------------------------------ float32 Λ fit (std_lambda.py)
+from conftest import F32  # noqa: E402
+
+N32 = 200
+_rng32 = np.random.default_rng(3)
+_C32 = np.concatenate([_rng32.uniform(0.0, 1, N32 - 3), [1e-7, 0.0, 1.0]])
+_P32 = _rng32.uniform(0, 2 * np.pi, N32)
+_S32 = np.sqrt(1 - _C32 * _C32)
+#: directions down to grazing (cos θ = 1e-7 and 0) and normal incidence, as float32 values
+W32 = np.stack([_S32 * np.cos(_P32), _S32 * np.sin(_P32), _C32]).astype(np.float32).astype(np.float64)
+WEIGHTS32 = _rng32.uniform(0, 1, N32)
+
+
+def _area64(sigma, gamma):
+    d = STD(F64.Float(sigma), F64.Float(gamma))
+    return np.array(d.projected_area(F64.Array3f(*[F64.Float(x) for x in W32])))
+
+
+def _fd64(sigma, gamma, which):
+    """Richardson-extrapolated central differences of the float64 reference (width-1 σ, γ)."""
+    x0 = sigma if which == 'sigma' else gamma
+    h = 1e-3 * x0 if which == 'sigma' else min(1e-3 * x0, 0.02 * (x0 - 1.5))
+    f = (lambda x: _area64(x, gamma)) if which == 'sigma' else (lambda x: _area64(sigma, x))
+    central = lambda h: (f(x0 + h) - f(x0 - h)) / (2 * h)
+    return (4 * central(h / 2) - central(h)) / 3
+
+
+@pytest.mark.parametrize('sigma,gamma', [(0.3, 1.6), (0.5, 2.0), (0.1, 4.0), (0.8, 30.0), (0.5, 200.0),
+                                         (0.5, 1000.0), (2.0, 1000.0), (1e-4, 1.5 + 1e-6), (0.3, 1.5 + 1e-6)])
+@pytest.mark.parametrize('which', ['sigma', 'gamma'])
+@pytest.mark.parametrize('mode', ['forward', 'backward'])
+def test_lambda_fit_gradients(sigma, gamma, which, mode):
+    """d(cos θ + A)/dσ, /dγ of the float32 Chebyshev-fit Λ (width-1 σ and γ, the fit's case)
+    against central differences of the float64 reference; forward per lane, reverse of a
+    weighted sum.  Measured: ≤ 1e-5 (σ), ≤ 2e-4 (γ = 1000), against 0.2–1.4 for d/dγ of the
+    continued-fraction path at γ = 1000 (float32 cancellation; the fit's w has its
+    derivative written cancellation-free)."""
+    sigma, gamma = float(np.float32(sigma)), float(np.float32(gamma))
+    ref = _fd64(sigma, gamma, which)
+    s, g = F32.Float(sigma), F32.Float(gamma)
+    p = s if which == 'sigma' else g
+    dr.enable_grad(p)
+    d = STD(s, g)
+    assert d._lambda_fit is not None
+    out = d.projected_area(F32.Array3f(*[F32.Float(x) for x in W32]))
+    if mode == 'forward':
+        dr.forward(p)
+        ad = np.array(dr.grad(out), dtype=np.float64)
+        assert np.all(np.isfinite(ad))
+        scale = np.maximum(np.abs(ref), 1e-3 * np.abs(ref).max())
+        assert (np.abs(ad - ref) / scale).max() < 1e-3
+    else:
+        dr.backward(dr.sum(out * F32.Float(WEIGHTS32)))
+        ad = float(np.array(dr.grad(p))[0])
+        assert abs(ad / np.sum(WEIGHTS32 * ref) - 1) < 1e-3
