@@ -18,9 +18,11 @@ Two regimes, selected per lane:
   near the peak and grows in the far tails, where Λ is tiny.
 
 Within the exact regime, float32 kernels use cheaper forms of the same formulas
-(issue 2): Λ by :meth:`STD._excess_fast`, the visible-slope CDF by
-:meth:`STD._visible_residual_fast` and the t quantile by a one-log residual, all
-with the continued fraction evaluated by the forward recurrence
+(issue 2): Λ by a per-γ Chebyshev fit of the cancellation-free form (§3.4;
+:mod:`~ilstd.distributions.std_lambda`, made when the distribution is built from one γ
+outside a symbolic scope; else by :meth:`STD._excess_fast`), the visible-slope CDF by
+:meth:`STD._visible_residual_fast` and the t quantile by a one-log residual, the
+continued fractions of these evaluated by the forward recurrence
 (:func:`~ilstd.special.betacf_wallis`); float64 kernels keep the reference forms
 (:meth:`STD._excess_exact`, :meth:`STD._visible_cdf_log`, Lentz's ``betacf``), and
 tests/test_distributions.py compares each fast form with its reference.
