@@ -77,6 +77,7 @@ import drjit as dr
 import mitsuba as mi
 
 from .distributions import GGX, STD, prepare_tables as prepare_std_tables
+from .distributions import std_lambda
 from .fresnel import diffuse_reflectance_internal
 from .body_table import BodyTable, DEFAULT_BUILD_SAMPLES, DEFAULT_TABLE_PHI, DEFAULT_TABLE_THETA
 from .il import DEFAULT_BODY_SAMPLES, GAF_OPTIONS, InterfacedLambertian
@@ -253,11 +254,18 @@ def _define_class():
                 # traces the sampler in a symbolic loop (else it falls back to plain Newton)
                 prepare_std_tables(mi.Float)
             self._uniform_dist = None
+            self._lambda_fit = None
             std_dist = None
             if not any(isinstance(getattr(self, n), mi.Texture)
                        for n in self._roughness_params() + ("gamma",)):
                 std_dist = self._distribution(None, True, ggx=False)
                 self._uniform_dist = self._distribution(None, True) if self._ggx else std_dist
+            elif not isinstance(self.gamma, mi.Texture) and not self._ggx:
+                # textured σ, uniform γ: the STD rebuilt per lane inside the render cannot fit
+                # its float32 Λ there (symbolic scope); it takes this fit of the same γ
+                gamma = dr.maximum(self.gamma, _GAMMA_MIN)
+                if std_lambda.can_fit(mi.Float, gamma):
+                    self._lambda_fit = std_lambda.fit(mi.Float, gamma)
             self._kd_zero = _is_constant_zero(self.kd)
             if self._use_table and not self._kd_zero:
                 # rebuilt only when σ, γ or ni changed value or a Jacobian column is missing;
@@ -296,7 +304,7 @@ def _define_class():
             if self._ggx if ggx is None else ggx:
                 return GGX(sigma, validate=False)
             gamma = dr.maximum(self._value("gamma", si, active), _GAMMA_MIN)
-            return STD(sigma, gamma, validate=False)
+            return STD(sigma, gamma, validate=False, _lambda_fit=getattr(self, "_lambda_fit", None))
 
         def _model(self, si, active):
             dist = self._uniform_dist if self._uniform_dist is not None else self._distribution(si, active)

@@ -808,3 +808,44 @@ def test_textured_scene_renders_without_nan():
     for name in ("sigma", "gamma", "ni", "kd"):
         assert any(k.startswith("sphere.bsdf." + name) for k in keys), (name, keys)
         assert any(k.startswith("floor.bsdf." + name) for k in keys), (name, keys)
+
+
+def test_textured_sigma_uses_uniform_gamma_lambda_fit():
+    """Textured σ, uniform γ: the plugin fits STD's float32 Λ once per γ (parameters_changed) and
+    the per-lane STD rebuilt in eval/sample uses it (in a render, a symbolic scope, it could not
+    make one); values equal those of the continued-fraction reference path."""
+    rng = np.random.default_rng(4)
+    sig_img = mi.Bitmap(rng.uniform(0.02, 0.8, (8, 8, 1)).astype(np.float32))
+    bsdf = mi.load_dict({"type": "ilstd", "gamma": 3.0, "ni": 1.5, "kd": 0.5,
+                         "sigma": {"type": "bitmap", "bitmap": sig_img, "raw": True}})
+    assert bsdf._uniform_dist is None and bsdf._lambda_fit is not None
+    n = 512
+    wi = mi.Vector3f(*[mi.Float(x) for x in f32(np.stack([R.direction(t, p) for t, p in
+                                                          zip(rng.uniform(0, 89, n), rng.uniform(0, 360, n))], 1))])
+    wo = mi.Vector3f(*[mi.Float(x) for x in f32(np.stack([R.direction(t, p) for t, p in
+                                                          zip(rng.uniform(0, 89, n), rng.uniform(0, 360, n))], 1))])
+    si = make_si(wi)
+    si.uv = mi.Point2f(mi.Float(rng.uniform(0, 1, n)), mi.Float(rng.uniform(0, 1, n)))
+    ctx = mi.BSDFContext()
+    fit_vals = np.array(bsdf.eval(ctx, si, wo), dtype=np.float64)
+    fit_pdf = np.array(bsdf.pdf(ctx, si, wo), dtype=np.float64)
+    from ilstd.distributions import STD
+    fit_obj, bsdf._lambda_fit = bsdf._lambda_fit, None          # the reference path
+    STD._use_lambda_fit = False
+    try:
+        ref_vals = np.array(bsdf.eval(ctx, si, wo), dtype=np.float64)
+        ref_pdf = np.array(bsdf.pdf(ctx, si, wo), dtype=np.float64)
+    finally:
+        STD._use_lambda_fit = True
+        bsdf._lambda_fit = fit_obj
+    # the fit is traced into the render's symbolic loop
+    scene = mi.load_dict({"type": "scene", "integrator": {"type": "path", "max_depth": 3},
+                          "sensor": {"type": "perspective", "film": {"type": "hdrfilm", "width": 16,
+                                                                       "height": 16}},
+                          "env": {"type": "constant"},
+                          "shape": {"type": "rectangle", "bsdf": bsdf,
+                                    "to_world": mi.ScalarTransform4f().translate([0, 0, -3])}})
+    assert np.all(np.isfinite(np.array(mi.render(scene, spp=2))))
+    assert np.all(np.isfinite(fit_vals)) and np.all(np.isfinite(fit_pdf))
+    assert np.allclose(fit_vals, ref_vals, rtol=2e-5, atol=1e-7)
+    assert np.allclose(fit_pdf, ref_pdf, rtol=2e-5, atol=1e-7)

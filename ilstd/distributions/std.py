@@ -93,14 +93,22 @@ class STD(MicrofacetDistribution):
 
     name = "std"
 
-    def __init__(self, sigma=0.3, gamma=4.0, *, validate=True):
+    #: Make the float32 Λ fit where it applies (``STD._use_lambda_fit = False``: the
+    #: continued-fraction reference :meth:`_excess_fast` everywhere; the tests compare the two).
+    _use_lambda_fit = True
+
+    def __init__(self, sigma=0.3, gamma=4.0, *, validate=True, _lambda_fit=None):
         super().__init__(sigma, validate=validate)
         if validate:
             check_range("gamma", gamma, gt=1.5)
             check_width(sigma_u=self.sigma_u, sigma_v=self.sigma_v, gamma=gamma)
-        self._setup(gamma)
+        self._setup(gamma, lambda_fit=_lambda_fit)
 
-    def _setup(self, gamma, regime=None):
+    def _setup(self, gamma, regime=None, lambda_fit=None):
+        """The γ-dependent constants.  ``lambda_fit``: a :class:`~.std_lambda.LambdaFit` made
+        (outside a symbolic scope) for this same uniform γ ≤ ``GAMMA_ASYMPTOTIC``, e.g. by the
+        Mitsuba plugin for a distribution rebuilt inside a render with per-lane σ; without it,
+        one is made here where :func:`~.std_lambda.can_fit` allows."""
         self.gamma = gamma
         t = float_t(gamma, self.sigma_u, self.sigma_v)
         g = to_float(t, gamma) if t is not float else float(gamma)
@@ -116,8 +124,9 @@ class STD(MicrofacetDistribution):
         self._inv_su = 1 / self.sigma_u
         self._inv_sv = self._inv_su if self.sigma_v is self.sigma_u else 1 / self.sigma_v
         # float32 Λ by the per-γ Chebyshev fit (std_lambda.py), where γ is one known value
-        self._lambda_fit = None
-        if self._regime == "exact" and _lambda.can_fit(t, gamma):
+        self._lambda_fit = lambda_fit
+        if lambda_fit is None and self._use_lambda_fit and self._regime == "exact" \
+                and _lambda.can_fit(t, gamma):
             self._lambda_fit = _lambda.fit(t, g)
 
     def _exact_twin(self):
