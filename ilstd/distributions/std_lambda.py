@@ -22,11 +22,14 @@ with ``k = min(√a, K_MAX)`` (a detached number: it only reparametrises the fit
 close to ``B₀`` (near normal incidence ``B/B₀`` spans ``2(γ − 1)``): ``P`` itself varies by
 a factor ≤ ~20, so its Clenshaw rounding stays at float32 level.
 
-Measured fit error of ``B`` (float64, against a 2000-step continued-fraction reference, on
-6000 points of ``y ∈ [0, 1]``): ≤ 1.5e-7 relative for every γ ∈ (1.5, 1000] (2e-15 at
-γ = 1.5 + 1e-6, ≤ 2e-9 for γ ≤ 1.6, ≤ 1e-7 at γ = 2…4, ≤ 1.4e-7 at γ = 10…1000, max at
-γ ≈ 1000); float32 ``A`` is within ~2e-7 of the float64 reference plus the float32 rounding of
-the exponent ``(γ − 1) log w`` (tests/test_distributions.py).
+Measured fit error of ``B`` (the interpolant in float64 against a 2000-step continued-fraction
+reference in NumPy, on 6000 points of ``y ∈ [0, 1]``, 65 values of γ): ≤ 4.9e-8 relative for
+every γ ∈ (1.5, 1000] (1.8e-15 at γ = 1.5 + 1e-6, 9e-11 at 1.55, 1.1e-9 at 2, 7.7e-9 at 3,
+2.0e-8 at 4, 4.1e-8 at 10, 4.3–4.9e-8 from 30 to 1000).  float32 ``A`` (coefficients rounded
+to float32, Clenshaw in float32) is within 4.5e-7 of the float64 reference where
+``|(γ − 1) log w| ≤ 2``; beyond, the float32 rounding of ``w`` and of the exponent, amplified
+by it, adds up to ~3e-7 ``|(γ − 1) log w|`` where Λ is exponentially small
+(tests/test_distributions.py, ``test_lambda_fit_matches_exact``).
 
 The coefficients depend on γ only.  :func:`fit` computes them once per distribution (outside
 any symbolic scope): the node values in float64 from the reference machinery (Lentz's
@@ -53,13 +56,14 @@ from ..special import betacf
 __all__ = ["LambdaFit", "fit", "excess", "DEGREE", "K_MAX", "NODE_CF_STEPS", "can_fit"]
 
 #: Degree of the Chebyshev interpolant (``DEGREE + 1`` coefficients).  Measured max relative
-#: fit error over γ ∈ (1.5, 1000]: 11: 6.6e-7, 12: 1.5e-7 (with ``K_MAX`` = 1.6).
+#: fit error of ``B`` over γ ∈ (1.5, 1000] (``K_MAX`` = 1.6): 10: 1.1e-6, 11: 4.9e-7,
+#: 12: 4.9e-8, 13: 4.7e-8 (all at large γ).
 DEGREE = 12
 
 #: Upper bound of the scale ``k`` of the fit variable ``y = μ/√(μ² + k²)``.  ``k = √a`` is best
 #: for small γ (no branch point of ``B`` in the finite ``y`` plane); for large γ, ``B`` varies
-#: on the scale ``μ ~ 1`` (Beckmann), and ``k ≈ 1.5–1.8`` is best (max fit error 1.5e-7 at
-#: 1.5, 1.4e-7 at 1.8, 3e-6 at 1.2, 6e-7 at 2.2).
+#: on the scale ``μ ~ 1`` (Beckmann), and ``k ≈ 1.6`` is best (max fit error at degree 12:
+#: 4.9e-8 at 1.6; 1.5e-7 at 1.5, 1.4e-7 at 1.8, 3e-6 at 1.2, 6e-7 at 2.2).
 K_MAX = 1.6
 
 #: Lentz steps of the float64 node values (120: ≤ 1.2e-11 relative at γ = 1000; 30: 9e-7).
