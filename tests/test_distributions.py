@@ -547,13 +547,14 @@ def test_lambda_fit_is_used():
 
 def test_lambda_fit_no_recompile():
     """A new γ (also one with another fit scale k) compiles no new kernel: the coefficients and
-    k² are opaque, and the float64 node kernel takes γ as an opaque value too."""
+    k² are opaque, and the float64 node kernel takes γ as an opaque value too (one node kernel
+    per range of γ with its own continued-fraction steps, std_lambda.NODE_CF_STEPS)."""
     w = vec(F32, random_dirs(500, np.random.default_rng(6)))
     run = lambda g: _kernel_ops(lambda: (lambda d: (d.smith_lambda(w), d.smith_g1(w, w)))(
         STD(op(F32, 0.3), op(F32, g))))
-    run(3.0)
-    run(40.0)                                       # warm: node, coefficient and Λ kernels
-    for g in (2.5, 7.0, 300.0):
+    for g in (3.0, 40.0, 500.0):                    # warm: node, coefficient and Λ kernels
+        run(g)
+    for g in (2.5, 7.0, 100.0, 300.0, 1000.0):
         hist = run(g)
         assert hist and all(k['cache_hit'] for k in hist), (g, hist)
 

@@ -33,8 +33,8 @@ by it, adds up to ~3e-7 ``|(γ − 1) log w|`` where Λ is exponentially small
 
 The coefficients depend on γ only.  :func:`fit` computes them once per distribution (outside
 any symbolic scope): the node values in float64 from the reference machinery (Lentz's
-continued fraction :func:`~ilstd.special.betacf`, ``NODE_CF_STEPS`` steps: the float64 default
-of 30 is only 1e-6 accurate at γ = 1000; the two branches of formulas.md §3.6), then the
+continued fraction :func:`~ilstd.special.betacf`, 30 to 120 steps by γ (``NODE_CF_STEPS``: the
+float64 default of 30 is only 1e-6 accurate at γ = 1000); the two branches of formulas.md §3.6), then the
 coefficients as a constant matrix times the node vector in Dr.Jit operations, so derivatives
 with respect to γ flow through them; ``C`` is folded in, and the results are float32,
 evaluated and opaque (a new γ recompiles no kernel).  :func:`excess` is the per-lane kernel
@@ -66,8 +66,13 @@ DEGREE = 12
 #: 4.9e-8 at 1.6; 1.5e-7 at 1.5, 1.4e-7 at 1.8, 3e-6 at 1.2, 6e-7 at 2.2).
 K_MAX = 1.6
 
-#: Lentz steps of the float64 node values (120: ≤ 1.2e-11 relative at γ = 1000; 30: 9e-7).
-NODE_CF_STEPS = 120
+#: Lentz steps of the float64 node values, by γ: ``(γ_max, steps)``, the first with
+#: ``γ ≤ γ_max`` applies.  Measured relative error of ``B``: 30 steps ≤ 2.4e-11 up to γ = 16,
+#: 60 steps ≤ 3.5e-11 up to 160, 120 steps ≤ 1.2e-11 up to 1000 (the float64 default of 30 is
+#: 9e-7 at 1000).  Fewer steps for smaller γ keep the AD graph of the coefficients small: a
+#: backward pass through it costs ~0.1 ms per step (measured: 36 ms at 120 steps, 12 ms at
+#: 30); each bucket is one node kernel, compiled once.
+NODE_CF_STEPS = ((16.0, 30), (160.0, 60), (1000.0, 120))
 
 _SQRT_PI = math.sqrt(math.pi)
 
@@ -147,7 +152,8 @@ def fit(t, g):
     w_s = (g64 + 1) / (g64 + 1.5)
     branch_a = w <= w_s
     h = betacf(dr.select(branch_a, g64, 0.5), dr.select(branch_a, -0.5, a),
-               dr.select(branch_a, dr.minimum(w, w_s), dr.minimum(v, 1 - w_s)), steps=NODE_CF_STEPS)
+               dr.select(branch_a, dr.minimum(w, w_s), dr.minimum(v, 1 - w_s)),
+               steps=next(n for g_max, n in NODE_CF_STEPS if gval <= g_max))
     c = dr.exp(dr.lgamma(g64 - 0.5) - dr.lgamma(g64)) / (4 * _SQRT_PI)
     diff_a = (w / g64) * h
     diff_b = 2 - dr.sqrt(v) * dr.exp(-a * dr.log(w)) / (2 * c) + 4 * a * v * h
