@@ -12,6 +12,8 @@ integer bit operations and one polynomial each:
 - :func:`log2_1m`: ``log2 x`` for ``x = 1 − y`` given both; for ``y < 1 − √½`` it uses
   ``f = −y`` directly, so the rounding of ``x`` (which an exponent ``γ − 1`` up to 1000 would
   amplify) never enters.  The ``log u + δ/u`` correction of the reference forms is not needed.
+- :func:`log`, :func:`exp`: the natural-base versions (one extra multiplication); :func:`log1p`
+  and :func:`asinh` built on :func:`log2_1m`.
 - :func:`exp2`: ``2^p = 2^n · (1 + g Q5(g))``, ``n = round(p)``, ``g = p − n ∈ [−½, ½]``, ``Q5``
   the degree-5 minimax polynomial of ``(2^g − 1)/g`` in relative error, so ``exp2(0) = 1``
   exactly; ``2^n`` is built from the exponent bits.
@@ -36,9 +38,9 @@ import math
 
 import drjit as dr
 
-from ._array import float_t, is_double, log1p, replace_grad
+from ._array import float_t, is_double, log1p as _log1p, replace_grad
 
-__all__ = ["log2", "log2_1m", "exp2", "fast_path"]
+__all__ = ["log2", "log2_1m", "exp2", "log", "exp", "log1p", "asinh", "fast_path"]
 
 _LN2 = math.log(2.0)
 
@@ -53,6 +55,7 @@ _EXP2_POLY = (0.6931471824645996, 0.24022646248340607, 0.05550353601574898, 0.00
 
 _SQRT_HALF_BITS = 0x3F3504F3           # bits of √½ (rounded down) in float32
 _ONE_MINUS_SQRT_HALF = 1 - math.sqrt(0.5)
+_ONE_MINUS_SQRT_TWO = 1 - math.sqrt(2.0)
 
 
 def fast_path(*args) -> bool:
@@ -88,17 +91,18 @@ def log2(x):
 
 
 def log2_1m(x, y):
-    """``log2 x`` for ``x = 1 − y ∈ (0, 1]``, given both ``x`` and ``y ≥ 0`` (each with its own
-    full relative precision, e.g. ``w`` and ``v = 1 − w`` formed as two ratios).
+    """``log2 x`` for ``x = 1 − y > 0``, given both ``x`` and ``y`` (each with its own full
+    relative precision, e.g. ``w`` and ``v = 1 − w`` formed as two ratios).
 
-    Where ``y < 1 − √½`` the reduced argument is ``f = −y`` itself, so ``log2 x`` keeps the full
-    relative precision of ``y`` however close ``x`` is to 1.  The derivative is taken from ``x``.
+    Where ``1 − √2 < y < 1 − √½`` the reduced argument is ``f = −y`` itself, so ``log2 x`` keeps
+    the full relative precision of ``y`` however close ``x`` is to 1.  The derivative is taken
+    from ``x``.
     """
     if not fast_path(x, y):
-        ln = dr.select(y < 0.5, log1p(-y), dr.log(x))
+        ln = dr.select(dr.abs(y) < 0.5, _log1p(-y), dr.log(x))
         return ln * (1 / _LN2)
     xd, yd = dr.detach(x), dr.detach(y)
-    near1 = yd < _ONE_MINUS_SQRT_HALF
+    near1 = (yd < _ONE_MINUS_SQRT_HALF) & (yd > _ONE_MINUS_SQRT_TWO)
     e, f = _split(xd)
     f = dr.select(near1, -yd, f)
     e = dr.select(near1, 0.0, e)
@@ -117,6 +121,38 @@ def exp2(p):
     scale = dr.reinterpret_array(t, (dr.int32_array_t(t)(n) + 127) << 23)    # 2^n; 0 at n = −127
     val = dr.fma(g, _horner(g, _EXP2_POLY), 1.0) * scale
     return replace_grad(val, p, val * _LN2)
+
+
+def log(x):
+    """Natural ``log x = ln 2 · log2 x`` (:func:`log2`; positive finite ``x``)."""
+    return dr.log(x) if not fast_path(x) else log2(x) * _LN2
+
+
+def exp(p):
+    """Natural ``e^p = 2^(p/ln 2)`` (:func:`exp2`; finite ``p``, or −∞)."""
+    return dr.exp(p) if not fast_path(p) else exp2(p * (1 / _LN2))
+
+
+def log1p(v):
+    """``log(1 + v)`` for ``v > −1``, with the full relative precision of small ``v``."""
+    if not fast_path(v):
+        return _log1p(v)
+    return log2_1m(1 + v, -v) * _LN2
+
+
+def asinh(x):
+    """``asinh x = sign(x) log(|x| + √(1 + x²))``, as ``log1p(|x| + x²/(1 + √(1 + x²)))``
+    (full relative precision near 0) and ``log 2|x|`` above ``|x|`` = 1e18 (no overflow)."""
+    if not fast_path(x):
+        return dr.asinh(x)
+    xd = dr.detach(x)
+    a = dr.abs(xd)
+    big = a > 1e18
+    ac = dr.minimum(a, 1e18)
+    v = ac + ac * ac / (1 + dr.sqrt(dr.fma(ac, ac, 1)))
+    l2 = log2_1m(dr.select(big, a, 1 + v), dr.select(big, 1.0, -v)) + dr.select(big, 1.0, 0.0)
+    val = dr.mulsign(l2 * _LN2, xd)
+    return replace_grad(val, x, dr.rsqrt(dr.fma(x, x, 1)))
 
 
 def _fit():                                                    # pragma: no cover - dev tool

@@ -262,8 +262,10 @@ def test_table_sampler_in_symbolic_scope():
 
     outside = np.array(d.sample(wi, u, True)[0])
     assert np.allclose(in_loop(), outside, atol=1e-6)
+    assert isinstance(d._tables(Float), std_mod._GammaTables)     # cut down to γ = 2.5, kept
     saved = std_mod._TABLES.pop(Float)
     try:
+        d = STD(opaque(0.3), opaque(2.5))      # a new object: no tables to cut down
         loop_ref = in_loop()
         assert Float not in std_mod._TABLES
         d._use_tables = False

@@ -478,15 +478,29 @@ def test_fast_eval_matches_log_space_reference(gamma):
 
 
 @pytest.mark.parametrize('gamma', [1.6, 2.0, 4.0, 30.0, 200.0])
-def test_fast_visible_residual_matches_reference(gamma):
+@pytest.mark.parametrize('form', ['fraction', 'fit'])
+def test_fast_visible_residual_matches_reference(gamma, form):
+    """Both float32 residuals: the continued-fraction one (no tables) and the one with the
+    per-γ tail fit (the default once γ's tables are cut, beyond |x̃| = 1e17 √(γ − 1) only
+    finite: its w is capped there)."""
     from ilstd.distributions.base import MicrofacetDistribution as Base
+    import ilstd.distributions.std as std_mod
     xi = np.linspace(-69, 69, 4001)
+    d32 = STD(1.0, F32.Float(gamma))
+    if form == 'fit':
+        assert isinstance(d32._tables(F32.Float), std_mod._GammaTables)
+        residual = d32._visible_residual
+    else:
+        residual = d32._visible_residual_fast
     for mu in (-0.3, 1.0, 1e6):
         f64, df64 = (np.array(v) for v in Base._visible_residual(
             STD(1.0, F64.Float(gamma)), F64.Float(xi), F64.Float(mu), F64.Float(0.3), F64.Float(-1.0)))
-        f32, df32 = (np.array(v, dtype=np.float64) for v in STD(1.0, F32.Float(gamma))._visible_residual_fast(
+        f32, df32 = (np.array(v, dtype=np.float64) for v in residual(
             F32.Float(xi), F32.Float(mu), F32.Float(0.3), F32.Float(-1.0)))
+        assert np.all(np.isfinite(f32)) and np.all(np.isfinite(df32))
         ok = np.sinh(xi) < mu
+        if form == 'fit':
+            ok &= np.abs(np.sinh(xi)) < 1e17 * np.sqrt(gamma - 1)
         # log C to a few float32 ulp of its size (measured 1.5e-7 relative) plus the
         # truncation of the 13-term fraction (8e-5 relative in H at γ = 200, 2e-5 at 30;
         # test_wallis_cf_matches_lentz); d log C/dξ relative (measured 1.2e-4 at γ = 200)
@@ -494,6 +508,25 @@ def test_fast_visible_residual_matches_reference(gamma):
         assert np.all(np.abs(f32[ok] - f64[ok]) <= atol + 1e-6 * np.abs(f64[ok]))
         sel = ok & (df64 > 1e-20)
         assert np.max(np.abs(df32[sel] / df64[sel] - 1)) < 3e-4
+
+
+@pytest.mark.parametrize('gamma', [1.5 + 1e-4, 1.55, 2.0, 4.0, 10.0, 30.0, 200.0, 1000.0])
+def test_tail_fit_matches_exact_marginal(gamma):
+    """The per-γ Chebyshev tail ``w^a T(z)/(2aB)`` (float32) against the float64 marginal."""
+    import ilstd.distributions.std as std_mod
+    x = np.concatenate([np.linspace(0, 3, 301), np.geomspace(3, 1e15, 300)])
+    from ilstd.special import betainc
+    a = gamma - 1
+    w64 = a / (a + x * x)
+    # tail = ½ I_w(a, ½), 200 continued-fraction steps (the float64 default 30 is 1e-6 off at 1000)
+    ref = 0.5 * np.array(betainc(F64.Float(a), 0.5, F64.Float(w64), F64.Float(x * x / (a + x * x)), steps=200))
+    fit = std_mod._TailFit(STD(1.0, F32.Float(gamma)), F32.Float)
+    w = w64
+    got = np.exp(a * np.log(w)) * np.array(fit(F32.Float(x)), dtype=np.float64) * np.array(fit.inv_2ab)[0]
+    sel = ref > 1e-30
+    rel = np.abs(got[sel] / ref[sel] - 1)
+    # measured: 3.2e-7 (γ = 30), 1.1e-6 (200), 5.3e-6 (1000, at a tail of 2e-20)
+    assert rel.max() < (2e-6 if gamma <= 200 else 1e-5), rel.max()
 
 
 def test_fast_visible_sampling_matches_float64():

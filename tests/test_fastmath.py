@@ -80,3 +80,20 @@ def test_other_types_use_drjit_functions():
     np.testing.assert_allclose(_f64(fm.log2_1m(F64.Float([1 - 1e-10]), F64.Float([1e-10]))),
                                np.log1p(-1e-10) / np.log(2), rtol=1e-14)
     assert fm.log2(8.0) == 3.0 and fm.exp2(3.0) == 8.0
+
+
+def test_log1p_and_asinh_accuracy():
+    rng = np.random.default_rng(4)
+    v = np.concatenate([10 ** rng.uniform(-30, 30, 200000), -rng.uniform(0, 0.999, 100000)]).astype(np.float32)
+    rel = np.abs(_f64(fm.log1p(F(v))) / np.log1p(v.astype(np.float64)) - 1)
+    assert rel.max() < 5e-7, rel.max()                              # measured 3.0e-7
+    x = np.concatenate([10 ** rng.uniform(-30, 30, 200000), -10 ** rng.uniform(-30, 30, 200000),
+                        rng.uniform(-3, 3, 200000), [0.0]]).astype(np.float32)
+    ref = np.arcsinh(x.astype(np.float64))
+    got = _f64(fm.asinh(F(x)))
+    rel = np.abs(got - ref) / np.maximum(np.abs(ref), 1e-38)
+    assert rel.max() < 5e-7, rel.max()                              # measured 3.0e-7 (Dr.Jit 2.3e-7)
+    xa = F([0.5, -2.0])
+    dr.enable_grad(xa)
+    dr.backward(fm.asinh(xa))
+    np.testing.assert_allclose(_f64(dr.grad(xa)), 1 / np.sqrt(1 + np.array([0.25, 4.0])), rtol=1e-6)

@@ -18,7 +18,8 @@ import math
 
 import drjit as dr
 
-from .._array import float_t, is_double, tiny, log1p, hypot as _hypot
+from .. import _fastmath as fm
+from .._array import float_t, is_double, tiny, log1p
 from .._validate import check_range, check_sigma_pair, check_width
 
 __all__ = ["MicrofacetDistribution"]
@@ -185,8 +186,8 @@ class MicrofacetDistribution:
             return self.eval(m) * dr.maximum(m.z, 0)
         return self._visible_pdf(wi, m, self.projected_area(wi))
 
-    def _visible_pdf(self, wi, m, area, log_scale=0.0):
-        """``⟨wi, m⟩⁺ D(m) / (σ_t e^log_scale)`` given the projected area ``σ_t``.
+    def _visible_pdf(self, wi, m, area, scale=1.0):
+        """``⟨wi, m⟩⁺ D(m) / (σ_t · scale)`` given the projected area ``σ_t``.
 
         D/σ_t in log space: both underflow together for wi far below the horizon
         (σ_t ~ 1e-300), where the quotient's derivative would overflow.
@@ -194,8 +195,8 @@ class MicrofacetDistribution:
         t = float_t(m)
         dot = dr.dot(wi, m)
         ok = (m.z > 0) & (dot > 0) & (area > 0)
-        log_q = self._log_eval(m) - dr.log(dr.maximum(area, tiny(t))) - log_scale
-        return dr.select(ok, dr.exp(dr.minimum(log_q, _log_max(t))) * dot, 0)
+        log_q = self._log_eval(m) - fm.log(dr.maximum(area * scale, tiny(t)))
+        return dr.select(ok, fm.exp(dr.minimum(log_q, _log_max(t))) * dot, 0)
 
     # -------------------------------------------------------------- sampling
     def sample(self, wi, sample2, visible=True):
@@ -221,14 +222,20 @@ class MicrofacetDistribution:
             s, c = dr.sincos(2 * math.pi * u2)
             sx, sy = r * c * self.sigma_u, r * s * self.sigma_v
         else:
-            wx, wy = self.sigma_u * wi.x, self.sigma_v * wi.y
-            lxy = _hypot(wx, wy)
-            norm = dr.maximum(_hypot(lxy, wi.z), tiny(t))
-            cos_s, sin_s = wi.z / norm, lxy / norm
-            has_phi = lxy > 0
-            inv = 1 / dr.select(has_phi, lxy, 1)
-            cos_p = dr.select(has_phi, wx * inv, 1)
-            sin_p = dr.select(has_phi, wy * inv, 0)
+            # the stretched direction (σu wi.x, σv wi.y, wi.z), scaled by 1/max(σu, σv, 1) (a
+            # width-1 factor) so that its squares cannot overflow: two rsqrt, no division
+            k_s = dr.maximum(dr.maximum(self.sigma_u, self.sigma_v), 1)
+            i_s = 1 / k_s
+            wx, wy, wz = (self.sigma_u * i_s) * wi.x, (self.sigma_v * i_s) * wi.y, i_s * wi.z
+            l2 = dr.fma(wx, wx, wy * wy)
+            has_phi = l2 > 0
+            inv_l = dr.rsqrt(dr.select(has_phi, l2, 1))
+            n2 = dr.maximum(dr.fma(wz, wz, l2), tiny(t))
+            inv_n = dr.rsqrt(n2)
+            cos_s, sin_s = wz * inv_n, l2 * inv_l * inv_n
+            norm = n2 * inv_n * k_s                      # |(σu wi.x, σv wi.y, wi.z)|
+            cos_p = dr.select(has_phi, wx * inv_l, 1)
+            sin_p = dr.select(has_phi, wy * inv_l, 0)
             xs, ys, area_u = self._sample_visible_slopes(cos_s, sin_s, u1, u2)
             sx = (cos_p * xs - sin_p * ys) * self.sigma_u
             sy = (sin_p * xs + cos_p * ys) * self.sigma_v
@@ -240,7 +247,7 @@ class MicrofacetDistribution:
             return m, self.pdf(wi, m, visible)
         # pdf(wi, m) with σ_t(wi) = |wi_s| σ_t(unit-roughness direction) (homogeneous of
         # degree one), reusing the area of the inversion instead of a second Λ
-        return m, self._visible_pdf(wi, m, area_u, dr.log(norm))
+        return m, self._visible_pdf(wi, m, area_u, norm)
 
     def _sample_r(self, u):
         """Unit-roughness slope radius with radial CDF ``u`` (clamped to finite)."""
@@ -265,7 +272,7 @@ class MicrofacetDistribution:
         c = dr.abs(cos_s)
         area = self._excess(c, sin_s)
         area = dr.select(cos_s > 0, c + area, area)
-        log_phi = dr.log(dr.maximum(area, tiny(t))) - dr.log(dr.maximum(sin_s, 1 / mu_max))
+        log_phi = fm.log(dr.maximum(area, tiny(t))) - fm.log(dr.maximum(sin_s, 1 / mu_max))
         return mu, area, log_phi
 
     def _visible_first_slope(self, mu, log_phi, log_u, u1, cos_s, steps=None, start=None):
@@ -278,8 +285,8 @@ class MicrofacetDistribution:
         t = float_t(mu, log_u)
         xmax = _slope_max(t)
         with dr.suspend_grad():
-            lo = -dr.asinh(xmax) + 0 * mu
-            hi = dr.asinh(dr.minimum(mu, xmax))
+            lo = -math.asinh(xmax) + 0 * mu
+            hi = dr.minimum(fm.asinh(mu), math.asinh(xmax))
             if start is None:
                 start = self._visible_start(mu, u1, log_u, cos_s, t)
             s0, n_steps, clamp = start
@@ -325,7 +332,7 @@ class MicrofacetDistribution:
         """
         t = float_t(cos_s, u1)
         mu, area, log_phi = self._visible_setup(cos_s, sin_s)
-        log_u = dr.log(u1)
+        log_u = fm.log(u1)
         xi0 = self._visible_first_slope(mu, log_phi, log_u, u1, cos_s)
         xi = xi0
         if self._needs_grad():

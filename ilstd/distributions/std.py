@@ -40,7 +40,8 @@ import math
 
 import drjit as dr
 
-from .._array import as_type, float_t, is_double, lgamma64, log1p, log1p_sq, hypot, tiny, to_float
+from .._array import as_type, float_t, is_double, lgamma64, log1p, log1p_sq, tiny, to_float
+from .. import _fastmath as fm
 from .._fastmath import exp2, fast_path, log2_1m
 from .._validate import as_values, check_range, check_width
 from ..special import betacf, betacf_coefficients, betacf_select, betacf_wallis, betainc
@@ -72,6 +73,7 @@ _FAST_NEWTON_STEPS = 8
 _T_QUANTILE_STEPS = {False: 8, True: _NEWTON_STEPS[True]}
 
 _SQRT_PI = math.sqrt(math.pi)
+_LN2 = math.log(2.0)
 _LOG_PI = math.log(math.pi)
 
 
@@ -99,6 +101,7 @@ class STD(MicrofacetDistribution):
 
     def _setup(self, gamma, regime=None):
         self.gamma = gamma
+        self._gamma_tables = None
         t = float_t(gamma, self.sigma_u, self.sigma_v)
         g = to_float(t, gamma) if t is not float else float(gamma)
         self._g = g
@@ -112,6 +115,8 @@ class STD(MicrofacetDistribution):
         self._inv_norm = 1 / (math.pi * self.sigma_u * self.sigma_v)
         self._inv_su = 1 / self.sigma_u
         self._inv_sv = self._inv_su if self.sigma_v is self.sigma_u else 1 / self.sigma_v
+        if _get_tables_if_built(t) is not None:
+            self._tables(t)          # cut the prepared tables down to this γ now, if it can be
 
     def _exact_twin(self):
         """This distribution with γ clamped to ``GAMMA_ASYMPTOTIC``, in the exact regime.
@@ -167,8 +172,24 @@ class STD(MicrofacetDistribution):
 
     def _log_eval(self, m):
         """``log D = (γ − 2) log x + 2 log(1/b) − log(π σu σv)`` (see :meth:`eval`)."""
+        if fast_path(m.z):
+            log2_x, inv_b = _log2_x_fast(m, self._inv_su, self._inv_sv, self._inv_a)
+            return (self._g - 2) * (log2_x * _LN2) + 2 * fm.log(inv_b) + dr.log(self._inv_norm)
         log_x, inv_b = _log_x(m, self.sigma_u, self.sigma_v, self._inv_a)
         return (self._g - 2) * log_x + 2 * dr.log(inv_b) + dr.log(self._inv_norm)
+
+    def _visible_pdf(self, wi, m, area, scale=1.0):
+        """float32 JIT: ``2^((γ − 2) log2 x − log2(σ_t · scale)) / b² / (π σu σv) · ⟨wi, m⟩⁺``,
+        one ``log2`` and one ``exp2`` (the generic form takes three logarithms); ``σ_t · scale``
+        (the projected area of ``wi``, at most ``1 + Λ``) is floored at 1e-37, the density
+        capped at 1e38."""
+        if not fast_path(m.z):
+            return super()._visible_pdf(wi, m, area, scale)
+        dot = dr.dot(wi, m)
+        ok = (m.z > 0) & (dot > 0) & (area > 0)
+        log2_x, inv_b = _log2_x_fast(m, self._inv_su, self._inv_sv, self._inv_a)
+        p = exp2((self._g - 2) * log2_x - fm.log2(dr.maximum(area * scale, 1e-37)))
+        return dr.select(ok, dr.minimum(p * (dr.square(inv_b) * self._inv_norm), 1e38) * dot, 0)
 
     def _log_p22(self, r2):
         """``log P22 = −log π − γ log1p(r²/(γ − 1))`` (§2.1, overflow-free form)."""
@@ -383,10 +404,56 @@ class STD(MicrofacetDistribution):
         return super()._newton_steps(t)
 
     def _visible_residual(self, xi, mu, log_phi, log_u):
-        """Newton residual of the first visible slope; float32: :meth:`_visible_residual_fast`."""
-        if self._regime == "exact" and not is_double(float_t(xi)):
+        """Newton residual of the first visible slope; float32: :meth:`_visible_residual_fit`
+        where γ's tables were cut (:class:`_GammaTables`), else :meth:`_visible_residual_fast`."""
+        t = float_t(xi)
+        if self._regime == "exact" and not is_double(t):
+            cut = self._gamma_tables
+            if isinstance(cut, _GammaTables) and cut.t is t:
+                return self._visible_residual_fit(xi, mu, log_phi, log_u, cut.tail)
             return self._visible_residual_fast(xi, mu, log_phi, log_u)
         return super()._visible_residual(xi, mu, log_phi, log_u)
+
+    def _visible_residual_fit(self, xi, mu, log_phi, log_u, tail_fit):
+        """:meth:`_visible_residual_fast` with the tail from its per-γ fit (:class:`_TailFit`)
+        and the bit-split ``log2``/``exp2`` of :mod:`ilstd._fastmath`: no continued fraction.
+
+        ``tail = w^a T/(2aB)``; for ``x < 0`` the ratio ``μ F2/(−J) = μ T √w/(2aB K_j)``
+        needs no power, for ``x ≥ 0`` ``num = μ (1 − tail) + K_j w^a/√w``; ``log C`` is
+        taken in base 2 and returned in natural units, like the derivative.  ``w`` is
+        formed from ``z = |x̃|/√a`` capped at 1e18 (``z²`` stays finite): beyond, ``log w`` is
+        overestimated, which only matters where ``C ≲ (1e18)^(3 − 2γ)``, below the sampler's
+        ``u₁ ≥ 1e-30`` for γ ≥ 2.4, at slopes whose normals all lie within 1e-18 of the
+        horizon otherwise.
+        """
+        a = self._a
+        ex = fm.exp(xi)
+        iex = 1 / ex
+        x = 0.5 * (ex - iex)
+        ch = 0.5 * (ex + iex)
+        ax = dr.abs(x)
+        z = dr.minimum(ax * (1 / dr.sqrt(a)), 1e18)
+        zz = z * z
+        w = 1 / (1 + zz)
+        log2_w = log2_1m(w, zz * w)
+        wa = exp2(a * log2_w)                                   # w^a
+        tz = tail_fit(ax)
+        sqw = dr.sqrt(w)                                        # √w
+        neg = x < 0
+        ratio = mu * tz * sqw * (tail_fit.inv_2ab / tail_fit.kj)          # μ F2/(−J), x < 0
+        mj = tail_fit.kj * wa * ((1 + zz) * sqw)                          # −J = K_j w^a/√w
+        num_pos = mu * (1 - wa * tz * tail_fit.inv_2ab) + mj
+        arg = dr.select(neg, 1 + ratio, dr.maximum(num_pos, tiny(float_t(xi))))
+        inv_arg = 1 / arg
+        l2num = fm.log2(arg)
+        log2_c = dr.select(neg, tail_fit.log2_kj + (a - 0.5) * log2_w + l2num, l2num)
+        dmx = mu - x
+        # (μ − x) P2 cosh ξ/num: x < 0 with P2/(−J) = (K1/K_j) w, x ≥ 0 with P2 = K1 w^a √w;
+        # multiplied in an order that cannot form ∞ · 0 at |x̃| ~ 1e30
+        dneg = ((dmx * w) * ch) * tail_fit.k1_kj
+        dpos = (dmx * ((tail_fit.kj * tail_fit.k1_kj) * wa * sqw)) * ch
+        dlog = dr.select(neg, dneg, dpos) * inv_arg
+        return log2_c * _LN2 - log_phi - log_u, dr.minimum(dr.maximum(dlog, 0), 1e30)
 
     def _visible_residual_fast(self, xi, mu, log_phi, log_u):
         """``(log C − log u, d log C/dξ)`` at ``x = sinh ξ`` with two ``log``, two ``exp``
@@ -407,7 +474,7 @@ class STD(MicrofacetDistribution):
         t = float_t(xi)
         g, a = self._g, self._a
         eps = tiny(t)
-        ex = dr.exp(xi)
+        ex = fm.exp(xi)
         iex = 1 / ex
         x = 0.5 * (ex - iex)
         ch = 0.5 * (ex + iex)
@@ -418,14 +485,14 @@ class STD(MicrofacetDistribution):
         r = 1 / (1 + zz)
         w = dr.select(big, zz * r, r)
         y = dr.select(big, r, zz * r)
-        lw = dr.log(dr.select(big, z, dr.maximum(w, eps)))
+        lw = fm.log(dr.select(big, z, dr.maximum(w, eps)))
         ell = dr.select(big, 2 * lw + zz, -lw)                  # log(1 + x²/a)
         lo = w < (a + 1) / (a + 2.5)
         h = betacf_select(lo, a, 0.5, 0.5, a, dr.select(lo, w, y), _FAST_TERMS)
         inv_b = dr.exp(self._log_r + dr.log(a) - 0.5 * _LOG_PI)  # 1/B(a, ½)
         k1 = dr.exp(self._log_k1)
         kj = k1 * a / (2 * g - 3)
-        wa = dr.exp(-a * ell)                                   # w^a
+        wa = fm.exp(-a * ell)                                   # w^a
         fh = wa * dr.sqrt(y) * inv_b * h                        # front · H
         tail = dr.select(lo, (0.5 / a) * fh, 0.5 - fh)
         sq_iw = dr.sqrt(1 + zz) * dr.select(big, z, 1)          # w^(−½)
@@ -435,7 +502,7 @@ class STD(MicrofacetDistribution):
         ratio = dr.select(lo, mu * ((0.5 / a) * inv_b / kj) * sqrt_wy * h,
                           mu * tail / dr.maximum(mj, eps))      # μ F2/(−J), x < 0
         num_pos = mu * (1 - tail) + mj
-        lnum = dr.log(dr.select(neg, dr.maximum(1 + ratio, 1e-7), dr.maximum(num_pos, eps)))
+        lnum = fm.log(dr.select(neg, dr.maximum(1 + ratio, 1e-7), dr.maximum(num_pos, eps)))
         log_mj = dr.log(kj) - (a - 0.5) * ell
         log_c = dr.select(neg, log_mj + lnum, lnum) - log_phi
         dmx = mu - x
@@ -538,22 +605,39 @@ class STD(MicrofacetDistribution):
                 z = dr.tan(_implicit_step(dr.atan(z_star), -f, dens * (1 + z_star * z_star)))
             if self._regime == "mixed":
                 z = dr.select(g > GAMMA_ASYMPTOTIC, cornish_fisher(), z)
-        return sign * z * (hypot(dr.sqrt(self._a), x) / dr.sqrt(nu))
+        ax = dr.abs(x)
+        xc = dr.minimum(ax, 1e18)                    # √(a + x̃²) = |x̃| to 1e-36 above 1e18
+        scale = dr.select(ax > 1e18, ax, dr.sqrt(dr.fma(xc, xc, self._a)))
+        return sign * z * (scale * dr.rsqrt(nu))
 
     # ------------------------------------------- table-started visible sampling
     _use_tables = True
 
     def _tables(self, t):
-        """The starting-point tables for type ``t`` (float32 Dr.Jit types only), or None."""
+        """The starting-point tables for type ``t`` (float32 Dr.Jit types only), or None.
+
+        Where γ is one value (width 1) the tables are first cut down to that γ
+        (:class:`_GammaTables`, built once per object outside any symbolic scope): a
+        bilinear first-slope start and a 1-D cubic t quantile instead of the trilinear
+        and bicubic lookups over all γ.
+        """
         if not self._use_tables or is_double(t) or self._regime == "asymptotic":
             return None
-        return _get_tables(t)
+        cut = getattr(self, "_gamma_tables", None)
+        if cut is not None and cut.t is t:
+            return cut
+        tab = _get_tables(t)
+        if tab is None or self._regime != "exact" or dr.width(self._g) != 1 or \
+                dr.flag(dr.JitFlag.SymbolicScope):
+            return tab
+        self._gamma_tables = _GammaTables(tab, self)
+        return self._gamma_tables
 
     def _visible_start(self, mu, u1, log_u, cos_s, t):
         tab = self._tables(t)
         if tab is None:
             return super()._visible_start(mu, u1, log_u, cos_s, t)
-        s0 = tab.first_slope(self._g, dr.asinh(mu), u1, log_u)
+        s0 = tab.first_slope(self._g, fm.asinh(mu), u1, log_u)
         return s0, (_TABLE_NEWTON_STEPS if self._regime == "exact" else 2), True
 
 
@@ -729,7 +813,7 @@ class _Tables:
         gc = 1 / (as_type(t, g) - 1) if dr.is_array_v(g) else t(1 / (g - 1))
         ig, wg = _grid_index(gc, g0, g1, ng, t)
         ic, wc, nc = _two_step_index(eta, _FS_C)
-        p = log_u - dr.log(dr.maximum(1 - u1, tiny(t)))
+        p = log_u - fm.log(dr.maximum(1 - u1, tiny(t)))
         ip, wp, np_ = _two_step_index(p, _FS_P)
         base = self.u((ig * nc + ic) * np_ + ip)
         sg, sc = nc * np_, np_
@@ -758,7 +842,7 @@ class _Tables:
         l0, l1, nl = _TQ_L
         c = 1 / as_type(t, nu) if dr.is_array_v(nu) else t(1 / nu)
         ic, wc = _cubic_stencil(c, c0, c1, nc)
-        lam = -dr.log(2 * q)
+        lam = -fm.log(2 * q)
         il, wl = _cubic_stencil(lam, l0, l1, nl)
         i = self.u(ic * nl + il)
         zeta_l = 0
@@ -767,8 +851,122 @@ class _Tables:
             for b in range(4):
                 row = dr.fma(wl[b], dr.gather(t, self.tq, i + (a * nl + b)), row)
             zeta_l = dr.fma(wc[a], row, zeta_l)
-        e = dr.exp(lam * zeta_l)
+        e = fm.exp(lam * zeta_l)
         return 0.5 * (e - 1 / e)
+
+
+class _GammaTables:
+    """The tables of :class:`_Tables` cut down to one γ (linear in ``1/(γ − 1)`` for the first
+    slope, 4-point Lagrange in ``1/ν`` for the t quantile: the interpolation the full lookups
+    do per lane, done once), evaluated; same interface, same values up to rounding.  Also the
+    per-γ fit of the marginal's tail (:class:`_TailFit`) for the Newton residual."""
+
+    def __init__(self, tab, dist):
+        t = self.t = tab.t
+        self.u = tab.u
+        self.tail = _TailFit(dist, t)
+        with dr.suspend_grad():
+            g = dr.detach(as_type(t, dist._g))
+            _, nc, np_ = (len(n) for n in _fs_nodes())
+            g0, g1, ng = _FS_G
+            ig, wg = _grid_index(1 / (g - 1), g0, g1, ng, t)
+            k = dr.arange(self.u, nc * np_)
+            base = self.u(ig) * (nc * np_) + k
+            v0 = dr.gather(t, tab.first, base)
+            self.first = dr.fma(wg, dr.gather(t, tab.first, base + nc * np_) - v0, v0)
+            c0, c1, nt = _TQ_C
+            l0, l1, nl = _TQ_L
+            ic, wc = _cubic_stencil(1 / (2 * g - 1), c0, c1, nt)
+            k = dr.arange(self.u, nl)
+            col = 0
+            for a in range(4):
+                col = dr.fma(wc[a], dr.gather(t, tab.tq, (self.u(ic) + a) * nl + k), col)
+            self.tq = col
+            dr.eval(self.first, self.tq)
+        self._np = np_
+
+    def first_slope(self, g, eta, u1, log_u):
+        """Bilinear interpolation of ξ at (η = asinh μ, u₁) for this γ."""
+        t = self.t
+        ic, wc, _ = _two_step_index(eta, _FS_C)
+        p = log_u - fm.log(dr.maximum(1 - u1, tiny(t)))
+        ip, wp, _ = _two_step_index(p, _FS_P)
+        i = self.u(ic * self._np + ip)
+        v00, v01 = dr.gather(t, self.first, i), dr.gather(t, self.first, i + 1)
+        v10, v11 = dr.gather(t, self.first, i + self._np), dr.gather(t, self.first, i + self._np + 1)
+        a = dr.fma(wp, v01 - v00, v00)
+        return dr.fma(wc, dr.fma(wp, v11 - v10, v10) - a, a)
+
+    def t_quantile(self, nu, q):
+        """The t quantile ``z(q)``, ``q ≤ ½``, for this γ: 4-point Lagrange in ``λ = −log 2q``
+        of ``ζ/λ`` (see :meth:`_Tables.t_quantile`)."""
+        t = self.t
+        l0, l1, nl = _TQ_L
+        lam = -fm.log(2 * q)
+        il, wl = _cubic_stencil(lam, l0, l1, nl)
+        i = self.u(il)
+        zeta_l = 0
+        for b in range(4):
+            zeta_l = dr.fma(wl[b], dr.gather(t, self.tq, i + b), zeta_l)
+        e = fm.exp(lam * zeta_l)
+        return 0.5 * (e - 1 / e)
+
+
+#: Chebyshev terms of the tail factor T (:class:`_TailFit`), and its node scale k(γ).
+_TAIL_TERMS = 14
+#: Lentz steps of T's float64 node values (30, the float64 default, is 1e-6 off at γ = 1000).
+_NODE_CF_STEPS = 120
+
+
+def _tail_scale(g):
+    """``k`` of the variable ``z = k/(k + |x̃|)``: heavy tails (small γ) prefer a small k."""
+    return 1.0 if g < 2 else (2.0 if g <= 10 else 4.0)
+
+
+class _TailFit:
+    """The tail of the 1-D marginal as ``1 − F2(|x̃|) = w^a · T(z)/(2a B(a, ½))`` for one γ.
+
+    ``a = γ − 1``, ``w = a/(a + x̃²)``, ``z = k/(k + |x̃|)``.  ``T = √y · H(a, ½, w)``
+    (``y = 1 − w``, ``H`` the continued fraction of ``I_w(a, ½)``, formulas.md §2.3, §3.6) is
+    smooth on [0, 1] (``T(1) = a B(a, ½)``, the tail ½ at ``x̃ = 0``); it is interpolated in
+    ``z`` by :class:`~ilstd.distributions.chebyshev.ChebyshevFit` from its exact float64
+    values (the upper branch ``a B/w^a − 2a √y H(½, a, y)`` near ``x̃ = 0``), with AD in γ.
+    Max relative error of the float32 tail against a 200-step float64 reference
+    (tests/test_distributions.py): 3.2e-7 at γ = 30, 1.1e-6 at 200, 5.3e-6 at 1000 (where
+    the tail is 2e-20; NumPy prototype of the fit alone: 3e-7 for γ ≤ 2, 5e-8 at 4).
+    """
+
+    def __init__(self, dist, t):
+        from .chebyshev import ChebyshevFit
+        t64 = dr.float64_array_t(t)
+        g = to_float(t64, dist._g) if dr.is_array_v(dist._g) else t64(dist._g)
+        gv = float(dr.detach(g)[0])
+        k = self.k = _tail_scale(gv)
+        a = g - 1
+        log_b = dr.lgamma(a) + 0.5 * _LOG_PI - dr.lgamma(a + 0.5)         # log B(a, ½)
+
+        def values(z):
+            x = k * (1 - z) / z
+            x2 = x * x
+            den = a + x2
+            w, y = a / den, x2 / den
+            lo = w < (a + 1) / (a + 2.5)
+            h = betacf(dr.select(lo, a, 0.5), dr.select(lo, 0.5, a), dr.select(lo, w, y), _NODE_CF_STEPS)
+            upper = a * dr.exp(log_b + a * log1p(x2 / a)) - 2 * a * dr.sqrt(y) * h
+            return dr.select(lo, dr.sqrt(y) * h, upper)
+
+        self.fit = ChebyshevFit(values, _TAIL_TERMS, t)
+        self.k = dr.opaque(t, k)          # an opaque value: no new kernel when k(γ) changes
+        inv_2ab = dr.exp(-log_b) / (2 * a)
+        log_k1 = dr.lgamma(g - 0.5) - dr.lgamma(g) + 0.5 * dr.log(a) - 0.5 * _LOG_PI
+        log2_kj = (log_k1 + dr.log(a / (2 * g - 3))) * (1 / _LN2)
+        self.inv_2ab, self.log2_kj = t(inv_2ab), t(log2_kj)
+        self.kj, self.k1_kj = t(dr.exp(log_k1) * a / (2 * g - 3)), t((2 * g - 3) / a)
+        dr.eval(self.inv_2ab, self.log2_kj, self.kj, self.k1_kj)
+
+    def __call__(self, ax):
+        """``T`` at ``|x̃| = ax``."""
+        return self.fit(self.k / (self.k + ax))
 
 
 def _cubic_stencil(x, x0, x1, n):
@@ -836,6 +1034,11 @@ def _build_tables(t):
         tq = t(dr.asinh(z) / t64(LL))
         dr.eval(first, tq)
     return _Tables(t, first, tq)
+
+
+def _get_tables_if_built(t):
+    """The tables of ``t`` if :func:`prepare_tables` (or a sampler) has built them, else None."""
+    return _TABLES.get(t) if t is not float and not is_double(t) else None
 
 
 def _get_tables(t):
