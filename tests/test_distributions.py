@@ -515,7 +515,7 @@ def _kernel_ops(fn):
 
 def test_lambda_fit_is_used():
     """Where the fit applies (float32 JIT, one γ ≤ 1000, outside a symbolic scope) Λ's kernel is
-    a fraction of the continued fraction's (measured: 142 vs 927 IR operations), elsewhere
+    a fraction of the continued fraction's (measured: 145 vs 927 IR operations), elsewhere
     the reference paths run unchanged."""
     w = vec(F32, random_dirs(1000, np.random.default_rng(5)))
     d = STDo(F32, 0.3, 4.0)
