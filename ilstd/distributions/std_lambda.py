@@ -40,7 +40,11 @@ with respect to γ flow through them; ``C`` is folded in, and the results are fl
 evaluated and opaque (a new γ recompiles no kernel).  :func:`excess` is the per-lane kernel
 (Clenshaw's recurrence, one ``rsqrt``, one ``sqrt``, one division and one power by
 :mod:`ilstd._fastmath`).  :meth:`STD._excess_fast` (the 13-term continued fraction) stays the
-reference for per-lane γ, inside symbolic scopes and where no fit was made.
+reference for per-lane γ, inside symbolic scopes and where no fit was made (the Mitsuba
+plugin makes the fit of a uniform γ in ``parameters_changed`` and passes it to the per-lane
+STD of a textured σ).  Derivatives are automatic, except that of ``w``, which is written
+cancellation-free (:func:`_ratio_w`; float32 ``∂Λ/∂γ`` within 2e-4 of the float64 reference
+at γ = 1000, tests/test_distribution_gradients.py).
 """
 from __future__ import annotations
 
