@@ -18,9 +18,11 @@ Two regimes, selected per lane:
   near the peak and grows in the far tails, where Λ is tiny.
 
 Within the exact regime, float32 kernels use cheaper forms of the same formulas
-(issue 2): Λ by :meth:`STD._excess_fast`, the visible-slope CDF by
-:meth:`STD._visible_residual_fast` and the t quantile by a one-log residual, all
-with the continued fraction evaluated by the forward recurrence
+(issue 2): Λ by a per-γ Chebyshev fit of the cancellation-free form (§3.4;
+:mod:`~ilstd.distributions.std_lambda`, made when the distribution is built from one γ
+outside a symbolic scope; else by :meth:`STD._excess_fast`), the visible-slope CDF by
+:meth:`STD._visible_residual_fast` and the t quantile by a one-log residual, the
+continued fractions of these evaluated by the forward recurrence
 (:func:`~ilstd.special.betacf_wallis`); float64 kernels keep the reference forms
 (:meth:`STD._excess_exact`, :meth:`STD._visible_cdf_log`, Lentz's ``betacf``), and
 tests/test_distributions.py compares each fast form with its reference.
@@ -46,6 +48,7 @@ from .._fastmath import exp2, fast_path, log2_1m
 from .._validate import as_values, check_range, check_width
 from ..special import betacf, betacf_coefficients, betacf_select, betacf_wallis, betainc
 from .base import MicrofacetDistribution, _NEWTON_STEPS, _implicit_step, softplus
+from . import std_lambda as _lambda
 
 __all__ = ["STD", "GAMMA_ASYMPTOTIC", "prepare_tables"]
 
@@ -92,14 +95,22 @@ class STD(MicrofacetDistribution):
 
     name = "std"
 
-    def __init__(self, sigma=0.3, gamma=4.0, *, validate=True):
+    #: Make the float32 Λ fit where it applies (``STD._use_lambda_fit = False``: the
+    #: continued-fraction reference :meth:`_excess_fast` everywhere; the tests compare the two).
+    _use_lambda_fit = True
+
+    def __init__(self, sigma=0.3, gamma=4.0, *, validate=True, _lambda_fit=None):
         super().__init__(sigma, validate=validate)
         if validate:
             check_range("gamma", gamma, gt=1.5)
             check_width(sigma_u=self.sigma_u, sigma_v=self.sigma_v, gamma=gamma)
-        self._setup(gamma)
+        self._setup(gamma, lambda_fit=_lambda_fit)
 
-    def _setup(self, gamma, regime=None):
+    def _setup(self, gamma, regime=None, lambda_fit=None):
+        """The γ-dependent constants.  ``lambda_fit``: a :class:`~.std_lambda.LambdaFit` made
+        (outside a symbolic scope) for this same uniform γ ≤ ``GAMMA_ASYMPTOTIC``, e.g. by the
+        Mitsuba plugin for a distribution rebuilt inside a render with per-lane σ; without it,
+        one is made here where :func:`~.std_lambda.can_fit` allows."""
         self.gamma = gamma
         self._gamma_tables = None
         t = float_t(gamma, self.sigma_u, self.sigma_v)
@@ -117,6 +128,11 @@ class STD(MicrofacetDistribution):
         self._inv_sv = self._inv_su if self.sigma_v is self.sigma_u else 1 / self.sigma_v
         if _get_tables_if_built(t) is not None:
             self._tables(t)          # cut the prepared tables down to this γ now, if it can be
+        # float32 Λ by the per-γ Chebyshev fit (std_lambda.py), where γ is one known value
+        self._lambda_fit = lambda_fit
+        if lambda_fit is None and self._use_lambda_fit and self._regime == "exact" \
+                and _lambda.can_fit(t, gamma):
+            self._lambda_fit = _lambda.fit(t, g)
 
     def _exact_twin(self):
         """This distribution with γ clamped to ``GAMMA_ASYMPTOTIC``, in the exact regime.
@@ -236,11 +252,18 @@ class STD(MicrofacetDistribution):
         return self._excess_sq(c, s * s, s)
 
     def _excess_sq(self, c, s2, s=None):
-        """``A = cos θ · Λ`` from ``s²`` (float32: :meth:`_excess_fast`, which needs no ``s``;
-        float64: :meth:`_excess_exact`, the reference)."""
-        if is_double(float_t(c, s2)):
+        """``A = cos θ · Λ`` from ``s²``.
+
+        float32: the per-γ Chebyshev fit of :mod:`~ilstd.distributions.std_lambda` where it was
+        made (float32 JIT type, γ of width 1 in the exact regime, built outside a symbolic
+        scope), else :meth:`_excess_fast` (which needs no ``s``); float64:
+        :meth:`_excess_exact`, the reference."""
+        t = float_t(c, s2)
+        if is_double(t):
             s = dr.sqrt(s2) if s is None else s
             exact = lambda: self._excess_exact(c, s)
+        elif self._lambda_fit is not None and self._lambda_fit.t is t:
+            return _lambda.excess(self._lambda_fit, self._a, c, s2)
         else:
             exact = lambda: self._exact_twin()._excess_fast(c, s2)
         if self._regime == "exact":
@@ -306,7 +329,9 @@ class STD(MicrofacetDistribution):
         cb = betacf_coefficients(0.5, g - 1, terms)
         return list(zip(ca, cb))
 
-    def _excess_exact(self, c, s):
+    def _excess_exact(self, c, s, steps=None):
+        """``A = cos θ · Λ`` by the two branches of formulas.md §3.6 (the reference; ``steps``:
+        continued-fraction steps, default :data:`~ilstd.special.DEFAULT_CF_STEPS`)."""
         t = float_t(c, s)
         g, a, C = as_type(t, self._g), as_type(t, self._a), self._c
         s2, c2 = s * s, c * c
@@ -316,7 +341,7 @@ class STD(MicrofacetDistribution):
         branch_a = w <= w_s
         # One continued fraction per lane, with the arguments of either branch.
         h = betacf(dr.select(branch_a, g, 0.5), dr.select(branch_a, -0.5, a),
-                   dr.select(branch_a, dr.minimum(w, w_s), dr.minimum(v, 1 - w_s)))
+                   dr.select(branch_a, dr.minimum(w, w_s), dr.minimum(v, 1 - w_s)), steps)
         # log w = −log1p(1/q), log v = −log1p(q), q = (γ − 1) t²: precise in float32,
         # where a rounding error of w is amplified by the exponent γ − 1.
         eps = tiny(t)
