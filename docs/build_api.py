@@ -14,7 +14,7 @@ import sys
 
 MODULES = [
     "ilstd", "ilstd.distributions", "ilstd.distributions.base", "ilstd.distributions.std",
-    "ilstd.distributions.std_lambda",
+    "ilstd.distributions.std_lambda", "ilstd.distributions.chebyshev",
     "ilstd.distributions.ggx", "ilstd.distributions.beckmann", "ilstd.distributions.vcavity",
     "ilstd.special", "ilstd.fresnel", "ilstd.il", "ilstd.body_table", "ilstd.sampling", "ilstd.bsdf",
     "ilstd.multiscatter", "ilstd.data", "ilstd.fit", "ilstd.preview", "ilstd.cli",

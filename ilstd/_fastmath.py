@@ -81,33 +81,40 @@ def _split(x):
     return t(e), m - 1
 
 
+def _dlog2(x):
+    """``d log2 x/dx = 1/(x ln 2)``, finite at ``x = 0`` (a flushed subnormal): an infinite
+    factor would put ``0 · ∞ = NaN`` into the value through :func:`~ilstd._array.replace_grad`."""
+    return (1 / _LN2) / dr.maximum(x, 1.1754944e-38)
+
+
 def log2(x):
     """``log2 x`` for positive finite ``x``; below ``2^−126`` (0 included) a number near −127
     instead of −∞ (callers select such lanes away)."""
     if not fast_path(x):
         return dr.log2(x)
     e, f = _split(dr.detach(x))
-    return replace_grad(e + f * _horner(f, _LOG2_POLY), x, 1 / (x * _LN2))
+    return replace_grad(e + f * _horner(f, _LOG2_POLY), x, _dlog2(x))
 
 
-def log2_1m(x, y):
+def log2_1m(x, y, shift=0):
     """``log2 x`` for ``x = 1 − y > 0``, given both ``x`` and ``y`` (each with its own full
     relative precision, e.g. ``w`` and ``v = 1 − w`` formed as two ratios).
 
     Where ``1 − √2 < y < 1 − √½`` the reduced argument is ``f = −y`` itself, so ``log2 x`` keeps
     the full relative precision of ``y`` however close ``x`` is to 1.  The derivative is taken
-    from ``x``.
+    from ``x``.  ``shift``: ``x`` is passed as ``2^shift (1 − y)`` (a Python int; scaling keeps
+    a tiny ``x`` a normal number), and ``log2(1 − y)`` is returned.
     """
     if not fast_path(x, y):
-        ln = dr.select(dr.abs(y) < 0.5, _log1p(-y), dr.log(x))
+        ln = dr.select(dr.abs(y) < 0.5, _log1p(-y), dr.log(x) - shift * _LN2)
         return ln * (1 / _LN2)
     xd, yd = dr.detach(x), dr.detach(y)
     near1 = (yd < _ONE_MINUS_SQRT_HALF) & (yd > _ONE_MINUS_SQRT_TWO)
     e, f = _split(xd)
     f = dr.select(near1, -yd, f)
-    e = dr.select(near1, 0.0, e)
+    e = dr.select(near1, 0.0, e - shift if shift else e)
     val = e + f * _horner(f, _LOG2_POLY)
-    return replace_grad(val, x, 1 / (x * _LN2))
+    return replace_grad(val, x, _dlog2(x))
 
 
 def exp2(p):

@@ -559,6 +559,23 @@ def test_lambda_fit_no_recompile():
         assert hist and all(k['cache_hit'] for k in hist), (g, hist)
 
 
+def test_gamma_tables_no_recompile():
+    """Cutting the sampling tables to a new γ and fitting its tail (_GammaTables, _TailFit),
+    then sampling, compiles no new kernel for a new opaque γ (a Python float is a literal in
+    the sampling kernel itself, as everywhere in Dr.Jit)."""
+    from ilstd.distributions import prepare_tables
+    assert prepare_tables(F32.Float)
+    rng = np.random.default_rng(8)
+    w = vec(F32, random_dirs(500, rng))
+    u = F32.Array2f(F32.Float(rng.random(500)), F32.Float(rng.random(500)))
+    run = lambda g: _kernel_ops(lambda: STD(op(F32, 0.3), op(F32, g)).sample(w, u))
+    for g in (3.0, 40.0):                                        # warm, both tail scales k
+        run(g)
+    for g in (2.5, 7.0, 300.0):
+        hist = run(g)
+        assert hist and all(k['cache_hit'] for k in hist), (g, hist)
+
+
 @pytest.mark.parametrize('gamma', [1.5 + 1e-6, 1000.0])
 @pytest.mark.parametrize('sigma', [1e-4, 1.0])
 def test_lambda_fit_extremes(gamma, sigma):

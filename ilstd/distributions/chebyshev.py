@@ -1,44 +1,66 @@
 """Per-γ Chebyshev interpolants of the smooth factors of STD's closed forms (issue 2's speed).
 
 With γ fixed, the continued fractions of the float32 kernels (Λ of formulas.md §3.4, the
-slope CDFs of §2.3) are smooth functions of one variable.  :class:`ChebyshevFit` samples such
-a function at the Chebyshev points of [0, 1], by the exact float64 formulas and with AD, and
-turns the samples into coefficients by a constant matrix, so derivatives with respect to γ flow
-through the coefficients.  The per-lane cost is then :func:`clenshaw`, ``n`` fused
-multiply-adds, instead of the continued fraction's ``4n`` operations and divisions.
+slope CDFs of §2.3) are smooth functions of one variable.  Such a function is sampled at the
+Chebyshev points (first kind) of [0, 1], by the exact float64 formulas and with AD, and the
+samples are turned into coefficients by a constant matrix (:func:`coefficients`), so
+derivatives with respect to γ flow through the coefficients.  The per-lane cost is then
+:func:`clenshaw`, ``n`` fused multiply-adds, instead of a continued fraction's ``4n``
+operations and divisions.  Used by :mod:`~ilstd.distributions.std_lambda` (Λ) and by
+:class:`~ilstd.distributions.std._TailFit` (the marginal's tail).
 
-The coefficients are width-1 opaque variables: a new γ gives new values, not a new kernel.
+The coefficients are width-1 evaluated (opaque) variables: a new γ gives new values, not a new
+kernel.
 """
 from __future__ import annotations
 
 import drjit as dr
+import numpy as np
 
-__all__ = ["ChebyshevFit", "chebyshev_nodes", "clenshaw"]
+__all__ = ["ChebyshevFit", "chebyshev_nodes", "clenshaw", "coefficients"]
 
 
 def chebyshev_nodes(n):
     """The ``n`` Chebyshev points of the first kind on [0, 1], as a NumPy array."""
-    import numpy as np
     return 0.5 * (1 + np.cos(np.pi * (np.arange(n) + 0.5) / n))
 
 
-def _coefficient_matrix(n):
-    """``c = M f``: Chebyshev coefficients of the interpolant of the values ``f`` at the nodes
-    (``c_0`` halved, so that ``p(z) = Σ c_k T_k(2z − 1)``)."""
-    import numpy as np
-    j = np.arange(n) + 0.5
-    m = (2.0 / n) * np.cos(np.pi * np.outer(np.arange(n), j) / n)
+def coefficient_matrix(n):
+    """``M`` with ``c = M f``: the coefficients of the interpolant ``Σ_k c_k T_k(2z − 1)`` of the
+    values ``f`` at :func:`chebyshev_nodes` (``c_0`` halved)."""
+    theta = np.pi * (np.arange(n) + 0.5) / n
+    m = (2.0 / n) * np.cos(np.outer(np.arange(n), theta))
     m[0] *= 0.5
     return m
 
 
-def clenshaw(coefs, z):
-    """``Σ c_k T_k(2z − 1)`` by Clenshaw's recurrence (stable in float32)."""
-    x2 = 4 * z - 2
-    b1, b2 = 0, 0
-    for c in coefs[:0:-1]:
-        b1, b2 = dr.fma(x2, b1, c - b2), b1
-    return dr.fma(0.5 * x2, b1, coefs[0] - b2)
+def coefficients(f, t):
+    """The Chebyshev coefficients of the node values ``f`` (a float64 array of width ``n``,
+    possibly with AD) as ``n`` evaluated width-1 arrays of type ``t``."""
+    n = dr.width(f)
+    u32 = dr.uint32_array_t(type(f))
+    fj = [dr.gather(type(f), f, u32(j)) for j in range(n)]
+    cs = []
+    for row in coefficient_matrix(n):
+        ck = fj[0] * float(row[0])
+        for mj, q in zip(row[1:], fj[1:]):
+            ck = dr.fma(q, float(mj), ck)
+        cs.append(t(ck))
+    dr.eval(cs)
+    return cs
+
+
+def clenshaw(coefs, x):
+    """``Σ_k coefs[k] T_k(x)`` by Clenshaw's recurrence (stable for ``x ∈ [−1, 1]``)."""
+    n = len(coefs) - 1
+    if n == 0:
+        return coefs[0] + 0 * x
+    x2 = x + x
+    b2 = coefs[n]
+    b1 = dr.fma(x2, b2, coefs[n - 1])
+    for k in range(n - 2, 0, -1):
+        b1, b2 = dr.fma(x2, b1, coefs[k] - b2), b1
+    return dr.fma(x, b1, coefs[0] - b2)
 
 
 class ChebyshevFit:
@@ -50,15 +72,9 @@ class ChebyshevFit:
 
     def __init__(self, values, n, t):
         t64 = dr.float64_array_t(t)
-        u = dr.uint32_array_t(t)
-        f = values(t64(chebyshev_nodes(n)))
-        # c = M f as one block reduction over the n² products (differentiable)
-        k = dr.arange(u, n * n)
-        prod = t64(_coefficient_matrix(n).ravel()) * dr.gather(t64, f, k % n)
-        c = t(dr.block_sum(prod, n))
-        self.coefs = [dr.gather(t, c, u(i)) for i in range(n)]
-        dr.eval(*self.coefs)
+        self.coefs = coefficients(values(t64(chebyshev_nodes(n))), t)
         self.n = n
 
     def __call__(self, z):
-        return clenshaw(self.coefs, z)
+        """The interpolant at ``z ∈ [0, 1]``."""
+        return clenshaw(self.coefs, dr.fma(2, z, -1))

@@ -17,24 +17,32 @@ Two regimes, selected per lane:
   integrals are closed forms in ``erfc`` and ``exp``.  Its error is O(1/γ²)
   near the peak and grows in the far tails, where Λ is tiny.
 
-Within the exact regime, float32 kernels use cheaper forms of the same formulas
-(issue 2): Λ by a per-γ Chebyshev fit of the cancellation-free form (§3.4;
-:mod:`~ilstd.distributions.std_lambda`, made when the distribution is built from one γ
-outside a symbolic scope; else by :meth:`STD._excess_fast`), the visible-slope CDF by
-:meth:`STD._visible_residual_fast` and the t quantile by a one-log residual, the
-continued fractions of these evaluated by the forward recurrence
-(:func:`~ilstd.special.betacf_wallis`); float64 kernels keep the reference forms
-(:meth:`STD._excess_exact`, :meth:`STD._visible_cdf_log`, Lentz's ``betacf``), and
-tests/test_distributions.py compares each fast form with its reference.
-``D`` uses the power form of :meth:`STD.eval` in both precisions.
+Within the exact regime, float32 JIT kernels use cheaper forms of the same formulas
+(issue 2):
+
+- the powers by the bit-split ``log2``/``exp2`` of :mod:`ilstd._fastmath` (1–2 ulp);
+- Λ by a per-γ Chebyshev fit of the cancellation-free form (§3.4;
+  :mod:`~ilstd.distributions.std_lambda`), and the tail of the slope marginal in the
+  first slope's Newton residual by another (:class:`_TailFit`, §2.3), both made when the
+  distribution is built from one γ outside a symbolic scope (:mod:`.chebyshev`);
+- otherwise (per-lane γ, or built inside a symbolic scope): Λ by :meth:`STD._excess_fast`, the
+  visible-slope CDF by :meth:`STD._visible_residual_fast`, with the continued fractions by the
+  forward recurrence (:func:`~ilstd.special.betacf_wallis`).
+
+float64 kernels keep the reference forms (:meth:`STD._excess_exact`,
+:meth:`STD._visible_cdf_log`, Lentz's ``betacf``), and tests/test_distributions.py compares
+each fast form with its reference.  ``D`` uses the power form of :meth:`STD.eval` in both
+precisions.
 
 float32 visible sampling starts both inversions from tables that depend on no parameter
 (:func:`prepare_tables`: the first slope ξ = asinh x̃ over (1/(γ − 1), asinh μ, logit u₁),
-trilinear, then one Newton step; the t quantile over (1/ν, −log 2q), bilinear, no Newton
-step), built once per float32 Dr.Jit type in float64 by the reference iterations and
-evaluated outside any symbolic scope.  Without a table (float64, Python floats, or inside a
-symbolic scope before :func:`prepare_tables` was called) the Newton iterations from the
-generic starts run (``STD._use_tables = False`` selects them; the tests compare the two).
+then one Newton step; the t quantile ζ/λ over (1/ν, −log 2q), no Newton step), built once
+per float32 Dr.Jit type in float64 by the reference iterations and evaluated outside any
+symbolic scope.  A distribution of one γ cuts them down to that γ once (:class:`_GammaTables`:
+a bilinear first-slope start and a 1-D cubic t quantile, instead of the trilinear and bicubic
+lookups over all γ).  Without a table (float64, Python floats, or inside a symbolic scope
+before :func:`prepare_tables` was called) the Newton iterations from the generic starts run
+(``STD._use_tables = False`` selects them; the tests compare the two).
 """
 from __future__ import annotations
 
@@ -716,16 +724,17 @@ def _log2_x_fast(m, inv_su, inv_sv, inv_a):
     """``(log2 x, 1/b)`` of :func:`_log_x` for float32 JIT arrays, by :func:`~ilstd._fastmath.log2_1m`.
 
     ``y = (ρ²/a)/b`` and ``x = m_z²/b`` are two ratios with full relative precision, so
-    ``log2_1m`` needs no rounding correction; ``m_z`` is scaled by 2⁶⁴ below 1e-15 as in
-    :func:`_log_x`.
+    ``log2_1m`` needs no rounding correction.  ``x`` is passed as ``(2³² m_z)²/b``, a normal
+    float32 down to ``m_z ≈ 1e-25 √b`` (below, ``log2 x`` stops decreasing at about −190 and D
+    at ``m_z`` ≲ 1e-25 is only finite); isotropic σ takes ``ρ²/a = (m_x² + m_y²) · 1/(σ² a)``.
     """
-    mz = dr.maximum(m.z, 1e-30)
-    rho2a = (dr.square(m.x * inv_su) + dr.square(m.y * inv_sv)) * inv_a
-    inv_b = 1 / dr.fma(mz, mz, rho2a)
-    tiny_z = mz < 1e-15
-    mzs = mz * dr.select(tiny_z, 18446744073709551616.0, 1.0)
-    log2_x = log2_1m(dr.square(mzs) * inv_b, rho2a * inv_b) - dr.select(tiny_z, 128.0, 0.0)
-    return log2_x, inv_b
+    if inv_sv is inv_su:
+        rho2a = dr.fma(m.x, m.x, m.y * m.y) * (inv_su * inv_su * inv_a)
+    else:
+        rho2a = (dr.square(m.x * inv_su) + dr.square(m.y * inv_sv)) * inv_a
+    inv_b = 1 / dr.fma(m.z, m.z, rho2a)
+    mzs = m.z * 4294967296.0                                   # 2³²
+    return log2_1m(dr.square(mzs) * inv_b, rho2a * inv_b, shift=64), inv_b
 
 
 def _t_weights(x, sa, t):
@@ -891,7 +900,9 @@ class _GammaTables:
         self.u = tab.u
         self.tail = _TailFit(dist, t)
         with dr.suspend_grad():
-            g = dr.detach(as_type(t, dist._g))
+            # an opaque γ: a literal would compile the cutting kernels anew for every value
+            g = dr.detach(dist._g) if dr.is_array_v(dist._g) else dr.opaque(t, dist._g)
+            dr.make_opaque(g)
             _, nc, np_ = (len(n) for n in _fs_nodes())
             g0, g1, ng = _FS_G
             ig, wg = _grid_index(1 / (g - 1), g0, g1, ng, t)
@@ -964,9 +975,13 @@ class _TailFit:
     def __init__(self, dist, t):
         from .chebyshev import ChebyshevFit
         t64 = dr.float64_array_t(t)
-        g = to_float(t64, dist._g) if dr.is_array_v(dist._g) else t64(dist._g)
+        if dr.is_array_v(dist._g):
+            g = to_float(t64, dist._g)
+            dr.make_opaque(g)            # keeps its AD edge; a literal γ would mean a kernel per value
+        else:
+            g = dr.opaque(t64, dist._g)
         gv = float(dr.detach(g)[0])
-        k = self.k = _tail_scale(gv)
+        k = dr.opaque(t64, _tail_scale(gv))
         a = g - 1
         log_b = dr.lgamma(a) + 0.5 * _LOG_PI - dr.lgamma(a + 0.5)         # log B(a, ½)
 
@@ -981,7 +996,8 @@ class _TailFit:
             return dr.select(lo, dr.sqrt(y) * h, upper)
 
         self.fit = ChebyshevFit(values, _TAIL_TERMS, t)
-        self.k = dr.opaque(t, k)          # an opaque value: no new kernel when k(γ) changes
+        self.k = t(k)                     # opaque: no new kernel when k(γ) changes
+        dr.eval(self.k)
         inv_2ab = dr.exp(-log_b) / (2 * a)
         log_k1 = dr.lgamma(g - 0.5) - dr.lgamma(g) + 0.5 * dr.log(a) - 0.5 * _LOG_PI
         log2_kj = (log_k1 + dr.log(a / (2 * g - 3))) * (1 / _LN2)

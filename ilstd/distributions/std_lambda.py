@@ -56,6 +56,7 @@ import numpy as np
 from .._array import tiny
 from .._fastmath import exp2, log2_1m
 from ..special import betacf
+from .chebyshev import chebyshev_nodes, clenshaw, coefficients
 
 __all__ = ["LambdaFit", "fit", "excess", "DEGREE", "K_MAX", "NODE_CF_STEPS", "can_fit"]
 
@@ -81,18 +82,7 @@ NODE_CF_STEPS = ((16.0, 30), (160.0, 60), (1000.0, 120))
 _SQRT_PI = math.sqrt(math.pi)
 
 
-def _chebyshev_setup(n):
-    """Nodes ``y_j`` on [0, 1] (Chebyshev points of the first kind) and the matrix ``M`` with
-    ``c_k = Σ_j M[k, j] f(y_j)`` the coefficients of the interpolant ``Σ_k c_k T_k(2y − 1)``."""
-    j = np.arange(n + 1)
-    theta = np.pi * (j + 0.5) / (n + 1)
-    y = 0.5 * (1 + np.cos(theta))
-    m = 2.0 / (n + 1) * np.cos(np.outer(np.arange(n + 1), theta))
-    m[0] *= 0.5
-    return y, m
-
-
-_NODES, _MATRIX = _chebyshev_setup(DEGREE)
+_NODES = chebyshev_nodes(DEGREE + 1)
 
 
 class LambdaFit:
@@ -162,14 +152,7 @@ def fit(t, g):
     diff_a = (w / g64) * h
     diff_b = 2 - dr.sqrt(v) * dr.exp(-a * dr.log(w)) / (2 * c) + 4 * a * v * h
     p = dr.select(branch_a, diff_a, diff_b) / t64(wk)
-    u32 = dr.uint32_array_t(t64)
-    pj = [dr.gather(t64, p, u32(j)) for j in range(len(y))]
-    coefs = []
-    for row in _MATRIX:
-        ck = pj[0] * float(row[0])
-        for mj, q in zip(row[1:], pj[1:]):
-            ck = dr.fma(q, float(mj), ck)
-        coefs.append(t(c * ck))
+    coefs = coefficients(c * p, t)
     cb0 = t(c * (2 / (2 * g64 - 3)))
     k2v = dr.opaque(t, k2)
     dr.eval(coefs, cb0)
@@ -182,19 +165,6 @@ def power(a, w, v):
     """``w^a`` for ``w = 1 − v`` given both (each with full relative precision): the one
     power of :func:`excess`, by :mod:`ilstd._fastmath` (``exp2(a log2 w)``)."""
     return exp2(a * log2_1m(w, v))
-
-
-def clenshaw(coefs, x):
-    """``Σ_k coefs[k] T_k(x)`` by Clenshaw's recurrence (stable for ``x ∈ [−1, 1]``)."""
-    n = len(coefs) - 1
-    if n == 0:
-        return coefs[0] + 0 * x
-    x2 = x + x
-    b2 = coefs[n]
-    b1 = dr.fma(x2, b2, coefs[n - 1])
-    for k in range(n - 2, 0, -1):
-        b1, b2 = dr.fma(x2, b1, coefs[k] - b2), b1
-    return dr.fma(x, b1, coefs[0] - b2)
 
 
 def _ratio_w(a, c, s2, as2, inv_den):
