@@ -14,7 +14,8 @@ integer bit operations and one polynomial each:
   amplify) never enters.  The ``log u + δ/u`` correction of the reference forms is not needed.
 - :func:`log`, :func:`exp`: the natural-base versions (one extra multiplication); :func:`log1p`
   and :func:`asinh` built on :func:`log2_1m`.
-- :func:`exp2`: ``2^p = 2^n · (1 + g Q5(g))``, ``n = round(p)``, ``g = p − n ∈ [−½, ½]``, ``Q5``
+- :func:`exp2`: ``2^p = 2^n · (1 + g Q5(g))``, ``n = round(p)`` (by adding 1.5·2²³, which
+  leaves ``n`` in the low mantissa bits), ``g = p − n ∈ [−½, ½]``, ``Q5``
   the degree-5 minimax polynomial of ``(2^g − 1)/g`` in relative error, so ``exp2(0) = 1``
   exactly; ``2^n`` is built from the exponent bits.
 
@@ -96,20 +97,23 @@ def log2(x):
     return replace_grad(e + f * _horner(f, _LOG2_POLY), x, _dlog2(x))
 
 
-def log2_1m(x, y, shift=0):
-    """``log2 x`` for ``x = 1 − y > 0``, given both ``x`` and ``y`` (each with its own full
-    relative precision, e.g. ``w`` and ``v = 1 − w`` formed as two ratios).
+def log2_1m(x, y, shift=0, signed=False):
+    """``log2 x`` for ``x = 1 − y ∈ (0, 1]``, given both ``x`` and ``y ≥ 0`` (each with its own
+    full relative precision, e.g. ``w`` and ``v = 1 − w`` formed as two ratios).
 
-    Where ``1 − √2 < y < 1 − √½`` the reduced argument is ``f = −y`` itself, so ``log2 x`` keeps
-    the full relative precision of ``y`` however close ``x`` is to 1.  The derivative is taken
-    from ``x``.  ``shift``: ``x`` is passed as ``2^shift (1 − y)`` (a Python int; scaling keeps
-    a tiny ``x`` a normal number), and ``log2(1 − y)`` is returned.
+    Where ``y < 1 − √½`` the reduced argument is ``f = −y`` itself, so ``log2 x`` keeps the
+    full relative precision of ``y`` however close ``x`` is to 1.  The derivative is taken from
+    ``x``.  ``shift``: ``x`` is passed as ``2^shift (1 − y)`` (a Python int; scaling keeps a
+    tiny ``x`` a normal number), and ``log2(1 − y)`` is returned.  ``signed=True`` also takes
+    ``x > 1`` (``1 − √2 < y < 0`` then uses ``f = −y`` too; one more comparison).
     """
     if not fast_path(x, y):
         ln = dr.select(dr.abs(y) < 0.5, _log1p(-y), dr.log(x) - shift * _LN2)
         return ln * (1 / _LN2)
     xd, yd = dr.detach(x), dr.detach(y)
-    near1 = (yd < _ONE_MINUS_SQRT_HALF) & (yd > _ONE_MINUS_SQRT_TWO)
+    near1 = yd < _ONE_MINUS_SQRT_HALF
+    if signed:
+        near1 &= yd > _ONE_MINUS_SQRT_TWO
     e, f = _split(xd)
     f = dr.select(near1, -yd, f)
     e = dr.select(near1, 0.0, e - shift if shift else e)
@@ -122,10 +126,13 @@ def exp2(p):
     if not fast_path(p):
         return dr.exp2(p)
     t = type(p)
+    i32 = dr.int32_array_t(t)
     pd = dr.clip(dr.detach(p), -127.0, 127.0)
-    n = dr.round(pd)
-    g = pd - n
-    scale = dr.reinterpret_array(t, (dr.int32_array_t(t)(n) + 127) << 23)    # 2^n; 0 at n = −127
+    # round to nearest by adding 1.5·2²³: n = round(pd) lands in the low mantissa bits
+    shifted = pd + 12582912.0
+    g = pd - (shifted - 12582912.0)
+    n_bits = dr.reinterpret_array(i32, shifted) - (0x4B400000 - 127)           # n + 127
+    scale = dr.reinterpret_array(t, n_bits << 23)                              # 2^n; 0 at n = −127
     val = dr.fma(g, _horner(g, _EXP2_POLY), 1.0) * scale
     return replace_grad(val, p, val * _LN2)
 
@@ -144,7 +151,7 @@ def log1p(v):
     """``log(1 + v)`` for ``v > −1``, with the full relative precision of small ``v``."""
     if not fast_path(v):
         return _log1p(v)
-    return log2_1m(1 + v, -v) * _LN2
+    return log2_1m(1 + v, -v, signed=True) * _LN2
 
 
 def asinh(x):
@@ -157,7 +164,7 @@ def asinh(x):
     big = a > 1e18
     ac = dr.minimum(a, 1e18)
     v = ac + ac * ac / (1 + dr.sqrt(dr.fma(ac, ac, 1)))
-    l2 = log2_1m(dr.select(big, a, 1 + v), dr.select(big, 1.0, -v)) + dr.select(big, 1.0, 0.0)
+    l2 = log2_1m(dr.select(big, a, 1 + v), dr.select(big, 1.0, -v), signed=True) + dr.select(big, 1.0, 0.0)
     val = dr.mulsign(l2 * _LN2, xd)
     return replace_grad(val, x, dr.rsqrt(dr.fma(x, x, 1)))
 
