@@ -724,17 +724,19 @@ def _log2_x_fast(m, inv_su, inv_sv, inv_a):
     """``(log2 x, 1/b)`` of :func:`_log_x` for float32 JIT arrays, by :func:`~ilstd._fastmath.log2_1m`.
 
     ``y = (ρ²/a)/b`` and ``x = m_z²/b`` are two ratios with full relative precision, so
-    ``log2_1m`` needs no rounding correction.  ``x`` is passed as ``(2³² m_z)²/b``, a normal
-    float32 down to ``m_z ≈ 1e-25 √b`` (below, ``log2 x`` stops decreasing at about −190 and D
-    at ``m_z`` ≲ 1e-25 is only finite); isotropic σ takes ``ρ²/a = (m_x² + m_y²) · 1/(σ² a)``.
+    ``log2_1m`` needs no rounding correction.  ``m_z`` is floored at 1e-30, as in :func:`_log_x`,
+    and ``x`` passed as ``(2⁶⁰ m_z)²/b`` (at most 2¹²⁰), a normal float32 down to the floor:
+    a flushed ``x`` would make the derivative of ``log2 x`` overflow (∞ · 0 in reverse mode).
+    Isotropic σ takes ``ρ²/a = (m_x² + m_y²) · 1/(σ² a)``.
     """
     if inv_sv is inv_su:
         rho2a = dr.fma(m.x, m.x, m.y * m.y) * (inv_su * inv_su * inv_a)
     else:
         rho2a = (dr.square(m.x * inv_su) + dr.square(m.y * inv_sv)) * inv_a
-    inv_b = 1 / dr.fma(m.z, m.z, rho2a)
-    mzs = m.z * 4294967296.0                                   # 2³²
-    return log2_1m(dr.square(mzs) * inv_b, rho2a * inv_b, shift=64), inv_b
+    mz = dr.maximum(m.z, 1e-30)
+    inv_b = 1 / dr.fma(mz, mz, rho2a)
+    mzs = mz * 1152921504606846976.0                            # 2⁶⁰
+    return log2_1m(dr.square(mzs) * inv_b, rho2a * inv_b, shift=120), inv_b
 
 
 def _t_weights(x, sa, t):
