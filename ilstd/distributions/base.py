@@ -195,7 +195,9 @@ class MicrofacetDistribution:
         t = float_t(m)
         dot = dr.dot(wi, m)
         ok = (m.z > 0) & (dot > 0) & (area > 0)
-        log_q = self._log_eval(m) - fm.log(dr.maximum(area * scale, tiny(t)))
+        log_q = self._log_eval(m) - fm.log(dr.maximum(area, tiny(t)))
+        if not (isinstance(scale, float) and scale == 1.0):
+            log_q = log_q - fm.log(scale)           # separately: area · scale may underflow
         return dr.select(ok, fm.exp(dr.minimum(log_q, _log_max(t))) * dot, 0)
 
     # -------------------------------------------------------------- sampling
