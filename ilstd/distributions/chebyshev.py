@@ -73,7 +73,6 @@ class ChebyshevFit:
     def __init__(self, values, n, t):
         t64 = dr.float64_array_t(t)
         self.coefs = coefficients(values(t64(chebyshev_nodes(n))), t)
-        self.n = n
 
     def __call__(self, z):
         """The interpolant at ``z ∈ [0, 1]``."""

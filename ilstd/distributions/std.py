@@ -196,9 +196,6 @@ class STD(MicrofacetDistribution):
 
     def _log_eval(self, m):
         """``log D = (γ − 2) log x + 2 log(1/b) − log(π σu σv)`` (see :meth:`eval`)."""
-        if fast_path(m.z):
-            log2_x, inv_b = _log2_x_fast(m, self._inv_su, self._inv_sv, self._inv_a)
-            return (self._g - 2) * (log2_x * _LN2) + 2 * fm.log(inv_b) + dr.log(self._inv_norm)
         log_x, inv_b = _log_x(m, self.sigma_u, self.sigma_v, self._inv_a)
         return (self._g - 2) * log_x + 2 * dr.log(inv_b) + dr.log(self._inv_norm)
 
@@ -656,7 +653,7 @@ class STD(MicrofacetDistribution):
         """
         if not self._use_tables or is_double(t) or self._regime == "asymptotic":
             return None
-        cut = getattr(self, "_gamma_tables", None)
+        cut = self._gamma_tables
         if cut is not None and cut.t is t:
             return cut
         tab = _get_tables(t)
