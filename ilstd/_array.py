@@ -75,17 +75,24 @@ def tiny(t) -> float:
     return 1e-300 if is_double(t) else 1e-37
 
 
-def replace_grad(value, x, dvalue_dx):
+def replace_grad(value, x, dvalue_dx, *more):
     """Return ``value`` with its derivative replaced by ``dvalue_dx * dx``.
 
     Used where the value is computed by a numerically excellent formula whose
-    automatic derivative is poor (e.g. the Goldberg ``log1p`` trick).
+    automatic derivative is poor (e.g. the Goldberg ``log1p`` trick).  ``more``: further
+    ``x_i, dvalue_dx_i`` pairs, whose terms are added (a derivative taken through several
+    inputs, e.g. where one scaled input would make its adjoint underflow).
     """
     if not dr.is_array_v(value) or not dr.is_diff_v(value):
         return value
-    if not (dr.grad_enabled(x)):
+    pairs = [(x, dvalue_dx)] + list(zip(more[::2], more[1::2]))
+    pairs = [(xi, di) for xi, di in pairs if dr.grad_enabled(xi)]
+    if not pairs:
         return value
-    return dr.detach(value) + (x - dr.detach(x)) * dr.detach(dvalue_dx)
+    out = dr.detach(value)
+    for xi, di in pairs:
+        out = out + (xi - dr.detach(xi)) * dr.detach(di)
+    return out
 
 
 def log1p(x):

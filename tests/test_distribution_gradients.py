@@ -5,12 +5,14 @@ central differences (relative step 1e-3, see :func:`fd`); tolerance 1e-5 relativ
 the largest derivative of the batch, where a derivative crosses zero).
 :func:`test_lambda_fit_gradients` checks the float32 Chebyshev-fit Λ (std_lambda.py) the
 same way against the float64 reference (tolerance 1e-3).
+:func:`test_float32_reverse_mode_at_render_scale_adjoints` checks every float32 kernel's
+reverse mode with the tiny adjoints of a render against float64.
 """
 import drjit as dr
 import numpy as np
 import pytest
 
-from conftest import F64
+from conftest import F32, F64
 from ilstd.distributions import STD
 
 T = F64
@@ -195,3 +197,55 @@ def test_lambda_fit_gradients(sigma, gamma, which, mode):
         dr.backward(dr.sum(out * F32.Float(WEIGHTS32)))
         ad = float(np.array(dr.grad(p))[0])
         assert abs(ad / np.sum(WEIGHTS32 * ref) - 1) < 1e-3
+
+
+#: a render's adjoints: d(mean pixel)/d(sample value) ~ 1/(pixels · spp), here far smaller
+ADJOINT = 2.0 ** -60
+
+
+@pytest.mark.parametrize('sigma,gamma', [(0.3, 1.8), (0.05, 4.0), ((0.2, 0.6), 30.0)])
+@pytest.mark.parametrize('which', ['sigma', 'gamma'])
+@pytest.mark.parametrize('qty', sorted(QUANTITIES) + ['sample_vis', 'sample'])
+def test_float32_reverse_mode_at_render_scale_adjoints(sigma, gamma, which, qty):
+    """float32 ``dr.backward`` of ``ADJOINT · Σ out`` with width-1 σ, γ (as in a scene; the
+    fast float32 kernels and the Λ fit), divided by ``ADJOINT``, against float64 AD of
+    ``Σ out`` within 1e-3 of ``Σ |per-lane derivative|``.
+
+    An intermediate scaled up to keep it a normal float32 (the fast eval's ``2¹²⁰ x``) has an
+    adjoint scaled down by as much, which flushes to zero below 2⁻¹²⁶: this caught a 13 %
+    error in a rendered d/dσ that the unit-adjoint tests above did not see."""
+    aniso = isinstance(sigma, tuple)
+
+    def run(t, mode, adjoint=1.0):
+        v = lambda a: t.Array3f(t.Float(a[0]), t.Float(a[1]), t.Float(a[2]))
+        s = [t.Float(x) for x in (sigma if aniso else (sigma,))]
+        g = t.Float(gamma)
+        p = s if which == 'sigma' else [g]
+        u = t.Array2f(t.Float(U[0]), t.Float(U[1]))
+        out = {'D': lambda d: d.eval(v(H)), 'lambda': lambda d: d.smith_lambda(v(WI)),
+               'G1': lambda d: d.smith_g1(v(WI), v(H)), 'G': lambda d: d.G(v(WI), v(WO), v(H)),
+               'pdf_vis': lambda d: d.pdf(v(WI), v(H), True),
+               'pdf': lambda d: d.pdf(v(WI), v(H), False),
+               'sample_vis': lambda d: dr.sum(d.sample(v(WI), u, True)[0]),
+               'sample': lambda d: dr.sum(d.sample(v(WI), u, False)[0])}
+        grads = []
+        for x in p:                       # forward: one parameter at a time
+            for y in p:
+                dr.enable_grad(y)
+            o = out[qty](STD(tuple(s) if aniso else s[0], g))
+            if mode == 'forward':
+                dr.forward(x, flags=dr.ADFlag.ClearEdges)
+                grads.append(float(np.sum(np.array(dr.grad(o), dtype=np.float64))))
+            else:
+                dr.backward(dr.sum(o) * adjoint)
+                return np.array([dr.grad(y)[0] for y in p], dtype=np.float64) / adjoint
+        return np.array(grads)
+
+    # float64 forward mode as the reference: its reverse mode with width-1 γ reduces the
+    # adjoint of every broadcast use of γ in a kernel of its own (80 kernels of 44k ops for
+    # the anisotropic visible sample, 2 min of compilation)
+    ref = run(F64, 'forward')
+    got = run(F32, 'backward', ADJOINT)
+    scale = np.abs(ref).max() + 1e-30
+    assert np.all(np.isfinite(got))
+    assert np.max(np.abs(got - ref)) < 1e-3 * scale + 1e-6, (got, ref)

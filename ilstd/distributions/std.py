@@ -50,7 +50,8 @@ import math
 
 import drjit as dr
 
-from .._array import as_type, float_t, is_double, lgamma64, log1p, log1p_sq, tiny, to_float
+from .._array import (as_type, float_t, is_double, lgamma64, log1p, log1p_sq, replace_grad, tiny,
+                      to_float)
 from .. import _fastmath as fm
 from .._fastmath import exp2, fast_path, log2_1m
 from .._validate import as_values, check_range, check_width
@@ -722,18 +723,22 @@ def _log2_x_fast(m, inv_su, inv_sv, inv_a):
 
     ``y = (ρ²/a)/b`` and ``x = m_z²/b`` are two ratios with full relative precision, so
     ``log2_1m`` needs no rounding correction.  ``m_z`` is floored at 1e-30, as in :func:`_log_x`,
-    and ``x`` passed as ``(2⁶⁰ m_z)²/b`` (at most 2¹²⁰), a normal float32 down to the floor:
-    a flushed ``x`` would make the derivative of ``log2 x`` overflow (∞ · 0 in reverse mode).
-    Isotropic σ takes ``ρ²/a = (m_x² + m_y²) · 1/(σ² a)``.
+    and ``x`` passed as ``(2⁶⁰ m_z)²/b`` (at most 2¹²⁰), a normal float32 down to the floor.
+    The derivative is taken unscaled, ``d log2 x = (2 dm_z/m_z − db/b)/ln 2``: the adjoint
+    ``1/(x ln 2)`` of the scaled ``x`` (down to 2⁻¹²⁰) would flush to zero in float32 reverse
+    mode at the small adjoints of a render.  Isotropic σ takes
+    ``ρ²/a = (m_x² + m_y²) · 1/(σ² a)``.
     """
     if inv_sv is inv_su:
         rho2a = dr.fma(m.x, m.x, m.y * m.y) * (inv_su * inv_su * inv_a)
     else:
         rho2a = (dr.square(m.x * inv_su) + dr.square(m.y * inv_sv)) * inv_a
     mz = dr.maximum(m.z, 1e-30)
-    inv_b = 1 / dr.fma(mz, mz, rho2a)
-    mzs = mz * 1152921504606846976.0                            # 2⁶⁰
-    return log2_1m(dr.square(mzs) * inv_b, rho2a * inv_b, shift=120), inv_b
+    b = dr.fma(mz, mz, rho2a)
+    inv_b = 1 / b
+    mzs = dr.detach(mz) * 1152921504606846976.0                 # 2⁶⁰
+    val = log2_1m(dr.square(mzs) * dr.detach(inv_b), dr.detach(rho2a * inv_b), shift=120)
+    return replace_grad(val, mz, 2 / (_LN2 * mz), b, -inv_b / _LN2), inv_b
 
 
 def _t_weights(x, sa, t):
