@@ -338,6 +338,11 @@ class MicrofacetDistribution:
         xi0 = self._visible_first_slope(mu, log_phi, log_u, u1, cos_s)
         xi = xi0
         if self._needs_grad():
+            if dr.is_jit_v(t) and not dr.flag(dr.JitFlag.SymbolicScope):
+                # evaluated with the sample: reverse mode reduces the adjoint of every
+                # broadcast use of a width-1 parameter in a kernel of its own, and each would
+                # otherwise repeat the whole (detached) Newton iteration
+                dr.schedule(xi0)
             f, df = self._visible_residual(xi0, mu, log_phi, log_u)
             # where σ_t underflows (wi far below the horizon) the CDF is noise: no derivative
             xi = _implicit_step(xi0, f, df, area > (1e-280 if is_double(t) else 1e-30))
