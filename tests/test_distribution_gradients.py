@@ -36,13 +36,14 @@ H = WI + WO
 H /= np.linalg.norm(H, axis=0)
 U = rng.uniform(0.02, 0.98, (2, N))
 
+#: each quantity of a distribution ``d``; ``v`` makes the direction arrays (float64 by default)
 QUANTITIES = {
-    'D': lambda d: d.eval(vec(H)),
-    'lambda': lambda d: d.smith_lambda(vec(WI)),
-    'G1': lambda d: d.smith_g1(vec(WI), vec(H)),
-    'G': lambda d: d.G(vec(WI), vec(WO), vec(H)),
-    'pdf_vis': lambda d: d.pdf(vec(WI), vec(H), True),
-    'pdf': lambda d: d.pdf(vec(WI), vec(H), False),
+    'D': lambda d, v=vec: d.eval(v(H)),
+    'lambda': lambda d, v=vec: d.smith_lambda(v(WI)),
+    'G1': lambda d, v=vec: d.smith_g1(v(WI), v(H)),
+    'G': lambda d, v=vec: d.G(v(WI), v(WO), v(H)),
+    'pdf_vis': lambda d, v=vec: d.pdf(v(WI), v(H), True),
+    'pdf': lambda d, v=vec: d.pdf(v(WI), v(H), False),
 }
 
 
@@ -208,44 +209,43 @@ ADJOINT = 2.0 ** -60
 @pytest.mark.parametrize('qty', sorted(QUANTITIES) + ['sample_vis', 'sample'])
 def test_float32_reverse_mode_at_render_scale_adjoints(sigma, gamma, which, qty):
     """float32 ``dr.backward`` of ``ADJOINT · Σ out`` with width-1 σ, γ (as in a scene; the
-    fast float32 kernels and the Λ fit), divided by ``ADJOINT``, against float64 AD of
-    ``Σ out`` within 1e-3 of ``Σ |per-lane derivative|``.
+    fast float32 kernels and the Λ fit), divided by ``ADJOINT``, against the float64
+    derivative of ``Σ out`` (forward mode), within 1e-3 of the largest one.
 
     An intermediate scaled up to keep it a normal float32 (the fast eval's ``2¹²⁰ x``) has an
     adjoint scaled down by as much, which flushes to zero below 2⁻¹²⁶: this caught a 13 %
     error in a rendered d/dσ that the unit-adjoint tests above did not see."""
     aniso = isinstance(sigma, tuple)
 
-    def run(t, mode, adjoint=1.0):
+    def quantity(t, s, g):
         v = lambda a: t.Array3f(t.Float(a[0]), t.Float(a[1]), t.Float(a[2]))
+        d = STD(tuple(s) if aniso else s[0], g)
+        if qty.startswith('sample'):
+            u = t.Array2f(t.Float(U[0]), t.Float(U[1]))
+            return dr.sum(d.sample(v(WI), u, qty == 'sample_vis')[0])
+        return QUANTITIES[qty](d, v)
+
+    def params(t):
         s = [t.Float(x) for x in (sigma if aniso else (sigma,))]
         g = t.Float(gamma)
         p = s if which == 'sigma' else [g]
-        u = t.Array2f(t.Float(U[0]), t.Float(U[1]))
-        out = {'D': lambda d: d.eval(v(H)), 'lambda': lambda d: d.smith_lambda(v(WI)),
-               'G1': lambda d: d.smith_g1(v(WI), v(H)), 'G': lambda d: d.G(v(WI), v(WO), v(H)),
-               'pdf_vis': lambda d: d.pdf(v(WI), v(H), True),
-               'pdf': lambda d: d.pdf(v(WI), v(H), False),
-               'sample_vis': lambda d: dr.sum(d.sample(v(WI), u, True)[0]),
-               'sample': lambda d: dr.sum(d.sample(v(WI), u, False)[0])}
-        grads = []
-        for x in p:                       # forward: one parameter at a time
-            for y in p:
-                dr.enable_grad(y)
-            o = out[qty](STD(tuple(s) if aniso else s[0], g))
-            if mode == 'forward':
-                dr.forward(x, flags=dr.ADFlag.ClearEdges)
-                grads.append(float(np.sum(np.array(dr.grad(o), dtype=np.float64))))
-            else:
-                dr.backward(dr.sum(o) * adjoint)
-                return np.array([dr.grad(y)[0] for y in p], dtype=np.float64) / adjoint
-        return np.array(grads)
+        for x in p:
+            dr.enable_grad(x)
+        return s, g, p
 
-    # float64 forward mode as the reference: its reverse mode with width-1 γ reduces the
-    # adjoint of every broadcast use of γ in a kernel of its own (80 kernels of 44k ops for
-    # the anisotropic visible sample, 2 min of compilation)
-    ref = run(F64, 'forward')
-    got = run(F32, 'backward', ADJOINT)
+    # float64 forward mode (one parameter at a time) as the reference: its reverse mode with
+    # width-1 γ reduces the adjoint of every broadcast use of γ in a kernel of its own
+    # (80 kernels for the anisotropic visible sample, a minute of compilation)
+    ref = []
+    for k in range(2 if aniso and which == 'sigma' else 1):
+        s, g, p = params(F64)
+        o = quantity(F64, s, g)
+        dr.forward(p[k], flags=dr.ADFlag.ClearEdges)
+        ref.append(float(np.sum(np.array(dr.grad(o), dtype=np.float64))))
+    ref = np.array(ref)
+    s, g, p = params(F32)
+    dr.backward(dr.sum(quantity(F32, s, g)) * ADJOINT)
+    got = np.array([dr.grad(x)[0] for x in p], dtype=np.float64) / ADJOINT
     scale = np.abs(ref).max() + 1e-30
     assert np.all(np.isfinite(got))
     assert np.max(np.abs(got - ref)) < 1e-3 * scale + 1e-6, (got, ref)
