@@ -9,9 +9,9 @@ integer bit operations and one polynomial each:
 - :func:`log2`: ``x = 2^e · m`` with ``m ∈ [√½, √2)`` split off by bit operations, then
   ``log2 m = f · P8(f)``, ``f = m − 1`` (exact by Sterbenz), ``P8`` the degree-8 minimax
   polynomial of ``log2(1 + f)/f`` in relative error (2.2e-8 before rounding).
-- :func:`log2_1m`: ``log2 x`` for ``x = 1 − y`` given both; for ``y < 1 − √½`` it uses
-  ``f = −y`` directly, so the rounding of ``x`` (which an exponent ``γ − 1`` up to 1000 would
-  amplify) never enters.  The ``log u + δ/u`` correction of the reference forms is not needed.
+- :func:`log2_1m`: ``log2 x`` for ``x = 1 − y`` given both; where the split's exponent is 0
+  (``x ∈ [√½, √2)``) it uses ``f = −y`` directly, so the rounding of ``x`` (which an exponent
+  ``γ − 1`` up to 1000 would amplify) never enters.  The ``log u + δ/u`` correction of the reference forms is not needed.
 - :func:`log`, :func:`exp`: the natural-base versions (one extra multiplication); :func:`log1p`
   and :func:`asinh` built on :func:`log2_1m`.
 - :func:`exp2`: ``2^p = 2^n · (1 + g Q5(g))``, ``n = round(p)`` (by adding 1.5·2²³, which
@@ -55,8 +55,6 @@ _EXP2_POLY = (0.6931471824645996, 0.24022646248340607, 0.05550353601574898, 0.00
               0.0013394553679972887, 0.00015353277558460832)
 
 _SQRT_HALF_BITS = 0x3F3504F3           # bits of √½ (rounded down) in float32
-_ONE_MINUS_SQRT_HALF = 1 - math.sqrt(0.5)
-_ONE_MINUS_SQRT_TWO = 1 - math.sqrt(2.0)
 
 
 def fast_path(*args) -> bool:
@@ -72,14 +70,16 @@ def _horner(x, coefs):
     return p
 
 
-def _split(x):
-    """``(e, f)`` with ``x = 2^e (1 + f)``, ``1 + f ∈ [√½, √2)``, for a positive normal float32 ``x``."""
+def _split(x, shift=0):
+    """``(e, f)`` with ``x = 2^(e + shift) (1 + f)``, ``1 + f ∈ [√½, √2)``, for a positive normal
+    float32 ``x``; ``e`` an int32 array.  The shift (a Python int, a multiple of 2²³ in the
+    bits) is folded into the one subtraction, which leaves the mantissa bits unchanged."""
     t = type(x)
     i32 = dr.int32_array_t(t)
-    bits = dr.reinterpret_array(i32, x)
-    e = (bits - _SQRT_HALF_BITS) >> 23                      # arithmetic shift: floor
-    m = dr.reinterpret_array(t, bits - (e << 23))
-    return t(e), m - 1
+    d = dr.reinterpret_array(i32, x) - (_SQRT_HALF_BITS + (shift << 23))
+    e = d >> 23                                             # arithmetic shift: floor
+    m = dr.reinterpret_array(t, (d & 0x7FFFFF) + _SQRT_HALF_BITS)
+    return e, m - 1
 
 
 def _dlog2(x):
@@ -94,40 +94,41 @@ def log2(x):
     if not fast_path(x):
         return dr.log2(x)
     e, f = _split(dr.detach(x))
-    return replace_grad(e + f * _horner(f, _LOG2_POLY), x, _dlog2(x))
+    return replace_grad(dr.fma(f, _horner(f, _LOG2_POLY), type(x)(e)), x, _dlog2(x))
 
 
-def log2_1m(x, y, shift=0, signed=False):
-    """``log2 x`` for ``x = 1 − y ∈ (0, 1]``, given both ``x`` and ``y ≥ 0`` (each with its own
+def log2_1m(x, y, shift=0):
+    """``log2 x`` for ``x = 1 − y > 0``, given both ``x`` and ``y`` (each with its own
     full relative precision, e.g. ``w`` and ``v = 1 − w`` formed as two ratios).
 
-    Where ``y < 1 − √½`` the reduced argument is ``f = −y`` itself, so ``log2 x`` keeps the
-    full relative precision of ``y`` however close ``x`` is to 1.  The derivative is taken from
-    ``x``.  ``shift``: ``x`` is passed as ``2^shift (1 − y)`` (a Python int; scaling keeps a
-    tiny ``x`` a normal number), and ``log2(1 − y)`` is returned.  ``signed=True`` also takes
-    ``x > 1`` (``1 − √2 < y < 0`` then uses ``f = −y`` too; one more comparison).
+    Where ``1 − y ∈ [√½, √2)`` (the exponent of the split is 0) the reduced argument is
+    ``f = −y`` itself, so ``log2 x`` keeps the full relative precision of ``y`` however close
+    ``x`` is to 1; elsewhere ``f`` comes from the bits of ``x``.  The derivative is taken from
+    ``x``.  ``shift``: ``x`` is passed as ``2^shift (1 − y)`` (a Python int ≥ 0; scaling keeps a
+    tiny ``x`` a normal number), and ``log2(1 − y)`` is returned; the shift is folded into the
+    exponent bits.
     """
     if not fast_path(x, y):
         ln = dr.select(dr.abs(y) < 0.5, _log1p(-y), dr.log(x) - shift * _LN2)
         return ln * (1 / _LN2)
     xd, yd = dr.detach(x), dr.detach(y)
-    near1 = yd < _ONE_MINUS_SQRT_HALF
-    if signed:
-        near1 &= yd > _ONE_MINUS_SQRT_TWO
-    e, f = _split(xd)
-    f = dr.select(near1, -yd, f)
-    e = dr.select(near1, 0.0, e - shift if shift else e)
-    val = e + f * _horner(f, _LOG2_POLY)
+    e, f = _split(xd, shift)
+    f = dr.select(e == 0, -yd, f)
+    val = dr.fma(f, _horner(f, _LOG2_POLY), type(xd)(e))
     return replace_grad(val, x, _dlog2(x))
 
 
-def exp2(p):
-    """``2^p`` for finite ``p``: 0 below ``p ≈ −126.5``, saturating at ``2^127`` above 127."""
+def exp2(p, clip_high=True):
+    """``2^p`` for finite ``p``: 0 below ``p ≈ −126.5``, saturating at ``2^127`` above 127.
+
+    ``clip_high=False``: the caller guarantees ``p ≤ 127`` (e.g. a power ``x^k`` with ``x ≤ 1``,
+    ``k > 0``), and the upper clamp is left out (one operation less)."""
     if not fast_path(p):
         return dr.exp2(p)
     t = type(p)
     i32 = dr.int32_array_t(t)
-    pd = dr.clip(dr.detach(p), -127.0, 127.0)
+    pd = dr.detach(p)
+    pd = dr.clip(pd, -127.0, 127.0) if clip_high else dr.maximum(pd, -127.0)
     # round to nearest by adding 1.5·2²³: n = round(pd) lands in the low mantissa bits
     shifted = pd + 12582912.0
     g = pd - (shifted - 12582912.0)
@@ -151,7 +152,7 @@ def log1p(v):
     """``log(1 + v)`` for ``v > −1``, with the full relative precision of small ``v``."""
     if not fast_path(v):
         return _log1p(v)
-    return log2_1m(1 + v, -v, signed=True) * _LN2
+    return log2_1m(1 + v, -v) * _LN2
 
 
 def asinh(x):
@@ -164,7 +165,7 @@ def asinh(x):
     big = a > 1e18
     ac = dr.minimum(a, 1e18)
     v = ac + ac * ac / (1 + dr.sqrt(dr.fma(ac, ac, 1)))
-    l2 = log2_1m(dr.select(big, a, 1 + v), dr.select(big, 1.0, -v), signed=True) + dr.select(big, 1.0, 0.0)
+    l2 = log2_1m(dr.select(big, a, 1 + v), dr.select(big, 1.0, -v)) + dr.select(big, 1.0, 0.0)
     val = dr.mulsign(l2 * _LN2, xd)
     return replace_grad(val, x, dr.rsqrt(dr.fma(x, x, 1)))
 

@@ -51,6 +51,27 @@ def test_exp2_accuracy():
     assert edge[0] == 0 and edge[1] == 0 and np.isfinite(edge[2]) and edge[2] == edge[3] > 1e38
 
 
+
+def test_log2_1m_shifted_argument_and_the_exponent_boundaries():
+    """``x`` passed as ``2^120 (1 − y)`` gives ``log2(1 − y)``, across the whole float32 range
+    and at the edges ``√½``, ``√2`` of the split's zero exponent (where ``f = −y`` takes over)."""
+    rng = np.random.default_rng(5)
+    x = np.concatenate([10 ** rng.uniform(-36, 0, 200000), rng.uniform(0.70, 0.72, 100000),
+                        rng.uniform(1.40, 1.43, 100000), np.sqrt([0.5, 2.0])]).astype(np.float64)
+    y = 1 - x
+    ref = np.log2(x)
+    for shift in (0, 120):
+        xs = (x * 2.0 ** shift).astype(np.float32)
+        got = _f64(fm.log2_1m(F(xs), F(y.astype(np.float32)), shift=shift))
+        err = np.abs(got - ref) / np.maximum(np.abs(ref), 1)
+        assert err.max() < 1.5e-7, (shift, err.max())      # measured 1.2e-7
+
+
+def test_exp2_without_the_upper_clamp():
+    p = np.concatenate([np.linspace(-200, 127, 100001), [0.0, -126.5]]).astype(np.float32)
+    assert np.array_equal(_f64(fm.exp2(F(p), clip_high=False)), _f64(fm.exp2(F(p))))
+
+
 @pytest.mark.parametrize('fn,deriv', [
     (lambda x: fm.log2(x), lambda x: 1 / (x * np.log(2))),
     (lambda x: fm.log2_1m(x, 1 - x), lambda x: 1 / (x * np.log(2))),

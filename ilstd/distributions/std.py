@@ -467,7 +467,7 @@ class STD(MicrofacetDistribution):
         zz = z * z
         w = 1 / (1 + zz)
         log2_w = log2_1m(w, zz * w)
-        wa = exp2(a * log2_w)                                   # w^a
+        wa = exp2(a * log2_w, clip_high=False)                  # w^a, w ≤ 1
         tz = tail_fit(ax)
         sqw = dr.sqrt(w)                                        # √w
         neg = x < 0

@@ -164,7 +164,7 @@ def fit(t, g):
 def power(a, w, v):
     """``w^a`` for ``w = 1 − v`` given both (each with full relative precision): the one
     power of :func:`excess`, by :mod:`ilstd._fastmath` (``exp2(a log2 w)``)."""
-    return exp2(a * log2_1m(w, v))
+    return exp2(a * log2_1m(w, v), clip_high=False)          # w ≤ 1
 
 
 def _ratio_w(a, c, s2, as2, inv_den):
