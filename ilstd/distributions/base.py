@@ -294,6 +294,10 @@ class MicrofacetDistribution:
             s0, n_steps, clamp = start
             if steps is not None:
                 n_steps = steps
+            if clamp and n_steps == 0:
+                # a table start taken as the root: its upper bound x̃ ≤ μ is enforced on x̃
+                # (by _sample_visible_slopes), which needs no asinh μ
+                return dr.maximum(s0, lo)
             if clamp:
                 s = dr.clip(s0, lo, hi)
             else:
@@ -346,7 +350,7 @@ class MicrofacetDistribution:
             f, df = self._visible_residual(xi0, mu, log_phi, log_u)
             # where σ_t underflows (wi far below the horizon) the CDF is noise: no derivative
             xi = _implicit_step(xi0, f, df, area > (1e-280 if is_double(t) else 1e-30))
-        x = dr.sinh(xi)
+        x = dr.minimum(dr.sinh(xi), mu)             # x̃ ≤ μ: the facet faces wi
         return x, self._conditional_slope(x, u2), area
 
     def _newton_steps(self, t):

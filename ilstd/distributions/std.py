@@ -38,11 +38,14 @@ float32 visible sampling starts both inversions from tables that depend on no pa
 (:func:`prepare_tables`: the first slope ξ = asinh x̃ over (1/(γ − 1), asinh μ, logit u₁),
 then one Newton step; the t quantile ζ/λ over (1/ν, −log 2q), no Newton step), built once
 per float32 Dr.Jit type in float64 by the reference iterations and evaluated outside any
-symbolic scope.  A distribution of one γ cuts them down to that γ once (:class:`_GammaTables`:
-a bilinear first-slope start and a 1-D cubic t quantile, instead of the trilinear and bicubic
-lookups over all γ).  Without a table (float64, Python floats, or inside a symbolic scope
-before :func:`prepare_tables` was called) the Newton iterations from the generic starts run
-(``STD._use_tables = False`` selects them; the tests compare the two).
+symbolic scope.  A distribution of one γ, built outside a symbolic scope once the tables
+exist, makes its own (:class:`_GammaTables`, ~0.1 s): the first slope solved in float64 on a
+fine (asinh μ, logit u₁) grid for that γ and interpolated bicubically, with no Newton step
+(more accurate than the coarse start plus a float32 step, and cheaper), and the t quantile
+cut down to a 1-D cubic.  Without a table (float64, Python floats, per-lane γ uses the
+coarse trilinear start and its step; inside a symbolic scope before :func:`prepare_tables`
+was called) the Newton iterations from the generic starts run (``STD._use_tables = False``
+selects them; the tests compare the two).
 """
 from __future__ import annotations
 
@@ -455,7 +458,9 @@ class STD(MicrofacetDistribution):
         formed from ``z = |x̃|/√a`` capped at 1e18 (``z²`` stays finite): beyond, ``log w`` is
         overestimated, which only matters where ``C ≲ (1e18)^(3 − 2γ)``, below the sampler's
         ``u₁ ≥ 1e-30`` for γ ≥ 2.4, at slopes whose normals all lie within 1e-18 of the
-        horizon otherwise.
+        horizon otherwise.  In float64 (with a float64 ``tail_fit``: the solver of the per-γ
+        tables, :func:`_solve_first_slopes`) nothing is capped and Dr.Jit's ``log2``/``exp2``
+        are used.
         """
         a = self._a
         ex = fm.exp(xi)
@@ -463,7 +468,7 @@ class STD(MicrofacetDistribution):
         x = 0.5 * (ex - iex)
         ch = 0.5 * (ex + iex)
         ax = dr.abs(x)
-        z = dr.minimum(ax * (1 / dr.sqrt(a)), 1e18)
+        z = dr.minimum(ax * (1 / dr.sqrt(a)), 1e150 if is_double(float_t(xi)) else 1e18)
         zz = z * z
         w = 1 / (1 + zz)
         log2_w = log2_1m(w, zz * w)
@@ -668,8 +673,8 @@ class STD(MicrofacetDistribution):
         tab = self._tables(t)
         if tab is None:
             return super()._visible_start(mu, u1, log_u, cos_s, t)
-        s0 = tab.first_slope(self._g, fm.asinh(mu), u1, log_u)
-        return s0, (_TABLE_NEWTON_STEPS if self._regime == "exact" else 2), True
+        s0 = tab.first_slope(self._g, _table_eta(mu), u1)
+        return s0, (tab.newton_steps if self._regime == "exact" else 2), True
 
 
 def _t_newton(residual, q, s, steps, lo=0.0, hi=0.5 * math.pi, evaluate=False):
@@ -781,7 +786,8 @@ def _regime(gamma):
 
 
 # ------------------------------------------------------------ starting-point tables
-#: Newton steps of the first visible slope from the table start (float32, exact regime).
+#: Newton steps of the first visible slope from the coarse table's start (float32, exact
+#: regime, per-lane γ); the per-γ tables of :class:`_GammaTables` take none.
 _TABLE_NEWTON_STEPS = 1
 
 #: First visible slope ξ = asinh x̃ on a grid of (g = 1/(γ − 1), η = asinh μ = asinh cot θ of
@@ -802,6 +808,20 @@ _T_TABLE_NEWTON_STEPS = 0
 
 #: Newton steps of the float64 solutions the tables are built from.
 _BUILD_STEPS = 60
+
+#: The per-γ first-slope table of :class:`_GammaTables`: ξ on (η, p), each variable in two
+#: uniform pieces (``(low, switch, high, 1/step₁, 1/step₂)``, the switch node in both pieces),
+#: interpolated bicubically within a piece (:func:`_piecewise_cubic_stencil`).  It replaces
+#: the Newton step: against the exact float64 inversion (σ = 0.3, wi uniform, u₁ uniform,
+#: γ = 1.6 / 4 / 30; benchmarks/study_table_only_first_slope.py) its ξ is within
+#: 1.5e-4 / 8e-7 / 8e-6 (rms 1e-5 / 2e-7 / 3e-7) and its sampled density within
+#: 2.3e-4 / 9e-5 / 1.8e-4 (rms 2.6e-5 / 2.8e-6 / 3.9e-6); the coarse bilinear table plus one
+#: float32 Newton step was within 1.3e-3 / 1.9e-3 / 8.8e-4 and 17 % / 14 % / 14 %
+#: (rms 5e-4) of the density, the step being skipped where float32 cannot resolve it.
+_GT_C = (-36.0, -4.0, 10.0, 1.0, 16.0)
+_GT_P = (-70.0, -20.0, 17.0, 1.0, 8.0)
+#: Safeguarded float64 Newton steps of its nodes, from the coarse table's bilinear values.
+_GT_SOLVE_STEPS = 40
 
 _TABLES = {}
 
@@ -844,15 +864,19 @@ class _Tables:
         self.t, self.first, self.tq = t, first, tq
         self.u = dr.uint32_array_t(t)
 
-    def first_slope(self, g, eta, u1, log_u):
-        """Trilinear interpolation of ξ at (γ, η = asinh μ, u₁), ``log_u = log u₁``."""
+    @property
+    def newton_steps(self):
+        """Newton steps of the first slope from this table's start (exact regime)."""
+        return _TABLE_NEWTON_STEPS
+
+    def first_slope(self, g, eta, u1):
+        """Trilinear interpolation of ξ at (γ, η = asinh μ, u₁)."""
         t = self.t
         g0, g1, ng = _FS_G
         gc = 1 / (as_type(t, g) - 1) if dr.is_array_v(g) else t(1 / (g - 1))
         ig, wg = _grid_index(gc, g0, g1, ng, t)
         ic, wc, nc = _two_step_index(eta, _FS_C)
-        p = log_u - fm.log(dr.maximum(1 - u1, tiny(t)))
-        ip, wp, np_ = _two_step_index(p, _FS_P)
+        ip, wp, np_ = _two_step_index(_logit(u1), _FS_P)
         base = self.u((ig * nc + ic) * np_ + ip)
         sg, sc = nc * np_, np_
         out = 0
@@ -894,15 +918,24 @@ class _Tables:
 
 
 class _GammaTables:
-    """The tables of :class:`_Tables` cut down to one γ (linear in ``1/(γ − 1)`` for the first
-    slope, 4-point Lagrange in ``1/ν`` for the t quantile: the interpolation the full lookups
-    do per lane, done once), evaluated; same interface, same values up to rounding.  Also the
-    per-γ fit of the marginal's tail (:class:`_TailFit`) for the Newton residual."""
+    """The tables of :class:`_Tables` for one γ, evaluated; same interface.
+
+    - first slope: ξ solved exactly (float64) on a fine (η, p) grid for this γ
+      (:data:`_GT_C`, :data:`_GT_P`), from the coarse table cut down to γ (linear in
+      ``1/(γ − 1)``) and interpolated bilinearly as the start; looked up bicubically, with no
+      Newton step after it (:attr:`newton_steps` = 0);
+    - t quantile: 4-point Lagrange in ``1/ν`` done once (a 1-D cubic in ``λ`` per lane);
+    - the per-γ fit of the marginal's tail (:class:`_TailFit`) for the Newton residual of
+      the implicit-function derivative.
+    """
+
+    newton_steps = 0
 
     def __init__(self, tab, dist):
         t = self.t = tab.t
         self.u = tab.u
         self.tail = _TailFit(dist, t)
+        self._dist = dist
         with dr.suspend_grad():
             # an opaque γ: a literal would compile the cutting kernels anew for every value
             g = dr.detach(dist._g) if dr.is_array_v(dist._g) else dr.opaque(t, dist._g)
@@ -913,7 +946,7 @@ class _GammaTables:
             k = dr.arange(self.u, nc * np_)
             base = self.u(ig) * (nc * np_) + k
             v0 = dr.gather(t, tab.first, base)
-            self.first = dr.fma(wg, dr.gather(t, tab.first, base + nc * np_) - v0, v0)
+            coarse = dr.fma(wg, dr.gather(t, tab.first, base + nc * np_) - v0, v0)
             c0, c1, nt = _TQ_C
             l0, l1, nl = _TQ_L
             ic, wc = _cubic_stencil(1 / (2 * g - 1), c0, c1, nt)
@@ -922,20 +955,53 @@ class _GammaTables:
             for a in range(4):
                 col = dr.fma(wc[a], dr.gather(t, tab.tq, (self.u(ic) + a) * nl + k), col)
             self.tq = col
-            dr.eval(self.first, self.tq)
-        self._np = np_
+            dr.eval(coarse, self.tq)
+            self._np = np_
+            self.first = coarse
+            self.first = self._solve_fine(g)
+        del self._dist
+        self._ncol = len(_piecewise_nodes(_GT_P))
 
-    def first_slope(self, g, eta, u1, log_u):
-        """Bilinear interpolation of ξ at (η = asinh μ, u₁) for this γ."""
+    def _solve_fine(self, g):
+        """ξ at the nodes of the fine grid, float64 Newton from the coarse bilinear start."""
+        import numpy as np
+        t = self.t
+        t64 = dr.float64_array_t(t)
+        eta, p = (a.ravel() for a in np.meshgrid(_piecewise_nodes(_GT_C), _piecewise_nodes(_GT_P),
+                                                 indexing="ij"))
+        u1 = 1 / (1 + np.exp(-p))
+        start = self._coarse_slope(t(eta), t(u1))
+        xi = _solve_first_slopes(t64(g), np.sinh(eta), p, t, start=t64(start),
+                                 steps=_GT_SOLVE_STEPS, tail_fit=_TailFit(self._dist, t64))
+        out = t(xi)
+        dr.eval(out)
+        return out
+
+    def _coarse_slope(self, eta, u1):
+        """Bilinear interpolation of the coarse cut table at (η, u₁) (the solver's start)."""
         t = self.t
         ic, wc, _ = _two_step_index(eta, _FS_C)
-        p = log_u - fm.log(dr.maximum(1 - u1, tiny(t)))
-        ip, wp, _ = _two_step_index(p, _FS_P)
+        ip, wp, _ = _two_step_index(_logit(u1), _FS_P)
         i = self.u(ic * self._np + ip)
         v00, v01 = dr.gather(t, self.first, i), dr.gather(t, self.first, i + 1)
         v10, v11 = dr.gather(t, self.first, i + self._np), dr.gather(t, self.first, i + self._np + 1)
         a = dr.fma(wp, v01 - v00, v00)
         return dr.fma(wc, dr.fma(wp, v11 - v10, v10) - a, a)
+
+    def first_slope(self, g, eta, u1):
+        """Bicubic interpolation of ξ at (η = asinh μ, p = logit u₁) for this γ
+        (4-point Lagrange within each uniform piece of :data:`_GT_C` and :data:`_GT_P`)."""
+        t = self.t
+        ic, wc = _piecewise_cubic_stencil(eta, _GT_C)
+        ip, wp = _piecewise_cubic_stencil(_logit(u1), _GT_P)
+        i = self.u(ic * self._ncol + ip)
+        out = 0
+        for a in range(4):
+            row = 0
+            for b in range(4):
+                row = dr.fma(wp[b], dr.gather(t, self.first, i + (a * self._ncol + b)), row)
+            out = dr.fma(wc[a], row, out)
+        return out
 
     def t_quantile(self, nu, q):
         """The t quantile ``z(q)``, ``q ≤ ½``, for this γ: 4-point Lagrange in ``λ = −log 2q``
@@ -1025,39 +1091,97 @@ def _cubic_stencil(x, x0, x1, n):
                 -(y * y1 * y3) * 0.5, (y * y1 * y2) * (1 / 6))
 
 
+def _table_eta(mu):
+    """The table variable ``η = asinh μ``, as ``sign μ · log(|μ| + √(1 + μ²))`` (one log; the
+    absolute error, ~1e-7, is all an index needs; ``|μ| ≤ 1e15``)."""
+    return dr.mulsign(fm.log(dr.abs(mu) + dr.sqrt(dr.fma(mu, mu, 1))), mu)
+
+
+def _logit(u1):
+    """The table variable ``p = log(u₁/(1 − u₁))`` (one log), ``u₁ ∈ [1e-30, 1)``."""
+    return fm.log(u1 / dr.maximum(1 - u1, tiny(float_t(u1))))
+
+
+def _lagrange4(y):
+    """The 4-point Lagrange weights at position ``y`` of a stencil of nodes 0, 1, 2, 3."""
+    y1, y2, y3 = y - 1, y - 2, y - 3
+    return (-(y1 * y2 * y3) * (1 / 6), (y * y2 * y3) * 0.5,
+            -(y * y1 * y3) * 0.5, (y * y1 * y2) * (1 / 6))
+
+
+def _piecewise_nodes(spec):
+    """Nodes of a grid of two uniform pieces, ``spec = (low, switch, high, 1/step₁, 1/step₂)``,
+    the switch node stored in both (each piece is interpolated on its own)."""
+    import numpy as np
+    x0, xm, x1, k1, k2 = spec
+    n1, n2 = int(round((xm - x0) * k1)), int(round((x1 - xm) * k2))
+    return np.concatenate([x0 + np.arange(n1 + 1) / k1, xm + np.arange(n2 + 1) / k2])
+
+
+def _piecewise_cubic_stencil(x, spec):
+    """First node and 4-point Lagrange weights of ``x`` on :func:`_piecewise_nodes`: within the
+    piece that holds ``x`` (clamped to the grid), the stencil shifted inside at its ends, so
+    that no stencil straddles the change of step."""
+    x0, xm, x1, k1, k2 = spec
+    n1, n2 = int(round((xm - x0) * k1)), int(round((x1 - xm) * k2))
+    low = x < xm
+    f = dr.select(low, (dr.maximum(x, x0) - x0) * k1, (dr.minimum(x, x1) - xm) * k2)
+    i0 = dr.clip(dr.floor(f) - 1, 0, dr.select(low, n1 - 3, n2 - 3))
+    return i0 + dr.select(low, 0, n1 + 1), _lagrange4(f - i0)
+
+
+def _solve_first_slopes(g, mu_n, p, t, start=None, steps=_BUILD_STEPS, tail_fit=None):
+    """float64 first visible slopes ξ (exact regime, safeguarded Newton with bisection) at
+    ``μ = mu_n``, ``u₁ = 1/(1 + e^−p)`` (NumPy arrays), for float64 γ ``g`` (an array of one
+    or ``len(p)`` values), within the float32 slope clamp of type ``t``; ``start``: float64
+    starting values (default: the generic GGX-mapped start).  The residual is the reference
+    :meth:`STD._visible_residual`, or with ``tail_fit`` (a float64 :class:`_TailFit` of this
+    one γ) :meth:`STD._visible_residual_fit`, ~10× cheaper (the fit's tail is within ~3e-7)."""
+    import numpy as np
+    from .base import _slope_max
+    t64 = type(g)
+    d = STD.__new__(STD)
+    MicrofacetDistribution.__init__(d, 1.0, validate=False)
+    d._setup(g, "exact")
+    cs, ss = t64(mu_n / np.sqrt(1 + mu_n * mu_n)), t64(1 / np.sqrt(1 + mu_n * mu_n))
+    mu, _, log_phi = d._visible_setup(cs, ss)
+    log_u = t64(-np.log1p(np.exp(-p)))
+    u = t64(1 / (1 + np.exp(-p)))
+    xmax = _slope_max(t)                  # the float32 clamp
+    lo = -dr.asinh(xmax) + 0 * mu
+    hi = dr.asinh(dr.minimum(mu, xmax))
+    s = MicrofacetDistribution._visible_start(d, mu, u, log_u, cs, t64)[0] if start is None else start
+    s = dr.clip(s, lo + 1e-3 * (hi - lo), hi - 1e-3 * (hi - lo))
+    dr.eval(mu, log_phi, log_u, lo, hi, s)
+
+    def residual(s):
+        if tail_fit is None:
+            return d._visible_residual(s, mu, log_phi, log_u)
+        return STD._visible_residual_fit(d, s, mu, log_phi, log_u, tail_fit)
+
+    def step(i, s, lo, hi):
+        f, df = residual(s)
+        lo = dr.select(f < 0, s, lo)
+        hi = dr.select(f >= 0, s, hi)
+        s_new = s - f / dr.maximum(df, 1e-300)
+        inside = (s_new >= lo) & (s_new <= hi)
+        return i + 1, dr.select(inside, s_new, 0.5 * (lo + hi)), lo, hi
+
+    # one symbolic loop: one trace and one kernel instead of one per step
+    i = dr.zeros(dr.uint32_array_t(t64), dr.width(s))
+    return dr.while_loop((i, s, lo, hi), lambda i, s, lo, hi: i < steps, step)[1]
+
+
 def _build_tables(t):
     """Solve the grid nodes in float64 (exact regime, ``_BUILD_STEPS`` safeguarded Newton
     steps from the generic starts) and store them as type ``t``, evaluated."""
     import numpy as np
-    from .base import _slope_max
     t64 = dr.float64_array_t(t)
     with dr.suspend_grad():
         # first visible slope
         g, c, p = _fs_nodes()
         G, C, P = (a.ravel() for a in np.meshgrid(g, c, p, indexing="ij"))
-        mu_n = np.sinh(C)
-        cos = mu_n / np.sqrt(1 + mu_n * mu_n)
-        d = STD.__new__(STD)
-        MicrofacetDistribution.__init__(d, 1.0, validate=False)
-        d._setup(t64(1 + 1 / G), "exact")
-        cs, ss = t64(cos), t64(1 / np.sqrt(1 + mu_n * mu_n))
-        mu, _, log_phi = d._visible_setup(cs, ss)
-        log_u = t64(-np.log1p(np.exp(-P)))
-        u = t64(1 / (1 + np.exp(-P)))
-        xmax = _slope_max(t)                  # the float32 clamp
-        lo = -dr.asinh(xmax) + 0 * mu
-        hi = dr.asinh(dr.minimum(mu, xmax))
-        s = MicrofacetDistribution._visible_start(d, mu, u, log_u, cs, t64)[0]
-        s = dr.clip(s, lo + 1e-3 * (hi - lo), hi - 1e-3 * (hi - lo))
-        dr.eval(mu, log_phi, log_u, lo, hi, s)
-        for _ in range(_BUILD_STEPS):
-            f, df = d._visible_residual(s, mu, log_phi, log_u)
-            lo = dr.select(f < 0, s, lo)
-            hi = dr.select(f >= 0, s, hi)
-            s_new = s - f / dr.maximum(df, 1e-300)
-            inside = (s_new >= lo) & (s_new <= hi)
-            s = dr.select(inside, s_new, 0.5 * (lo + hi))
-            dr.eval(s, lo, hi)
+        s = _solve_first_slopes(t64(1 + 1 / G), np.sinh(C), P, t)
         first = t(s)
         # Student-t quantile
         c0, c1, nc = _TQ_C
