@@ -267,14 +267,25 @@ class MicrofacetDistribution:
     def _visible_setup(self, cos_s, sin_s):
         """``(μ, σ_t, log Φ)`` of the unit-roughness direction ``(sin_s, 0, cos_s)`` (§5.2):
         ``μ = cot θ`` (clamped), its projected area ``σ_t = c⁺ + A`` and
-        ``log Φ = log(σ_t/sin θ)``, the normalisation of the visible-slope CDF."""
+        ``log Φ = log(σ_t/sin θ)``, the normalisation of the visible-slope CDF.
+
+        float32 JIT arrays take ``log Φ`` as one logarithm of the quotient, ``μ`` and ``σ_t/sin θ``
+        with one reciprocal of ``sin θ``: ``σ_t`` (floored at 1e-37) is at most ``1 + A`` of a
+        unit-roughness direction and ``sin θ`` is floored at ``1/μ_max`` = 1e-15, so the quotient
+        is a normal float32 (1e-37 to ~1e16); others take the difference of two logarithms."""
         t = float_t(cos_s, sin_s)
         mu_max = 1e150 if is_double(t) else 1e15
-        mu = dr.clip(cos_s / dr.maximum(sin_s, 1 / mu_max), -mu_max, mu_max)
+        sin_c = dr.maximum(sin_s, 1 / mu_max)
+        fast = fm.fast_path(cos_s, sin_s)
+        inv_s = 1 / sin_c if fast else None
+        mu = dr.clip(cos_s * inv_s if fast else cos_s / sin_c, -mu_max, mu_max)
         c = dr.abs(cos_s)
         area = self._excess(c, sin_s)
         area = dr.select(cos_s > 0, c + area, area)
-        log_phi = fm.log(dr.maximum(area, tiny(t))) - fm.log(dr.maximum(sin_s, 1 / mu_max))
+        if fast:
+            log_phi = fm.log(dr.maximum(area, tiny(t)) * inv_s)
+        else:
+            log_phi = fm.log(dr.maximum(area, tiny(t))) - fm.log(sin_c)
         return mu, area, log_phi
 
     def _visible_first_slope(self, mu, log_phi, log_u, u1, cos_s, steps=None, start=None):
