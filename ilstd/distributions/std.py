@@ -201,17 +201,23 @@ class STD(MicrofacetDistribution):
         return (self._g - 2) * log_x + 2 * dr.log(inv_b) + dr.log(self._inv_norm)
 
     def _visible_pdf(self, wi, m, area, scale=1.0):
-        """float32 JIT: ``2^((γ − 2) log2 x − log2(σ_t · scale)) / b² / (π σu σv) · ⟨wi, m⟩⁺``,
-        one ``log2`` and one ``exp2`` (the generic form takes three logarithms); ``σ_t · scale``
-        (the projected area of ``wi``, at most ``1 + Λ``) is floored at 1e-37, the density
-        capped at 1e38."""
+        """float32 JIT: ``2^((γ − 2) log2 x − e) / (b² k) / (π σu σv) · ⟨wi, m⟩⁺``, one ``log2``
+        (the generic form takes three logarithms) and one ``exp2``, with ``σ_t · scale = 2^e k``
+        (the projected area of ``wi``, at most ``1 + Λ``, clamped to [1e-37, 1e37]) split by its
+        exponent bits, ``k ∈ [1, 2)``: ``D/σ_t`` stays in log space, where both underflow
+        together for ``wi`` far below the horizon.  The density is capped at 1e38."""
         if not fast_path(m.z):
             return super()._visible_pdf(wi, m, area, scale)
         dot = dr.dot(wi, m)
         ok = (m.z > 0) & (dot > 0) & (area > 0)
         log2_x, inv_b = _log2_x_fast(m, self._inv_su, self._inv_sv, self._inv_a)
-        p = exp2((self._g - 2) * log2_x - fm.log2(dr.maximum(area * scale, 1e-37)))
-        return dr.select(ok, dr.minimum(p * (dr.square(inv_b) * self._inv_norm), 1e38) * dot, 0)
+        big_a = dr.clip(area * scale, 1e-37, 1e37)
+        t = type(big_a)
+        i32 = dr.int32_array_t(t)
+        e_bits = dr.reinterpret_array(i32, dr.detach(big_a)) >> 23                  # e + 127
+        k = big_a * dr.reinterpret_array(t, (254 - e_bits) << 23)                  # · 2^−e, exact
+        p = exp2((self._g - 2) * log2_x + (127.0 - t(e_bits)))
+        return dr.select(ok, dr.minimum(p * (dr.square(inv_b) * self._inv_norm / k), 1e38) * dot, 0)
 
     def _log_p22(self, r2):
         """``log P22 = −log π − γ log1p(r²/(γ − 1))`` (§2.1, overflow-free form)."""
