@@ -255,17 +255,25 @@ def _define_class():
                 prepare_std_tables(mi.Float)
             self._uniform_dist = None
             self._lambda_fit = None
+            self._gamma_tables = None
             std_dist = None
             if not any(isinstance(getattr(self, n), mi.Texture)
                        for n in self._roughness_params() + ("gamma",)):
                 std_dist = self._distribution(None, True, ggx=False)
                 self._uniform_dist = self._distribution(None, True) if self._ggx else std_dist
+                if not self._ggx and not dr.flag(dr.JitFlag.SymbolicScope):
+                    std_dist.prepare_sampling(mi.Float)     # its own fine first-slope table
             elif not isinstance(self.gamma, mi.Texture) and not self._ggx:
                 # textured σ, uniform γ: the STD rebuilt per lane inside the render cannot fit
                 # its float32 Λ there (symbolic scope); it takes this fit of the same γ
                 gamma = dr.maximum(self.gamma, _GAMMA_MIN)
                 if std_lambda.can_fit(mi.Float, gamma):
                     self._lambda_fit = std_lambda.fit(mi.Float, gamma)
+                # likewise the per-γ tables of its visible sampling (they depend on γ only)
+                if not dr.flag(dr.JitFlag.SymbolicScope):
+                    twin = STD(1.0, gamma, validate=False, _lambda_fit=self._lambda_fit)
+                    if twin.prepare_sampling(mi.Float):
+                        self._gamma_tables = twin._gamma_tables
             self._kd_zero = _is_constant_zero(self.kd)
             if self._use_table and not self._kd_zero:
                 # rebuilt only when σ, γ or ni changed value or a Jacobian column is missing;
@@ -304,7 +312,8 @@ def _define_class():
             if self._ggx if ggx is None else ggx:
                 return GGX(sigma, validate=False)
             gamma = dr.maximum(self._value("gamma", si, active), _GAMMA_MIN)
-            return STD(sigma, gamma, validate=False, _lambda_fit=getattr(self, "_lambda_fit", None))
+            return STD(sigma, gamma, validate=False, _lambda_fit=getattr(self, "_lambda_fit", None),
+                       _gamma_tables=getattr(self, "_gamma_tables", None))
 
         def _model(self, si, active):
             dist = self._uniform_dist if self._uniform_dist is not None else self._distribution(si, active)

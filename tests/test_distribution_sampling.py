@@ -211,6 +211,40 @@ def test_table_sampler_matches_reference(gamma):
     assert rel[normal].max() < 1e-4
 
 
+@pytest.mark.parametrize('gamma,xi_tol,rms_tol', [(1.6, 4e-4, 1e-4), (4.0, 2e-5, 3e-5),
+                                                   (30.0, 3e-5, 3e-5), (200.0, 5e-5, 3e-5)])
+def test_table_first_slope_and_its_density(gamma, xi_tol, rms_tol):
+    """The first visible slope of float32 sampling with one γ (the per-γ bicubic table, no
+    Newton step) against the float64 safeguarded Newton inversion of the exact CDF: ξ, and the
+    sampled density dξ/dp as a central difference over p ± 0.05 (p = logit u₁), on directions
+    uniform on the upper hemisphere (σ = 0.3) and u₁ uniform in [1e-7, 1 − 1e-5].  Measured
+    (benchmarks/study_table_only_first_slope.py): ξ within 1.5e-4 / 8e-7 / 8e-6 / 1.3e-5, density
+    rms 3e-5 / 9e-6 / 9e-6 / 9e-6 at γ = 1.6 / 4 / 30 / 200; the bilinear start plus one
+    float32 Newton step that this replaced failed it (ξ 1.3e-3 / 1.9e-3 / 8.8e-4, density rms
+    5e-4, max 17 %)."""
+    from ilstd.distributions.std import _solve_first_slopes, prepare_tables
+    assert prepare_tables(F32.Float)
+    rng = np.random.default_rng(11)
+    n, h = 20000, 0.05
+    cos = rng.uniform(0, 1, n)
+    mu = np.minimum(cos / (0.3 * np.maximum(np.sqrt(1 - cos ** 2), 1e-12)), 1e4)
+    mu = mu.astype(np.float32).astype(np.float64)
+    p0 = -np.log(1 / rng.uniform(1e-7, 1 - 1e-5, n) - 1)
+    us = [(1 / (1 + np.exp(-(p0 + k * h)))).astype(np.float32).astype(np.float64) for k in (-1, 0, 1)]
+    d = STD(1.0, F32.Float(gamma))
+    cs, ss = F32.Float(mu / np.sqrt(1 + mu * mu)), F32.Float(1 / np.sqrt(1 + mu * mu))
+    got = [np.arcsinh(np.array(d._sample_visible_slopes(cs, ss, F32.Float(u), F32.Float(0.5))[0],
+                               dtype=np.float64)) for u in us]
+    ref = [np.array(_solve_first_slopes(F64.Float(gamma), mu, np.log(u / (1 - u)), F32.Float))
+           for u in us]
+    keep = (np.abs(ref[0]) < 34) & (np.abs(ref[2]) < 34)     # |x̃| < 3e14: off the horizon
+    err = np.abs(got[1] - ref[1])[keep]
+    dens = ((got[2] - got[0]) / (ref[2] - ref[0]) - 1)[keep]
+    assert err.max() < xi_tol, err.max()
+    assert np.sqrt(np.mean(dens ** 2)) < rms_tol, np.sqrt(np.mean(dens ** 2))
+    assert np.abs(dens).max() < 3e-3, np.abs(dens).max()
+
+
 @pytest.mark.parametrize('gamma', [1.5001, 1.6, 2.0, 4.0, 30.0, 200.0, 999.0])
 def test_table_t_quantile_density(gamma):
     """The density of the table-sampled conditional slope is the Student-t density that
@@ -235,6 +269,39 @@ def test_table_t_quantile_density(gamma):
     assert np.sqrt(np.mean(ratio[tail] ** 2)) < 4e-4
     assert np.max(np.abs(ratio[tail])) < 2e-3
     assert np.max(np.abs(stats.t.sf(zn, nu) / qn - 1)) < 5e-5
+
+
+def test_prepare_sampling_builds_the_fine_table_lazily():
+    """A float32 STD of one γ gets its fine first-slope table from ``prepare_sampling`` or its
+    first sampling outside a symbolic scope, not at construction (eval-only users, e.g. fits,
+    do not pay for it); a loop after ``prepare_sampling`` samples exactly as outside it, and
+    the coarse start (before the build) is within the tolerance of the float64 sampler."""
+    import ilstd.distributions.std as std_mod
+    Float = mi.Float
+    std_mod.prepare_tables(Float)
+    d = STD(opaque(0.3), opaque(3.3))
+    assert d._gamma_tables is not None and d._gamma_tables.fine is None
+    assert not STD(0.3, F64.Float(3.3)).prepare_sampling(F64.Float)
+    rng = np.random.default_rng(8)
+    n = 2048
+    wi = _wi_grid(F32, n, rng)
+    wi = mi.Vector3f(wi.x, wi.y, wi.z)
+    u = mi.Point2f(Float(rng.random(n)), Float(rng.random(n)))
+
+    def in_loop():
+        def body(i, out):
+            return i + 1, d.sample(wi, u, True)[0]
+        return np.array(dr.while_loop((dr.zeros(mi.UInt32, n), dr.zeros(mi.Vector3f, n)),
+                                      lambda i, out: i < 1, body)[1])
+
+    coarse = in_loop()                               # traced before the build: coarse + Newton
+    assert d._gamma_tables.fine is None
+    assert d.prepare_sampling(Float) and d._gamma_tables.fine is not None
+    fine_loop, outside = in_loop(), np.array(d.sample(wi, u, True)[0])
+    assert np.allclose(fine_loop, outside, atol=1e-6)
+    up = np.array(wi.z) > 0
+    assert np.max(np.linalg.norm(coarse - outside, axis=0)[up]) < 3e-3
+    assert not np.array_equal(coarse, outside)
 
 
 def test_table_sampler_in_symbolic_scope():

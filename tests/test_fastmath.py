@@ -118,3 +118,16 @@ def test_log1p_and_asinh_accuracy():
     dr.enable_grad(xa)
     dr.backward(fm.asinh(xa))
     np.testing.assert_allclose(_f64(dr.grad(xa)), 1 / np.sqrt(1 + np.array([0.25, 4.0])), rtol=1e-6)
+
+
+def test_sampler_sinh():
+    """``x̃ = sinh ξ`` of the visible sampler (distributions.base._sinh_slope) by the fast exp:
+    absolute precision near 0, relative ~|ξ| · 1.8e-7 above, finite over the sampler's range."""
+    from ilstd.distributions.base import _sinh_slope
+    xi = np.concatenate([np.linspace(-69.07, 35, 400001), np.linspace(-1, 1, 100001)]).astype(np.float32)
+    got = _f64(_sinh_slope(F(xi)))
+    ref = np.sinh(xi.astype(np.float64))
+    small = np.abs(xi) < 1
+    assert np.all(np.isfinite(got))
+    assert np.max(np.abs(got - ref)[small]) < 3e-7
+    assert np.max(np.abs(got / ref - 1)[~small] / np.abs(xi[~small])) < 2.5e-7

@@ -361,7 +361,7 @@ class MicrofacetDistribution:
             f, df = self._visible_residual(xi0, mu, log_phi, log_u)
             # where σ_t underflows (wi far below the horizon) the CDF is noise: no derivative
             xi = _implicit_step(xi0, f, df, area > (1e-280 if is_double(t) else 1e-30))
-        x = dr.minimum(dr.sinh(xi), mu)             # x̃ ≤ μ: the facet faces wi
+        x = dr.minimum(_sinh_slope(xi), mu)         # x̃ ≤ μ: the facet faces wi
         return x, self._conditional_slope(x, u2), area
 
     def _newton_steps(self, t):
@@ -387,6 +387,21 @@ class MicrofacetDistribution:
 
     def _parameters(self):
         return (self.sigma_u, self.sigma_v)
+
+
+def _sinh_slope(xi):
+    """The slope ``x̃ = sinh ξ`` of the sampler's variable ``ξ`` (``|ξ| ≤ asinh 1e30`` in float32).
+
+    float32 JIT: ``(e − 1/e)/2`` with the bit-split ``e = exp ξ`` of :mod:`ilstd._fastmath`,
+    ~20 operations instead of Dr.Jit's 51 (measured against float64: within 2.5e-7 of
+    ``sinh ξ`` absolute for ``|ξ| < 1``, where the relative precision of a tiny slope is not
+    needed, the normal built from it being exact to float32 either way; within
+    ``1.8e-7 · |ξ|`` relative above, 3.6e-6 at the clamp, where half an ulp of the float32 ``ξ``
+    itself moves ``x̃`` by 3.8e-6); others: ``dr.sinh``."""
+    if not fm.fast_path(xi):
+        return dr.sinh(xi)
+    e = fm.exp(xi)
+    return 0.5 * (e - 1 / e)
 
 
 def _implicit_step(x_star, f, df, active=True):

@@ -111,20 +111,21 @@ class STD(MicrofacetDistribution):
     #: continued-fraction reference :meth:`_excess_fast` everywhere; the tests compare the two).
     _use_lambda_fit = True
 
-    def __init__(self, sigma=0.3, gamma=4.0, *, validate=True, _lambda_fit=None):
+    def __init__(self, sigma=0.3, gamma=4.0, *, validate=True, _lambda_fit=None, _gamma_tables=None):
         super().__init__(sigma, validate=validate)
         if validate:
             check_range("gamma", gamma, gt=1.5)
             check_width(sigma_u=self.sigma_u, sigma_v=self.sigma_v, gamma=gamma)
-        self._setup(gamma, lambda_fit=_lambda_fit)
+        self._setup(gamma, lambda_fit=_lambda_fit, gamma_tables=_gamma_tables)
 
-    def _setup(self, gamma, regime=None, lambda_fit=None):
+    def _setup(self, gamma, regime=None, lambda_fit=None, gamma_tables=None):
         """The γ-dependent constants.  ``lambda_fit``: a :class:`~.std_lambda.LambdaFit` made
         (outside a symbolic scope) for this same uniform γ ≤ ``GAMMA_ASYMPTOTIC``, e.g. by the
         Mitsuba plugin for a distribution rebuilt inside a render with per-lane σ; without it,
-        one is made here where :func:`~.std_lambda.can_fit` allows."""
+        one is made here where :func:`~.std_lambda.can_fit` allows.  ``gamma_tables``: likewise
+        the :class:`_GammaTables` of that γ (they do not depend on σ)."""
         self.gamma = gamma
-        self._gamma_tables = None
+        self._gamma_tables = gamma_tables
         t = float_t(gamma, self.sigma_u, self.sigma_v)
         g = to_float(t, gamma) if t is not float else float(gamma)
         self._g = g
@@ -675,8 +676,30 @@ class STD(MicrofacetDistribution):
         self._gamma_tables = _GammaTables(tab, self)
         return self._gamma_tables
 
+    def prepare_sampling(self, float_type=None):
+        """Build the tables of float32 visible sampling for this distribution now: the shared
+        ones (:func:`prepare_tables`) and, where γ is one value, its own fine first-slope
+        table (~0.1 s, else built by the first sampling outside a symbolic scope).  Call it
+        outside any symbolic scope, before a loop or render that samples; without it such a
+        loop samples from the coarse start and one Newton step.  Returns True when the
+        distribution's own table exists afterwards."""
+        if float_type is None:
+            import mitsuba as mi
+            float_type = mi.Float
+        t = float_t(float_type()) if dr.is_array_v(float_type) else float_type
+        if t is float or is_double(t) or not prepare_tables(t):
+            return False
+        tab = self._tables(t)
+        if isinstance(tab, _GammaTables):
+            tab.build_fine()
+            return True
+        return False
+
     def _visible_start(self, mu, u1, log_u, cos_s, t):
         tab = self._tables(t)
+        if isinstance(tab, _GammaTables) and tab.fine is None and \
+                not dr.flag(dr.JitFlag.SymbolicScope):
+            tab.build_fine()
         if tab is None:
             return super()._visible_start(mu, u1, log_u, cos_s, t)
         s0 = tab.first_slope(self._g, _table_eta(mu), u1)
@@ -926,33 +949,33 @@ class _Tables:
 class _GammaTables:
     """The tables of :class:`_Tables` for one γ, evaluated; same interface.
 
-    - first slope: ξ solved exactly (float64) on a fine (η, p) grid for this γ
-      (:data:`_GT_C`, :data:`_GT_P`), from the coarse table cut down to γ (linear in
-      ``1/(γ − 1)``) and interpolated bilinearly as the start; looked up bicubically, with no
-      Newton step after it (:attr:`newton_steps` = 0);
+    - first slope: the coarse table cut down to γ (linear in ``1/(γ − 1)``), interpolated
+      bilinearly and followed by one Newton step, until :meth:`build_fine` (run by the first
+      visible sampling outside a symbolic scope, or by :meth:`STD.prepare_sampling`) has
+      solved ξ exactly (float64) on a fine (η, p) grid for this γ (:data:`_GT_C`,
+      :data:`_GT_P`, ~0.1 s): then a bicubic lookup and no Newton step;
     - t quantile: 4-point Lagrange in ``1/ν`` done once (a 1-D cubic in ``λ`` per lane);
-    - the per-γ fit of the marginal's tail (:class:`_TailFit`) for the Newton residual of
-      the implicit-function derivative.
+    - the per-γ fit of the marginal's tail (:class:`_TailFit`) for the Newton residual (of
+      the coarse start's step, and of the implicit-function derivative).
     """
-
-    newton_steps = 0
 
     def __init__(self, tab, dist):
         t = self.t = tab.t
         self.u = tab.u
         self.tail = _TailFit(dist, t)
-        self._dist = dist
+        self.fine = None
         with dr.suspend_grad():
             # an opaque γ: a literal would compile the cutting kernels anew for every value
             g = dr.detach(dist._g) if dr.is_array_v(dist._g) else dr.opaque(t, dist._g)
             dr.make_opaque(g)
+            self._g = g
             _, nc, np_ = (len(n) for n in _fs_nodes())
             g0, g1, ng = _FS_G
             ig, wg = _grid_index(1 / (g - 1), g0, g1, ng, t)
             k = dr.arange(self.u, nc * np_)
             base = self.u(ig) * (nc * np_) + k
             v0 = dr.gather(t, tab.first, base)
-            coarse = dr.fma(wg, dr.gather(t, tab.first, base + nc * np_) - v0, v0)
+            self.first = dr.fma(wg, dr.gather(t, tab.first, base + nc * np_) - v0, v0)
             c0, c1, nt = _TQ_C
             l0, l1, nl = _TQ_L
             ic, wc = _cubic_stencil(1 / (2 * g - 1), c0, c1, nt)
@@ -961,30 +984,36 @@ class _GammaTables:
             for a in range(4):
                 col = dr.fma(wc[a], dr.gather(t, tab.tq, (self.u(ic) + a) * nl + k), col)
             self.tq = col
-            dr.eval(coarse, self.tq)
-            self._np = np_
-            self.first = coarse
-            self.first = self._solve_fine(g)
-        del self._dist
+            dr.eval(self.first, self.tq)
+        self._np = np_
         self._ncol = len(_piecewise_nodes(_GT_P))
 
-    def _solve_fine(self, g):
-        """ξ at the nodes of the fine grid, float64 Newton from the coarse bilinear start."""
+    @property
+    def newton_steps(self):
+        """Newton steps of the first slope after :meth:`first_slope`: none from the fine table."""
+        return 0 if self.fine is not None else _TABLE_NEWTON_STEPS
+
+    def build_fine(self):
+        """Solve the fine first-slope table (once; outside a symbolic scope)."""
+        if self.fine is not None:
+            return
         import numpy as np
         t = self.t
         t64 = dr.float64_array_t(t)
-        eta, p = (a.ravel() for a in np.meshgrid(_piecewise_nodes(_GT_C), _piecewise_nodes(_GT_P),
-                                                 indexing="ij"))
-        u1 = 1 / (1 + np.exp(-p))
-        start = self._coarse_slope(t(eta), t(u1))
-        xi = _solve_first_slopes(t64(g), np.sinh(eta), p, t, start=t64(start),
-                                 steps=_GT_SOLVE_STEPS, tail_fit=_TailFit(self._dist, t64))
-        out = t(xi)
-        dr.eval(out)
-        return out
+        with dr.suspend_grad():
+            eta, p = (a.ravel() for a in np.meshgrid(_piecewise_nodes(_GT_C),
+                                                     _piecewise_nodes(_GT_P), indexing="ij"))
+            start = self._coarse_slope(t(eta), t(1 / (1 + np.exp(-p))))
+            g64 = t64(self._g)
+            fit = _TailFit(_GammaValue(g64), t64)
+            xi = _solve_first_slopes(g64, np.sinh(eta), p, t, start=t64(start),
+                                     steps=_GT_SOLVE_STEPS, tail_fit=fit)
+            fine = t(xi)
+            dr.eval(fine)
+        self.fine = fine
 
     def _coarse_slope(self, eta, u1):
-        """Bilinear interpolation of the coarse cut table at (η, u₁) (the solver's start)."""
+        """Bilinear interpolation of the coarse cut table at (η, u₁)."""
         t = self.t
         ic, wc, _ = _two_step_index(eta, _FS_C)
         ip, wp, _ = _two_step_index(_logit(u1), _FS_P)
@@ -995,9 +1024,12 @@ class _GammaTables:
         return dr.fma(wc, dr.fma(wp, v11 - v10, v10) - a, a)
 
     def first_slope(self, g, eta, u1):
-        """Bicubic interpolation of ξ at (η = asinh μ, p = logit u₁) for this γ
-        (4-point Lagrange within each uniform piece of :data:`_GT_C` and :data:`_GT_P`)."""
+        """ξ at (η = asinh μ, p = logit u₁) for this γ: bicubic interpolation of the fine table
+        (4-point Lagrange within each uniform piece of :data:`_GT_C` and :data:`_GT_P`), or
+        the coarse bilinear start before :meth:`build_fine`."""
         t = self.t
+        if self.fine is None:
+            return self._coarse_slope(eta, u1)
         ic, wc = _piecewise_cubic_stencil(eta, _GT_C)
         ip, wp = _piecewise_cubic_stencil(_logit(u1), _GT_P)
         i = self.u(ic * self._ncol + ip)
@@ -1005,7 +1037,7 @@ class _GammaTables:
         for a in range(4):
             row = 0
             for b in range(4):
-                row = dr.fma(wp[b], dr.gather(t, self.first, i + (a * self._ncol + b)), row)
+                row = dr.fma(wp[b], dr.gather(t, self.fine, i + (a * self._ncol + b)), row)
             out = dr.fma(wc[a], row, out)
         return out
 
@@ -1033,6 +1065,13 @@ _NODE_CF_STEPS = 120
 def _tail_scale(g):
     """``k`` of the variable ``z = k/(k + |x̃|)``: heavy tails (small γ) prefer a small k."""
     return 1.0 if g < 2 else (2.0 if g <= 10 else 4.0)
+
+
+class _GammaValue:
+    """Stands in for a distribution where only its γ (``_g``) is read (:class:`_TailFit`)."""
+
+    def __init__(self, g):
+        self._g = g
 
 
 class _TailFit:
