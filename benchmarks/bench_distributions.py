@@ -130,6 +130,7 @@ def run(log2n=22, reps=9, variant="llvm_ad_rgb", sigma=0.3, gamma=4.0, only=None
     std = STD(alpha, g)
     from ilstd.distributions.std import prepare_tables
     prepare_tables(mi.Float)          # the visible-sampling start tables, built once (~1 s)
+    std.prepare_sampling(mi.Float)    # and the distribution's own first-slope table (~0.1 s)
     k_pow = dr.opaque(mi.Float, gamma - 2)
 
     def floor_ggx():
@@ -251,8 +252,9 @@ kernel launch; the last column compares Dr.Jit's kernel execution times only. Me
 The row "eval floor" is what is physically achievable for STD's D with Dr.Jit's
 transcendentals: its "ilstd GGX" column is GGX's D written as a plain Dr.Jit kernel, its
 "ilstd STD" column the same kernel plus the one power x^(γ−2) (`dr.exp(k * dr.log(x))`)
-that STD's D needs and GGX's does not. STD visible sampling starts from tables built once per
-float type (`ilstd.distributions.std.prepare_tables`, called before timing).
+that STD's D needs and GGX's does not. STD visible sampling takes its first slope from a
+table of the distribution's γ (`STD.prepare_sampling`, called before timing, after the shared
+tables of `ilstd.distributions.std.prepare_tables`).
 
 The last column is the number of operations in the traced kernels (Dr.Jit's kernel
 history), a load-independent measure of the work; it includes the operations on the

@@ -245,17 +245,23 @@ def test_table_first_slope_and_its_density(gamma, xi_tol, rms_tol):
     assert np.abs(dens).max() < 3e-3, np.abs(dens).max()
 
 
+@pytest.mark.parametrize('which', ['shared', 'per-gamma'])
 @pytest.mark.parametrize('gamma', [1.5001, 1.6, 2.0, 4.0, 30.0, 200.0, 999.0])
-def test_table_t_quantile_density(gamma):
+def test_table_t_quantile_density(gamma, which):
     """The density of the table-sampled conditional slope is the Student-t density that
     ``pdf`` assumes: ``dq/dz`` of the interpolated quantile (forward-mode AD through the
     table map), against scipy's t density at the returned ``z``; and the tail probability
     at ``z`` is ``q``.  (Bilinear interpolation failed this: a 0.5 % saw-tooth in the density
-    and a 1e-3 tail bias; the bicubic leaves float32 noise, amplified by ν in the far tail.)"""
+    and a 1e-3 tail bias; the bicubic leaves float32 noise, amplified by ν in the far tail.)
+    Both the shared tables (ζ/λ over (1/ν, λ)) and a distribution's own cut (z/λ over λ)."""
     from scipy import stats
     from ilstd.distributions import std as std_mod
     assert std_mod.prepare_tables(F32.Float)
-    tab = std_mod._get_tables(F32.Float)
+    if which == 'shared':
+        tab = std_mod._get_tables(F32.Float)
+    else:
+        tab = STD(0.3, F32.Float(gamma))._tables(F32.Float)
+        assert isinstance(tab, std_mod._GammaTables)
     nu = 2 * gamma - 1
     qn = np.concatenate([np.geomspace(1e-7, 1e-3, 4000), np.linspace(1e-3, 0.4999, 8000)])
     q = F32.Float(qn)

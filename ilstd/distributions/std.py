@@ -984,7 +984,11 @@ class _GammaTables:
             for a in range(4):
                 col = dr.fma(wc[a], dr.gather(t, tab.tq, (self.u(ic) + a) * nl + k), col)
             self.tq = col
-            dr.eval(self.first, self.tq)
+            # z/λ = sinh(λ ζ/λ)/λ at the nodes (λ floored at 1e-6, as the table was built)
+            t64 = dr.float64_array_t(t)
+            lam = dr.maximum(dr.linspace(t64, l0, l1, nl), 1e-6)
+            self.zq = t(dr.sinh(lam * t64(col)) / lam)
+            dr.eval(self.first, self.tq, self.zq)
         self._np = np_
         self._ncol = len(_piecewise_nodes(_GT_P))
 
@@ -1043,17 +1047,19 @@ class _GammaTables:
 
     def t_quantile(self, nu, q):
         """The t quantile ``z(q)``, ``q ≤ ½``, for this γ: 4-point Lagrange in ``λ = −log 2q``
-        of ``ζ/λ`` (see :meth:`_Tables.t_quantile`)."""
+        of ``z/λ`` (:attr:`zq`: the cut ``ζ/λ`` of :meth:`_Tables.t_quantile` turned into
+        ``sinh ζ/λ`` at the nodes, in float64).  With γ fixed no ``asinh`` is needed to make the
+        interpolation across ν linear: ``z/λ`` itself is smooth (``∝ e^{λ/ν}/λ`` in the tail,
+        cubic error ~(h/ν)⁴ at the step h = 0.015), so no ``exp`` per lane."""
         t = self.t
         l0, l1, nl = _TQ_L
         lam = -fm.log(2 * q)
         il, wl = _cubic_stencil(lam, l0, l1, nl)
         i = self.u(il)
-        zeta_l = 0
+        z_l = 0
         for b in range(4):
-            zeta_l = dr.fma(wl[b], dr.gather(t, self.tq, i + b), zeta_l)
-        e = fm.exp(lam * zeta_l)
-        return 0.5 * (e - 1 / e)
+            z_l = dr.fma(wl[b], dr.gather(t, self.zq, i + b), z_l)
+        return lam * z_l
 
 
 #: Chebyshev terms of the tail factor T (:class:`_TailFit`), and its node scale k(γ).
