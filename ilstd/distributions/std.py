@@ -38,14 +38,15 @@ float32 visible sampling starts both inversions from tables that depend on no pa
 (:func:`prepare_tables`: the first slope ξ = asinh x̃ over (1/(γ − 1), asinh μ, logit u₁),
 then one Newton step; the t quantile ζ/λ over (1/ν, −log 2q), no Newton step), built once
 per float32 Dr.Jit type in float64 by the reference iterations and evaluated outside any
-symbolic scope.  A distribution of one γ, built outside a symbolic scope once the tables
-exist, makes its own (:class:`_GammaTables`, ~0.1 s): the first slope solved in float64 on a
-fine (asinh μ, logit u₁) grid for that γ and interpolated bicubically, with no Newton step
-(more accurate than the coarse start plus a float32 step, and cheaper), and the t quantile
-cut down to a 1-D cubic.  Without a table (float64, Python floats, per-lane γ uses the
-coarse trilinear start and its step; inside a symbolic scope before :func:`prepare_tables`
-was called) the Newton iterations from the generic starts run (``STD._use_tables = False``
-selects them; the tests compare the two).
+symbolic scope.  A distribution of one γ cuts them down to its γ when it is built
+(:class:`_GammaTables`: a bilinear first-slope start plus one Newton step, a 1-D cubic t
+quantile of z/λ); its first sampling outside a symbolic scope (or
+:meth:`STD.prepare_sampling`) then solves the first slope in float64 on a fine
+(asinh μ, logit u₁) grid for that γ (~0.1 s), looked up cubic × quadratic with no Newton step:
+more accurate than the coarse start plus a float32 step, and cheaper.  Per-lane γ uses the
+coarse trilinear start and its step.  Without a table (float64, Python floats, or inside a
+symbolic scope before :func:`prepare_tables` was called) the Newton iterations from the
+generic starts run (``STD._use_tables = False`` selects them; the tests compare the two).
 """
 from __future__ import annotations
 
@@ -840,16 +841,18 @@ _BUILD_STEPS = 60
 
 #: The per-γ first-slope table of :class:`_GammaTables`: ξ on (η, p), each variable in two
 #: uniform pieces (``(low, switch, high, 1/step₁, 1/step₂)``, the switch node in both pieces),
-#: interpolated bicubically within a piece (:func:`_piecewise_cubic_stencil`).  It replaces
-#: the Newton step: against the exact float64 inversion (σ = 0.3, wi uniform, u₁ uniform,
-#: γ = 1.6 / 4 / 30; benchmarks/study_table_only_first_slope.py) its ξ is within
-#: 1.5e-4 / 8e-7 / 8e-6 (rms 1e-5 / 2e-7 / 3e-7) and its sampled density within
-#: 2.3e-4 / 9e-5 / 1.8e-4 (rms 2.6e-5 / 2.8e-6 / 3.9e-6); the coarse bilinear table plus one
-#: float32 Newton step was within 1.3e-3 / 1.9e-3 / 8.8e-4 and 17 % / 14 % / 14 %
-#: (rms 5e-4) of the density, the step being skipped where float32 cannot resolve it.
+#: interpolated within a piece by 4-point Lagrange in η and 3-point in p
+#: (:func:`_piecewise_cubic_stencil`, :func:`_piecewise_quadratic_stencil`: 12 gathers).  It
+#: replaces the Newton step: against the exact float64 inversion (σ = 0.3, wi uniform, u₁
+#: uniform, γ = 1.6 / 4 / 30 / 200; benchmarks/study_table_only_first_slope.py) its ξ is within
+#: 3.3e-5 / 3.3e-6 / 8.1e-6 / 1.3e-5 and its sampled density within 1.1e-3 / 5.3e-4 / 4.4e-4 /
+#: 6.0e-4 (rms 3.3e-5 / 1.3e-5 / 1.4e-5 / 1.4e-5); the coarse bilinear start plus one float32
+#: Newton step was within 1.3e-3 / 1.9e-3 / 8.8e-4 of ξ and 17 % / 14 % / 14 % (rms 5e-4) of
+#: the density, the step being skipped where float32 cannot resolve it.
 _GT_C = (-36.0, -4.0, 10.0, 1.0, 16.0)
-_GT_P = (-70.0, -20.0, 17.0, 1.0, 8.0)
-#: Safeguarded float64 Newton steps of its nodes, from the coarse table's bilinear values.
+_GT_P = (-70.0, -20.0, 17.0, 1.0, 24.0)
+#: Safeguarded float64 Newton steps of its 242k nodes, from the coarse table's bilinear values
+#: (~0.1 s per γ, with the per-γ tail fit's residual).
 _GT_SOLVE_STEPS = 40
 
 _TABLES = {}
@@ -953,7 +956,7 @@ class _GammaTables:
       bilinearly and followed by one Newton step, until :meth:`build_fine` (run by the first
       visible sampling outside a symbolic scope, or by :meth:`STD.prepare_sampling`) has
       solved ξ exactly (float64) on a fine (η, p) grid for this γ (:data:`_GT_C`,
-      :data:`_GT_P`, ~0.1 s): then a bicubic lookup and no Newton step;
+      :data:`_GT_P`, ~0.1 s): then a cubic × quadratic lookup and no Newton step;
     - t quantile: 4-point Lagrange in ``1/ν`` done once (a 1-D cubic in ``λ`` per lane);
     - the per-γ fit of the marginal's tail (:class:`_TailFit`) for the Newton residual (of
       the coarse start's step, and of the implicit-function derivative).
@@ -1028,19 +1031,19 @@ class _GammaTables:
         return dr.fma(wc, dr.fma(wp, v11 - v10, v10) - a, a)
 
     def first_slope(self, g, eta, u1):
-        """ξ at (η = asinh μ, p = logit u₁) for this γ: bicubic interpolation of the fine table
-        (4-point Lagrange within each uniform piece of :data:`_GT_C` and :data:`_GT_P`), or
-        the coarse bilinear start before :meth:`build_fine`."""
+        """ξ at (η = asinh μ, p = logit u₁) for this γ: interpolation of the fine table
+        (4-point Lagrange in η, 3-point in p, within each uniform piece of :data:`_GT_C` and
+        :data:`_GT_P`), or the coarse bilinear start before :meth:`build_fine`."""
         t = self.t
         if self.fine is None:
             return self._coarse_slope(eta, u1)
         ic, wc = _piecewise_cubic_stencil(eta, _GT_C)
-        ip, wp = _piecewise_cubic_stencil(_logit(u1), _GT_P)
+        ip, wp = _piecewise_quadratic_stencil(_logit(u1), _GT_P)
         i = self.u(ic * self._ncol + ip)
         out = 0
         for a in range(4):
             row = 0
-            for b in range(4):
+            for b in range(3):
                 row = dr.fma(wp[b], dr.gather(t, self.fine, i + (a * self._ncol + b)), row)
             out = dr.fma(wc[a], row, out)
         return out
@@ -1179,6 +1182,19 @@ def _piecewise_cubic_stencil(x, spec):
     f = dr.select(low, (dr.maximum(x, x0) - x0) * k1, (dr.minimum(x, x1) - xm) * k2)
     i0 = dr.clip(dr.floor(f) - 1, 0, dr.select(low, n1 - 3, n2 - 3))
     return i0 + dr.select(low, 0, n1 + 1), _lagrange4(f - i0)
+
+
+def _piecewise_quadratic_stencil(x, spec):
+    """First node and 3-point Lagrange weights of ``x`` on :func:`_piecewise_nodes`: the
+    nearest node and its two neighbours within the piece that holds ``x`` (clamped to the
+    grid), shifted inside at the piece's ends."""
+    x0, xm, x1, k1, k2 = spec
+    n1, n2 = int(round((xm - x0) * k1)), int(round((x1 - xm) * k2))
+    low = x < xm
+    f = dr.select(low, (dr.maximum(x, x0) - x0) * k1, (dr.minimum(x, x1) - xm) * k2)
+    i0 = dr.clip(dr.round(f) - 1, 0, dr.select(low, n1 - 2, n2 - 2))
+    y = f - i0 - 1                                   # position relative to the middle node
+    return i0 + dr.select(low, 0, n1 + 1), (0.5 * y * (y - 1), 1 - y * y, 0.5 * y * (y + 1))
 
 
 def _solve_first_slopes(g, mu_n, p, t, start=None, steps=_BUILD_STEPS, tail_fit=None):
