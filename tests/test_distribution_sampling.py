@@ -308,6 +308,11 @@ def test_prepare_sampling_builds_the_fine_table_lazily():
     up = np.array(wi.z) > 0
     assert np.max(np.linalg.norm(coarse - outside, axis=0)[up]) < 3e-3
     assert not np.array_equal(coarse, outside)
+    # inside a symbolic scope prepare_sampling builds nothing (and raises nothing)
+    d2, built = STD(opaque(0.3), opaque(3.7)), []
+    dr.while_loop((dr.zeros(mi.UInt32, 1),), lambda i: i < 1,
+                  lambda i: (built.append(d2.prepare_sampling(Float)), i + 1)[1:])
+    assert built == [False] and d2._gamma_tables.fine is None
 
 
 def test_table_sampler_in_symbolic_scope():

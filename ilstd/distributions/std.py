@@ -691,10 +691,11 @@ class STD(MicrofacetDistribution):
         if t is float or is_double(t) or not prepare_tables(t):
             return False
         tab = self._tables(t)
-        if isinstance(tab, _GammaTables):
+        if not isinstance(tab, _GammaTables):
+            return False
+        if not dr.flag(dr.JitFlag.SymbolicScope):
             tab.build_fine()
-            return True
-        return False
+        return tab.fine is not None
 
     def _visible_start(self, mu, u1, log_u, cos_s, t):
         tab = self._tables(t)
