@@ -1140,10 +1140,7 @@ def _cubic_stencil(x, x0, x1, n):
     ``n`` nodes over [x0, x1] (``x`` clamped; the stencil shifted inside at the ends)."""
     f = (dr.clip(x, x0, x1) - x0) * ((n - 1) / (x1 - x0))
     i0 = dr.clip(dr.floor(f) - 1, 0, n - 4)
-    y = f - i0                                       # position in the stencil i0 … i0 + 3
-    y1, y2, y3 = y - 1, y - 2, y - 3
-    return i0, (-(y1 * y2 * y3) * (1 / 6), (y * y2 * y3) * 0.5,
-                -(y * y1 * y3) * 0.5, (y * y1 * y2) * (1 / 6))
+    return i0, _lagrange4(f - i0)                    # position in the stencil i0 … i0 + 3
 
 
 def _table_eta(mu):
@@ -1173,26 +1170,31 @@ def _piecewise_nodes(spec):
     return np.concatenate([x0 + np.arange(n1 + 1) / k1, xm + np.arange(n2 + 1) / k2])
 
 
-def _piecewise_cubic_stencil(x, spec):
-    """First node and 4-point Lagrange weights of ``x`` on :func:`_piecewise_nodes`: within the
-    piece that holds ``x`` (clamped to the grid), the stencil shifted inside at its ends, so
-    that no stencil straddles the change of step."""
+def _piecewise_position(x, spec):
+    """``(low, f, n)`` of ``x`` on :func:`_piecewise_nodes`: whether it lies in the first piece,
+    its position in node steps from the start of its piece (``x`` clamped to the grid), and
+    the number of steps of that piece."""
     x0, xm, x1, k1, k2 = spec
     n1, n2 = int(round((xm - x0) * k1)), int(round((x1 - xm) * k2))
     low = x < xm
     f = dr.select(low, (dr.maximum(x, x0) - x0) * k1, (dr.minimum(x, x1) - xm) * k2)
+    return low, f, n1, n2
+
+
+def _piecewise_cubic_stencil(x, spec):
+    """First node and 4-point Lagrange weights of ``x`` on :func:`_piecewise_nodes`: within the
+    piece that holds ``x``, the stencil shifted inside at its ends, so that no stencil
+    straddles the change of step."""
+    low, f, n1, n2 = _piecewise_position(x, spec)
     i0 = dr.clip(dr.floor(f) - 1, 0, dr.select(low, n1 - 3, n2 - 3))
     return i0 + dr.select(low, 0, n1 + 1), _lagrange4(f - i0)
 
 
 def _piecewise_quadratic_stencil(x, spec):
     """First node and 3-point Lagrange weights of ``x`` on :func:`_piecewise_nodes`: the
-    nearest node and its two neighbours within the piece that holds ``x`` (clamped to the
-    grid), shifted inside at the piece's ends."""
-    x0, xm, x1, k1, k2 = spec
-    n1, n2 = int(round((xm - x0) * k1)), int(round((x1 - xm) * k2))
-    low = x < xm
-    f = dr.select(low, (dr.maximum(x, x0) - x0) * k1, (dr.minimum(x, x1) - xm) * k2)
+    nearest node and its two neighbours within the piece that holds ``x``, shifted inside at
+    the piece's ends."""
+    low, f, n1, n2 = _piecewise_position(x, spec)
     i0 = dr.clip(dr.round(f) - 1, 0, dr.select(low, n1 - 2, n2 - 2))
     y = f - i0 - 1                                   # position relative to the middle node
     return i0 + dr.select(low, 0, n1 + 1), (0.5 * y * (y - 1), 1 - y * y, 0.5 * y * (y + 1))
