@@ -19,7 +19,7 @@ import math
 import drjit as dr
 
 from .. import _fastmath as fm
-from .._array import float_t, is_double, tiny, log1p
+from .._array import float_t, is_double, log1p, replace_grad, tiny
 from .._validate import check_range, check_sigma_pair, check_width
 
 __all__ = ["MicrofacetDistribution"]
@@ -397,11 +397,14 @@ def _sinh_slope(xi):
     ``sinh ξ`` absolute for ``|ξ| < 1``, where the relative precision of a tiny slope is not
     needed, the normal built from it being exact to float32 either way; within
     ``1.8e-7 · |ξ|`` relative above, 3.6e-6 at the clamp, where half an ulp of the float32 ``ξ``
-    itself moves ``x̃`` by 3.8e-6); others: ``dr.sinh``."""
+    itself moves ``x̃`` by 3.8e-6); others: ``dr.sinh``.  The derivative is ``cosh ξ``, formed
+    from the same ``e`` (the chain rule through ``1/e`` would overflow, ``e⁻²``, beyond
+    ``|ξ|`` ≈ 44)."""
     if not fm.fast_path(xi):
         return dr.sinh(xi)
-    e = fm.exp(xi)
-    return 0.5 * (e - 1 / e)
+    e = fm.exp(dr.detach(xi))
+    ie = 1 / e
+    return replace_grad(0.5 * (e - ie), xi, 0.5 * (e + ie))
 
 
 def _implicit_step(x_star, f, df, active=True):
