@@ -130,7 +130,7 @@ def test_sampler_sinh():
     small = np.abs(xi) < 1
     assert np.all(np.isfinite(got))
     assert np.max(np.abs(got - ref)[small]) < 3e-7
-    assert np.max(np.abs(got / ref - 1)[~small] / np.abs(xi[~small])) < 2.5e-7
+    assert np.max(np.abs(got[~small] / ref[~small] - 1) / np.abs(xi[~small])) < 2.5e-7
     # its derivative is cosh ξ, finite up to the clamp (the chain rule through 1/e overflowed)
     x = F(np.array([-69.0, -50.0, -1.0, 0.0, 2.0, 35.0], dtype=np.float32))
     dr.enable_grad(x)

@@ -299,7 +299,6 @@ class MicrofacetDistribution:
         xmax = _slope_max(t)
         with dr.suspend_grad():
             lo = -math.asinh(xmax) + 0 * mu
-            hi = dr.minimum(fm.asinh(mu), math.asinh(xmax))
             if start is None:
                 start = self._visible_start(mu, u1, log_u, cos_s, t)
             s0, n_steps, clamp = start
@@ -309,6 +308,7 @@ class MicrofacetDistribution:
                 # a table start taken as the root: its upper bound x̃ ≤ μ is enforced on x̃
                 # (by _sample_visible_slopes), which needs no asinh μ
                 return dr.maximum(s0, lo)
+            hi = dr.minimum(fm.asinh(mu), math.asinh(xmax))
             if clamp:
                 s = dr.clip(s0, lo, hi)
             else:

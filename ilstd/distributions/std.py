@@ -958,7 +958,7 @@ class _GammaTables:
       visible sampling outside a symbolic scope, or by :meth:`STD.prepare_sampling`) has
       solved ξ exactly (float64) on a fine (η, p) grid for this γ (:data:`_GT_C`,
       :data:`_GT_P`, ~0.1 s): then a cubic × quadratic lookup and no Newton step;
-    - t quantile: 4-point Lagrange in ``1/ν`` done once (a 1-D cubic in ``λ`` per lane);
+    - t quantile: 4-point Lagrange in ``1/ν`` done once (a 1-D cubic of ``z/λ`` in ``λ`` per lane);
     - the per-γ fit of the marginal's tail (:class:`_TailFit`) for the Newton residual (of
       the coarse start's step, and of the implicit-function derivative).
     """
@@ -987,12 +987,11 @@ class _GammaTables:
             col = 0
             for a in range(4):
                 col = dr.fma(wc[a], dr.gather(t, tab.tq, (self.u(ic) + a) * nl + k), col)
-            self.tq = col
             # z/λ = sinh(λ ζ/λ)/λ at the nodes (λ floored at 1e-6, as the table was built)
             t64 = dr.float64_array_t(t)
             lam = dr.maximum(dr.linspace(t64, l0, l1, nl), 1e-6)
             self.zq = t(dr.sinh(lam * t64(col)) / lam)
-            dr.eval(self.first, self.tq, self.zq)
+            dr.eval(self.first, self.zq)
         self._np = np_
         self._ncol = len(_piecewise_nodes(_GT_P))
 
