@@ -128,7 +128,7 @@ def run(log2n=22, reps=9, variant="llvm_ad_rgb", sigma=0.3, gamma=4.0, only=None
     cpp_all = mi.MicrofacetDistribution(mi.MicrofacetType.GGX, alpha, False)
     ggx = GGX(alpha)
     std = STD(alpha, g)
-    from ilstd.distributions.std import prepare_tables
+    from ilstd.distributions.std._distribution import prepare_tables
     prepare_tables(mi.Float)          # the visible-sampling start tables, built once (~1 s)
     std.prepare_sampling(mi.Float)    # and the distribution's own first-slope table (~0.1 s)
     k_pow = dr.opaque(mi.Float, gamma - 2)

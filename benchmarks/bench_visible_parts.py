@@ -51,8 +51,8 @@ def main(argv=None):
     sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
     from bench_distributions import _git_commit, _measure, build_inputs
 
-    import ilstd._fastmath as fm
-    import ilstd.distributions.std as std_mod
+    import ilstd._numerics.fastmath as fm
+    import ilstd.distributions.std._distribution as std_mod
     from ilstd.distributions import STD
 
     dr.set_flag(dr.JitFlag.KernelHistory, True)

@@ -30,7 +30,7 @@ def exact_first_slope(dr, t64, gamma, eta, p, steps=60):
     """``(ξ, ∂ξ/∂p)`` of the exact float64 inversion (safeguarded Newton from the generic start)."""
     import numpy as np
     from ilstd.distributions.base import MicrofacetDistribution
-    from ilstd.distributions.std import STD
+    from ilstd.distributions.std._distribution import STD
     d = STD.__new__(STD)
     MicrofacetDistribution.__init__(d, 1.0, validate=False)
     d._setup(t64(gamma), "exact")

@@ -77,11 +77,12 @@ import drjit as dr
 import mitsuba as mi
 
 from .distributions import GGX, STD, prepare_tables as prepare_std_tables
-from .distributions import std_lambda
+from .distributions.std import _lambda_fit as std_lambda
 from .fresnel import diffuse_reflectance_internal
-from .body_table import BodyTable, DEFAULT_BUILD_SAMPLES, DEFAULT_TABLE_PHI, DEFAULT_TABLE_THETA
+from .il._body_table import BodyTable, DEFAULT_BUILD_SAMPLES, DEFAULT_TABLE_PHI, DEFAULT_TABLE_THETA
 from .il import DEFAULT_BODY_SAMPLES, GAF_OPTIONS, InterfacedLambertian
-from . import multiscatter, sampling
+from . import sampling
+from .multiscatter import _all as multiscatter
 
 __all__ = ["bsdf_class", "register", "PLUGIN_NAME"]
 

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import drjit as dr
 
-from ._array import float64_t, float_t, tiny, to_float
+from ._numerics.arrays import float64_t, float_t, tiny, to_float
 from ._validate import check_range
 
 __all__ = ["fresnel_dielectric", "diffuse_reflectance_external", "diffuse_reflectance_internal"]

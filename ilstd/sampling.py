@@ -21,7 +21,7 @@ import math
 
 import drjit as dr
 
-from ._array import float_t, tiny
+from ._numerics.arrays import float_t, tiny
 from .fresnel import fresnel_dielectric
 
 __all__ = ["specular_probability", "sample_cosine_hemisphere", "reflect", "specular_pdf",

@@ -178,7 +178,7 @@ def test_table_sampler_matches_reference(gamma):
     """float32 visible sampling from the tables (std.prepare_tables) agrees with the Newton
     reference from generic starts and with the float64 sampler, to the tolerance of
     test_fast_visible_sampling_matches_float64; its pdf is pdf(wi, m)."""
-    from ilstd.distributions.std import prepare_tables
+    from ilstd.distributions.std._distribution import prepare_tables
     assert prepare_tables(F32.Float)
     rng = np.random.default_rng(21)
     n = 20000
@@ -222,7 +222,7 @@ def test_table_first_slope_and_its_density(gamma, xi_tol, rms_tol):
     rms 3e-5 / 9e-6 / 9e-6 / 9e-6 at γ = 1.6 / 4 / 30 / 200; the bilinear start plus one
     float32 Newton step that this replaced failed it (ξ 1.3e-3 / 1.9e-3 / 8.8e-4, density rms
     5e-4, max 17 %)."""
-    from ilstd.distributions.std import _solve_first_slopes, prepare_tables
+    from ilstd.distributions.std._distribution import _solve_first_slopes, prepare_tables
     assert prepare_tables(F32.Float)
     rng = np.random.default_rng(11)
     n, h = 20000, 0.05
@@ -255,7 +255,7 @@ def test_table_t_quantile_density(gamma, which):
     and a 1e-3 tail bias; the bicubic leaves float32 noise, amplified by ν in the far tail.)
     Both the shared tables (ζ/λ over (1/ν, λ)) and a distribution's own cut (z/λ over λ)."""
     from scipy import stats
-    from ilstd.distributions import std as std_mod
+    from ilstd.distributions.std import _distribution as std_mod
     assert std_mod.prepare_tables(F32.Float)
     if which == 'shared':
         tab = std_mod._get_tables(F32.Float)
@@ -282,7 +282,7 @@ def test_prepare_sampling_builds_the_fine_table_lazily():
     first sampling outside a symbolic scope, not at construction (eval-only users, e.g. fits,
     do not pay for it); a loop after ``prepare_sampling`` samples exactly as outside it, and
     the coarse start (before the build) is within the tolerance of the float64 sampler."""
-    import ilstd.distributions.std as std_mod
+    import ilstd.distributions.std._distribution as std_mod
     Float = mi.Float
     std_mod.prepare_tables(Float)
     d = STD(opaque(0.3), opaque(3.3))
@@ -318,7 +318,7 @@ def test_prepare_sampling_builds_the_fine_table_lazily():
 def test_table_sampler_in_symbolic_scope():
     """Inside a symbolic loop the prepared tables are used (same samples as outside); without
     them the sampler falls back to the Newton reference (no table built, no error)."""
-    import ilstd.distributions.std as std_mod
+    import ilstd.distributions.std._distribution as std_mod
     Float, UInt = mi.Float, mi.UInt32
     std_mod.prepare_tables(Float)
     rng = np.random.default_rng(5)

@@ -434,7 +434,7 @@ def test_bad_parameter_arrays():
 # power-form D, fewer-transcendental visible-slope CDF); each is compared here with the
 # simple reference it replaced, evaluated in float64.
 def test_wallis_cf_matches_lentz():
-    from ilstd.special import betacf, betacf_coefficients, betacf_wallis
+    from ilstd._numerics.special import betacf, betacf_coefficients, betacf_wallis
     for g in (1.55, 2.0, 4.0, 30.0, 200.0):
         # the parameters and argument ranges of the kernels: Λ (branches A, B of
         # STD._excess_fast) and the t CDF (both branches of the marginal's betainc)
@@ -629,7 +629,7 @@ def test_fast_visible_residual_matches_reference(gamma, form):
     per-γ tail fit (the default once γ's tables are cut, beyond |x̃| = 1e17 √(γ − 1) only
     finite: its w is capped there)."""
     from ilstd.distributions.base import MicrofacetDistribution as Base
-    import ilstd.distributions.std as std_mod
+    import ilstd.distributions.std._distribution as std_mod
     xi = np.linspace(-69, 69, 4001)
     d32 = STD(1.0, F32.Float(gamma))
     if form == 'fit':
@@ -658,9 +658,9 @@ def test_fast_visible_residual_matches_reference(gamma, form):
 @pytest.mark.parametrize('gamma', [1.5 + 1e-4, 1.55, 2.0, 4.0, 10.0, 30.0, 200.0, 1000.0])
 def test_tail_fit_matches_exact_marginal(gamma):
     """The per-γ Chebyshev tail ``w^a T(z)/(2aB)`` (float32) against the float64 marginal."""
-    import ilstd.distributions.std as std_mod
+    import ilstd.distributions.std._distribution as std_mod
     x = np.concatenate([np.linspace(0, 3, 301), np.geomspace(3, 1e15, 300)])
-    from ilstd.special import betainc
+    from ilstd._numerics.special import betainc
     a = gamma - 1
     w64 = a / (a + x * x)
     # tail = ½ I_w(a, ½), 200 continued-fraction steps (the float64 default 30 is 1e-6 off at 1000)

@@ -1,10 +1,10 @@
-"""The bit-split float32 log2 / exp2 of ilstd._fastmath, against float64 NumPy."""
+"""The bit-split float32 log2 / exp2 of ilstd._numerics.fastmath, against float64 NumPy."""
 import drjit as dr
 import numpy as np
 import pytest
 
 from conftest import F32, F64
-from ilstd import _fastmath as fm
+from ilstd._numerics import fastmath as fm
 
 F = F32.Float
 

@@ -13,7 +13,7 @@ import pytest
 from conftest import F32  # noqa: F401  (selects the llvm_ad_rgb variant)
 from drjit.llvm.ad import Array3f, Float, UInt32
 
-from ilstd._rng import CounterRNG, hash_floats
+from ilstd.multiscatter._rng import CounterRNG, hash_floats
 from ilstd.distributions import STD
 from ilstd.il import InterfacedLambertian
 from ilstd.multiscatter import EnergyCompensation, RandomWalkIL
@@ -456,7 +456,7 @@ def test_plugin_compensate_gradients_match_finite_differences():
 
 # ------------------------------------------------------- V-groove multiple bounces (gaf='vcavity')
 from ilstd.distributions import vcavity_G  # noqa: E402
-from ilstd.multiscatter import VGrooveWalkIL, _frame  # noqa: E402
+from ilstd.multiscatter._all import VGrooveWalkIL, _frame  # noqa: E402
 
 
 def _vcavity_single_mc(s, g, th, n=1000000, seed=0):

@@ -18,8 +18,8 @@ import math
 
 import drjit as dr
 
-from .. import _fastmath as fm
-from .._array import float_t, is_double, log1p, replace_grad, tiny
+from .._numerics import fastmath as fm
+from .._numerics.arrays import float_t, is_double, log1p, replace_grad, tiny
 from .._validate import check_range, check_sigma_pair, check_width
 
 __all__ = ["MicrofacetDistribution"]

@@ -10,7 +10,7 @@ import math
 
 import drjit as dr
 
-from .._array import float_t, is_double, tiny
+from .._numerics.arrays import float_t, is_double, tiny
 from .base import MicrofacetDistribution
 
 __all__ = ["Beckmann"]

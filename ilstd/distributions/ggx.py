@@ -9,7 +9,7 @@ import math
 
 import drjit as dr
 
-from .._array import float_t, is_double, log1p, log1p_sq, tiny
+from .._numerics.arrays import float_t, is_double, log1p, log1p_sq, tiny
 from .base import MicrofacetDistribution, softplus
 
 __all__ = ["GGX"]
@@ -28,12 +28,12 @@ class GGX(MicrofacetDistribution):
         """``D(m) = 1/(π σu σv b²)``, ``b = (m_x/σu)² + (m_y/σv)² + m_z²`` (formulas.md §2.4;
         Mitsuba's rational form: no transcendental).  ``m_z`` is floored at 1e-30 / 1e-200
         as in the log-space reference (:meth:`MicrofacetDistribution._log_eval`)."""
-        from .std import _log_x
+        from .std._distribution import _log_x
         _, inv_b = _log_x(m, self.sigma_u, self.sigma_v, 1.0, need_log=False)
         return dr.select(m.z > 0, dr.square(inv_b) / (math.pi * self.sigma_u * self.sigma_v), 0)
 
     def _log_eval(self, m):
-        from .std import _log_x
+        from .std._distribution import _log_x
         _, inv_b = _log_x(m, self.sigma_u, self.sigma_v, 1.0, need_log=False)
         return 2 * dr.log(inv_b) - dr.log(math.pi * self.sigma_u * self.sigma_v)
 

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import drjit as dr
 
-from .._array import float_t, tiny
+from .._numerics.arrays import float_t, tiny
 
 __all__ = ["vcavity_g1", "vcavity_G"]
 

@@ -28,10 +28,10 @@ import math
 
 import drjit as dr
 
-from ._array import expm1, float_t, is_double, log1p, log1p_sq, tiny
-from ._validate import check_range
-from .distributions import GGX, Beckmann, vcavity_G
-from .fresnel import diffuse_reflectance_internal, fresnel_dielectric
+from .._numerics.arrays import expm1, float_t, is_double, log1p, log1p_sq, tiny
+from .._validate import check_range
+from ..distributions import GGX, Beckmann, vcavity_G
+from ..fresnel import diffuse_reflectance_internal, fresnel_dielectric
 
 __all__ = ["InterfacedLambertian", "GAF_OPTIONS", "DEFAULT_BODY_SAMPLES", "fibonacci_nodes",
            "flat_body"]

@@ -44,7 +44,7 @@ import math
 
 import drjit as dr
 
-from .fresnel import fresnel_dielectric
+from ..fresnel import fresnel_dielectric
 
 __all__ = ["BodyTable", "DEFAULT_TABLE_THETA", "DEFAULT_TABLE_PHI", "DEFAULT_BUILD_SAMPLES",
            "DEFAULT_JAC_THETA", "DEFAULT_JAC_PHI", "THETA_MAX_DEG"]
@@ -186,8 +186,8 @@ class BodyTable:
     def _integrate(self, params, diff, wi, wo):
         """``(S, Q, [∂S/∂p], [∂Q/∂p])`` at the nodes ``(wi, wo)``, derivatives for the
         parameter indices ``diff`` (detached values)."""
-        from .distributions import STD
-        from .il import InterfacedLambertian
+        from ..distributions import STD
+        from ._model import InterfacedLambertian
         t = type(params[0])
         with_grad = bool(diff)
 
@@ -224,7 +224,7 @@ class BodyTable:
 
         q_val, q_jac = value_and_jac(post)
         s_val, s_jac = 0, [0] * len(diff)
-        from .il import body_rule, _gauss_legendre
+        from ._model import body_rule, _gauss_legendre
         n_s, _ = body_rule(self.body_samples)
         rule = _gauss_legendre(n_s)
         for panel in range(5):

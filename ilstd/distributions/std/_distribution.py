@@ -54,14 +54,14 @@ import math
 
 import drjit as dr
 
-from .._array import (as_type, float_t, is_double, lgamma64, log1p, log1p_sq, replace_grad, tiny,
+from ..._numerics.arrays import (as_type, float_t, is_double, lgamma64, log1p, log1p_sq, replace_grad, tiny,
                       to_float)
-from .. import _fastmath as fm
-from .._fastmath import exp2, fast_path, log2_1m
-from .._validate import as_values, check_range, check_width
-from ..special import betacf, betacf_coefficients, betacf_select, betacf_wallis, betainc
-from .base import MicrofacetDistribution, _NEWTON_STEPS, _implicit_step, softplus
-from . import std_lambda as _lambda
+from ..._numerics import fastmath as fm
+from ..._numerics.fastmath import exp2, fast_path, log2_1m
+from ..._validate import as_values, check_range, check_width
+from ..._numerics.special import betacf, betacf_coefficients, betacf_select, betacf_wallis, betainc
+from ..base import MicrofacetDistribution, _NEWTON_STEPS, _implicit_step, softplus
+from . import _lambda_fit as _lambda
 
 __all__ = ["STD", "GAMMA_ASYMPTOTIC", "prepare_tables"]
 
@@ -171,7 +171,7 @@ class STD(MicrofacetDistribution):
         return twin
 
     def _params_repr(self):
-        from .base import _short
+        from ..base import _short
         return f"{super()._params_repr()}, gamma={_short(self.gamma)}"
 
     def _parameters(self):
@@ -249,18 +249,18 @@ class STD(MicrofacetDistribution):
         e = dr.exp(-0.5 * big_l)
         taylor = big_l * (1 - 0.5 * big_l * (1 - big_l / 3 * (1 - 0.25 * big_l * (1 - 0.2 * big_l))))
         em = dr.select(big_l < (1e-3 if is_double(t) else 0.1), taylor, 1 - e * e)
-        from .base import _slope_max
+        from ..base import _slope_max
         return dr.minimum(dr.sqrt(self._a * em) / e, _slope_max(t))
 
     def _sample_r_reference(self, u):
         """The previous form of :meth:`_sample_r` (``expm1`` by Kahan's trick)."""
-        from .._array import expm1
+        from ..._numerics.arrays import expm1
         t = float_t(u)
         big_l = -dr.log(u) / self._a
         large = big_l > 30
         r_small = dr.sqrt(self._a * expm1(dr.select(large, 0, big_l)))
         r_large = dr.exp(0.5 * (dr.log(self._a) + dr.minimum(big_l, 600)))
-        from .base import _slope_max
+        from ..base import _slope_max
         return dr.minimum(dr.select(large, r_large, r_small), _slope_max(t))
 
     # ------------------------------------------------------------- Smith Λ
@@ -1097,7 +1097,7 @@ class _TailFit:
     """
 
     def __init__(self, dist, t):
-        from .chebyshev import ChebyshevFit
+        from ..._numerics.chebyshev import ChebyshevFit
         t64 = dr.float64_array_t(t)
         if dr.is_array_v(dist._g):
             g = to_float(t64, dist._g)
@@ -1207,7 +1207,7 @@ def _solve_first_slopes(g, mu_n, p, t, start=None, steps=_BUILD_STEPS, tail_fit=
     :meth:`STD._visible_residual`, or with ``tail_fit`` (a float64 :class:`_TailFit` of this
     one γ) :meth:`STD._visible_residual_fit`, ~10× cheaper (the fit's tail is within ~3e-7)."""
     import numpy as np
-    from .base import _slope_max
+    from ..base import _slope_max
     t64 = type(g)
     d = STD.__new__(STD)
     MicrofacetDistribution.__init__(d, 1.0, validate=False)

@@ -53,9 +53,9 @@ import math
 
 import drjit as dr
 
-from ._array import float_t, tiny
+from .._numerics.arrays import float_t, tiny
 from ._rng import hash_floats, uniform_at
-from .fresnel import diffuse_reflectance_external, fresnel_dielectric
+from ..fresnel import diffuse_reflectance_external, fresnel_dielectric
 
 __all__ = ["RandomWalkIL", "VGrooveWalkIL", "EnergyCompensation", "energy_compensation", "C1", "invC1",
            "gauss_legendre", "albedo_grid", "PluginMultiscatter", "plugin_options",
@@ -606,7 +606,7 @@ class EnergyCompensation:
     """
 
     def __init__(self, model, *, n_mu=12, n_spec=24, n_body=12):
-        from .il import InterfacedLambertian
+        from ..il import InterfacedLambertian
         self.model = model
         self.white = InterfacedLambertian(model.distribution, model.ni, 1.0, gaf=model.gaf,
                                           body_samples=model.body_samples, r_i=model.r_i,
@@ -726,8 +726,8 @@ class EnergyCompensation:
 
 def energy_compensation(sigma, gamma, ni, kd, wi, wo, **kw):
     """Functional form of :class:`EnergyCompensation` for the STD: ``f_ms · cos θo``."""
-    from .distributions import STD
-    from .il import InterfacedLambertian
+    from ..distributions import STD
+    from ..il import InterfacedLambertian
     model = InterfacedLambertian(STD(sigma, gamma, validate=False), ni, kd, validate=False)
     return EnergyCompensation(model, **kw).eval(wi, wo)
 
@@ -811,7 +811,7 @@ class PluginMultiscatter:
         """Rebuild the compensation table (``'compensate'``, uniform σ and γ)."""
         if self.mode != "compensate":
             return
-        from .il import InterfacedLambertian
+        from ..il import InterfacedLambertian
         white = InterfacedLambertian(dist, ni, 1.0, gaf=gaf, body_samples=body_samples,
                                      r_i=r_i, validate=False)
         ec = EnergyCompensation(white)

@@ -53,10 +53,10 @@ import math
 import drjit as dr
 import numpy as np
 
-from .._array import tiny
-from .._fastmath import exp2, log2_1m
-from ..special import betacf
-from .chebyshev import chebyshev_nodes, clenshaw, coefficients
+from ..._numerics.arrays import tiny
+from ..._numerics.fastmath import exp2, log2_1m
+from ..._numerics.special import betacf
+from ..._numerics.chebyshev import chebyshev_nodes, clenshaw, coefficients
 
 __all__ = ["LambdaFit", "fit", "excess", "DEGREE", "K_MAX", "NODE_CF_STEPS", "can_fit"]
 
@@ -122,7 +122,7 @@ def fit(t, g):
     underflows at large γ), branch B as ``B − B₀ = 2 − √v w^(1−γ)/(2C) + 4 a v H(½, a, v)``
     (``A_B/(C w^(γ−1) √den) − B₀``; ``4a/(2γ − 3) − B₀ = 2``).
     """
-    from .std import GAMMA_ASYMPTOTIC
+    from ._distribution import GAMMA_ASYMPTOTIC
     t64 = dr.float64_array_t(t)
     if dr.is_array_v(g):
         gval = float(dr.detach(g)[0])

@@ -39,7 +39,7 @@ import math
 
 import drjit as dr
 
-from ._array import float_t, is_double, log1p as _log1p, replace_grad
+from .arrays import float_t, is_double, log1p as _log1p, replace_grad
 
 __all__ = ["log2", "log2_1m", "exp2", "log", "exp", "log1p", "asinh", "fast_path"]
 

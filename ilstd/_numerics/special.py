@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import drjit as dr
 
-from ._array import as_type, float_t, is_double, lgamma64, tiny
+from .arrays import as_type, float_t, is_double, lgamma64, tiny
 
 __all__ = ["betacf", "betainc", "log_beta", "DEFAULT_CF_STEPS", "betacf_coefficients", "betacf_wallis", "betacf_select"]
 

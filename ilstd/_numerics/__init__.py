@@ -1,0 +1,7 @@
+"""Numerics shared by several parts of ilstd (internal).
+
+- :mod:`.arrays`: Dr.Jit type helpers and stable elementary forms;
+- :mod:`.fastmath`: float32 bit-split ``log2``/``exp2`` and the functions built on them;
+- :mod:`.special`: the incomplete beta function and its continued fractions;
+- :mod:`.chebyshev`: Chebyshev fits and Clenshaw evaluation.
+"""
