@@ -2,7 +2,8 @@
 #
 #   make demo    create .venv if missing, install ilstd, draw the figures into out/
 #   make test    the whole test suite (slow tests included), as CI runs it
-#   make bench   the distribution benchmark (writes benchmarks/RESULTS.md)
+#   make bench   the distribution benchmark (rewrites its section of benchmarks/RESULTS.md)
+#   make docs    the documentation (Sphinx, warnings are errors) into out/docs
 #
 # Dr.Jit's LLVM backend needs a system libLLVM >= 16 (Debian bookworm's LLVM 15
 # aborts on float min/max).  DRJIT_LIBLLVM_PATH is taken from the environment if
@@ -21,7 +22,7 @@ DRJIT_LIBLLVM_PATH ?= $(shell .ci/find-libllvm)
 export DRJIT_LIBLLVM_PATH
 export MPLBACKEND ?= Agg
 
-.PHONY: demo test bench venv check-llvm clean
+.PHONY: demo test bench docs venv check-llvm clean
 
 demo: venv check-llvm
 	$(PY) examples/demo.py $(DEMO_ARGS)
@@ -30,7 +31,11 @@ test: venv check-llvm
 	$(PY) -m pytest -q $(PYTEST_ARGS) tests
 
 bench: venv check-llvm
-	$(PY) benchmarks/bench_distributions.py --write benchmarks/RESULTS.md --readme README.md
+	$(PY) benchmarks/bench_distributions.py --write benchmarks/RESULTS.md
+
+docs: venv check-llvm
+	$(PY) -m sphinx -W --keep-going -b html docs out/docs
+	@echo "documentation: out/docs/index.html"
 
 venv: $(STAMP)
 
@@ -38,7 +43,7 @@ venv: $(STAMP)
 # when the stamp is missing and the venv lacks them, or when pyproject.toml changed.
 $(STAMP): pyproject.toml
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
-	@if [ -e $(STAMP) ] || ! $(PY) -c "import ilstd, drjit, mitsuba, pytest, scipy, matplotlib, tqdm" 2>/dev/null; then \
+	@if [ -e $(STAMP) ] || ! $(PY) -c "import ilstd, drjit, mitsuba, pytest, scipy, matplotlib, tqdm, sphinx, myst_parser" 2>/dev/null; then \
 	    echo "installing ilstd[$(EXTRAS)] into $(VENV)"; \
 	    $(PY) -m pip install --upgrade pip && $(PY) -m pip install -e ".[$(EXTRAS)]"; \
 	fi

@@ -234,14 +234,22 @@ def machine_line(meta):
     return s
 
 
-def write_results(path, meta, results, command):
-    body = f"""# Benchmark: distribution kernels
+#: The heading of this benchmark's section in benchmarks/RESULTS.md.
+SECTION = "## Distribution kernels"
+#: The title of benchmarks/RESULTS.md, written when the file does not exist yet.
+RESULTS_TITLE = "# Benchmark results"
+
+
+def section(meta, results, command):
+    """This run's section of benchmarks/RESULTS.md, from its heading to a final newline."""
+    return f"""{SECTION}
 
 Throughput of ilstd's kernels against Mitsuba's C++ `MicrofacetDistribution(GGX)`, in the
-same process (`benchmarks/bench_distributions.py`). Wall times include Python tracing and the
-kernel launch; the last column compares Dr.Jit's kernel execution times only. Medians of
-{meta['reps']} interleaved runs after a discarded first (compiling) run; parameters are opaque, σ = α =
-{meta['sigma']:g}. Ratios are ilstd / C++ (lower is better; < 1 is faster than C++).
+same process (`benchmarks/bench_distributions.py`, what `make bench` runs). Wall times include
+Python tracing and the kernel launch; the "kernel-only" column compares Dr.Jit's kernel
+execution times. Medians of {meta['reps']} interleaved runs after a discarded first (compiling) run;
+parameters are opaque, σ = α = {meta['sigma']:g}. Ratios are ilstd / C++ (lower is better; < 1 is faster
+than C++).
 
 - command: `{command}`
 - machine: {machine_line(meta)}
@@ -249,48 +257,42 @@ kernel launch; the last column compares Dr.Jit's kernel execution times only. Me
 
 {table(meta, results)}
 
-The row "eval floor" is what is physically achievable for STD's D with Dr.Jit's
-transcendentals: its "ilstd GGX" column is GGX's D written as a plain Dr.Jit kernel, its
-"ilstd STD" column the same kernel plus the one power x^(γ−2) (`dr.exp(k * dr.log(x))`)
-that STD's D needs and GGX's does not. STD visible sampling takes its first slope from a
-table of the distribution's γ (`STD.prepare_sampling`, called before timing, after the shared
-tables of `ilstd.distributions.std.prepare_tables`).
-
-The last column is the number of operations in the traced kernels (Dr.Jit's kernel
-history), a load-independent measure of the work; it includes the operations on the
-width-1 parameters, which LLVM computes once per kernel rather than per lane.
-
-Inputs: `wi` uniform on the upper hemisphere, `m` cosine-distributed (eval), the half-vector
-`normalize(wi + n)` (G1, pdf), `sample2` uniform, all from `mi.PCG32`. The C++ `smith_g1`
-is listed against ilstd's `smith_lambda` because C++ has no separate Λ; G1 costs Λ plus a
+The row "eval floor" is what is achievable for STD's D with Dr.Jit's own transcendentals: its
+"ilstd GGX" column is GGX's D written as a plain Dr.Jit kernel, its "ilstd STD" column the same
+kernel plus the one power x^(γ−2) (`dr.exp(k * dr.log(x))`) that STD's D needs and GGX's does
+not. STD visible sampling takes its first slope from the table of the distribution's γ, built
+before timing. The last column is the number of operations in the traced kernels (Dr.Jit's
+kernel history), a load-independent measure of the work; it includes the operations on the
+width-1 parameters, which LLVM computes once per kernel rather than per lane. Inputs: `wi`
+uniform on the upper hemisphere, `m` cosine-distributed (eval), the half-vector
+`normalize(wi + n)` (G1, pdf), `sample2` uniform, all from `mi.PCG32`. The C++ `smith_g1` is
+listed against ilstd's `smith_lambda` because C++ has no separate Λ; G1 costs Λ plus a
 division.
 """
-    # Other benchmarks append their own "## ..." sections to the same file: keep them.
-    tail = ""
+
+
+def write_results(path, meta, results, command):
+    """Replace this benchmark's section of ``path`` (benchmarks/RESULTS.md) by this run's.
+
+    The other sections (other benchmarks) are kept as they are; the section is inserted after
+    the title when the file has none yet."""
+    text = section(meta, results, command)
+    old = ""
     if os.path.exists(path):
         with open(path, encoding="utf-8") as f:
             old = f.read()
-        i = old.find("\n## ")
-        if i >= 0:
-            tail = "\n" + old[i + 1:]
+    if not old.strip():
+        old = RESULTS_TITLE + "\n"
+    i = old.find(SECTION + "\n")
+    if i >= 0:
+        j = old.find("\n## ", i + len(SECTION))
+        new = old[:i] + text + (old[j:] if j >= 0 else "")
+    else:
+        k = old.find("\n## ")
+        head, tail = (old, "") if k < 0 else (old[:k + 1], old[k:])
+        new = head.rstrip("\n") + "\n\n" + text + tail
     with open(path, "w", encoding="utf-8") as f:
-        f.write(body + tail)
-
-
-README_START = "<!-- benchmark table: written by benchmarks/bench_distributions.py --readme -->"
-README_END = "<!-- end of benchmark table -->"
-
-
-def update_readme(path, meta, results):
-    """Replace the benchmark table of ``path`` (between the two markers) by this run's."""
-    with open(path, encoding="utf-8") as f:
-        text = f.read()
-    i, j = text.find(README_START), text.find(README_END)
-    if i < 0 or j < i:
-        raise SystemExit(f"{path}: benchmark markers not found")
-    block = f"{README_START}\n{machine_line(meta)}:\n\n{table(meta, results)}\n"
-    with open(path, "w", encoding="utf-8") as f:
-        f.write(text[:i] + block + text[j:])
+        f.write(new)
 
 
 def main(argv=None):
@@ -300,9 +302,9 @@ def main(argv=None):
     p.add_argument("--variant", default="llvm_ad_rgb")
     p.add_argument("--sigma", type=float, default=0.3)
     p.add_argument("--gamma", type=float, default=4.0)
-    p.add_argument("--write", metavar="PATH", help="write the Markdown report to PATH")
-    p.add_argument("--readme", metavar="PATH",
-                   help="also replace the table between the benchmark markers of PATH (README.md)")
+    p.add_argument("--write", metavar="PATH",
+                   help="replace the section 'Distribution kernels' of PATH (benchmarks/RESULTS.md) "
+                        "by this run's")
     p.add_argument("--only", metavar="OPS",
                    help="comma-separated prefixes of the operations to time, e.g. "
                         "'smith_lambda,smith_g1' (default: all)")
@@ -316,9 +318,6 @@ def main(argv=None):
                                                                     else sys.argv[1:])
         write_results(args.write, meta, results, cmd.strip())
         print(f"wrote {args.write}")
-    if args.readme:
-        update_readme(args.readme, meta, results)
-        print(f"updated {args.readme}")
     return 0
 
 
