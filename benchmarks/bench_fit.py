@@ -35,6 +35,16 @@ DATA = os.path.join(ROOT, "..", "shared", "data", "rgl", "cg_sunflower_rgb.bsdf"
 SECTION = "## Fitting (benchmarks/bench_fit.py)"
 
 
+def _commit():
+    """The short hash of the checkout's HEAD (``unknown`` outside a git checkout)."""
+    import subprocess
+    try:
+        return subprocess.run(["git", "-C", ROOT, "rev-parse", "--short", "HEAD"], capture_output=True,
+                              text=True, check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+
+
 def _body_nodes(sigma, gamma, n_tau, n_phi):
     """Slope-polar product rule for ∫ h(m) D(m) dω_m: nodes m (K, 3) and weights (K,)."""
     a = gamma - 1.0
@@ -190,7 +200,7 @@ def main(argv=None):
              f"Command: `python benchmarks/bench_fit.py{' --stride %d' % a.stride if a.stride > 1 else ''}`"
              f" ({len(f)} samples of cg_sunflower_rgb, 6 free parameters, log-cosine loss); "
              f"machine: {os.cpu_count()} cores shared with other jobs, load average "
-             f"{load0[0]:.1f} before / {load1[0]:.1f} after.", "",
+             f"{load0[0]:.1f} before / {load1[0]:.1f} after; commit {_commit()}.", "",
              "| implementation | wall time (s) | steps / evals | final loss | parameters |",
              "|---|---|---|---|---|",
              f"| ilstd `fit_brdf` (optimistix LM, Dr.Jit forward AD) | {t_ilstd:.1f} | {res.steps} steps"

@@ -1,7 +1,8 @@
-"""The package, its environment and its README say what is true (issue 2, "The package").
+"""The package, its environment and its README say what is true.
 
-- the README starts with the two commands, and its Python example runs;
-- the README's benchmark table is the one in benchmarks/RESULTS.md;
+- the README starts with the two commands, and its Python examples run;
+- the README stays short (≤ 200 lines), and benchmarks/RESULTS.md gives, for every benchmark,
+  the command that reproduces it, the commit and the machine;
 - Dr.Jit runs on an LLVM >= 16 (LLVM 15 aborts on float min/max), and
   .ci/find-libllvm finds one;
 - the Makefile has the targets the README names.
@@ -37,7 +38,7 @@ def test_readme_starts_with_the_two_commands():
 
 def test_makefile_targets():
     makefile = _read("Makefile")
-    for target in ("demo", "test", "bench"):
+    for target in ("demo", "test", "bench", "docs"):
         assert re.search(rf"^{target}:", makefile, flags=re.M), target
     assert "DRJIT_LIBLLVM_PATH" in makefile
 
@@ -53,24 +54,19 @@ def test_readme_python_example_runs():
         assert "nan" not in proc.stdout.lower()
 
 
-def test_readme_benchmark_table_is_the_recorded_one():
-    """The distribution table in the README is the one in benchmarks/RESULTS.md (its first
-    section; other benchmarks append their own sections after it)."""
-    results_path = os.path.join(ROOT, "benchmarks", "RESULTS.md")
-    if not os.path.exists(results_path):
-        pytest.skip("no benchmark recorded yet")
+def test_readme_is_short():
+    assert len(_read("README.md").splitlines()) <= 200
 
-    def first_table(text):
-        rows = re.findall(r"^\|.*\|$", text, flags=re.M)
-        return rows
 
+def test_results_say_how_to_reproduce_each_benchmark():
     results = _read("benchmarks", "RESULTS.md")
-    own = results.split("\n## ")[0]
-    readme = _read("README.md")
-    start = readme.index("<!-- benchmark table: written by")
-    end = readme.index("<!-- end of benchmark table -->")
-    recorded = first_table(own)
-    assert recorded and first_table(readme[start:end]) == recorded
+    sections = re.split(r"^## ", results, flags=re.M)[1:]
+    assert sections, "benchmarks/RESULTS.md has no benchmark sections"
+    for sec in sections:
+        title = sec.splitlines()[0]
+        assert re.search(r"[Cc]ommand: `python benchmarks/\w+\.py", sec), title
+        assert re.search(r"commit:? [0-9a-f]{7}", sec), title
+        assert "machine" in sec, title
 
 
 def test_drjit_uses_llvm_16_or_newer():
