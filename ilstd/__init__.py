@@ -6,11 +6,21 @@ Microfacets, using STD Distribution* (MAM 2017).
 
 Conventions: local shading frame with the normal ``(0, 0, 1)``; ``wi`` and ``wo``
 both point away from the surface; Mitsuba's ``eval`` includes ``cos θo``.
+
+``import ilstd`` registers the Mitsuba BSDF ``ilstd`` when a Mitsuba variant is
+already selected; a failure to register is reported as a ``RuntimeWarning`` that
+names the exception.
 """
+import warnings
+
 from . import distributions as distributions
 from . import fresnel as fresnel
 from . import il as il
 from .il import InterfacedLambertian as InterfacedLambertian
+
+__all__ = ["distributions", "fresnel", "il", "InterfacedLambertian", "register"]
+
+__version__ = "0.1.0"
 
 
 def register():
@@ -24,14 +34,20 @@ def register():
 
 
 def _auto_register():
+    """Register the plugin if Mitsuba is importable and a variant is selected; warn
+    (naming the exception) if that fails."""
     try:
         import mitsuba as mi
-        if mi.variant() is not None:
-            register()
-    except Exception:       # pragma: no cover - no usable Mitsuba variant
-        pass
+    except ImportError:          # pragma: no cover - the kernels work without Mitsuba
+        return
+    variant = mi.variant()
+    if variant is None:
+        return
+    try:
+        register()
+    except Exception as exc:
+        warnings.warn(f"ilstd: the Mitsuba plugin 'ilstd' was not registered for variant "
+                      f"{variant!r}: {type(exc).__name__}: {exc}", RuntimeWarning, stacklevel=2)
 
 
 _auto_register()
-
-__version__ = "0.1.0"

@@ -34,7 +34,7 @@
      - How the body term is evaluated: ``table`` (default) or ``quadrature``.
        ``table`` interpolates a differentiable table of the body integral over
        (θi, θo, φ), built with AD at load time and in ``parameters_changed``
-       (:mod:`ilstd.body_table`); it needs uniform, isotropic σ and γ and a JIT
+       (``BodyTable`` of :mod:`ilstd.il`); it needs uniform, isotropic σ and γ and a JIT
        variant, and falls back to the quadrature otherwise (textured σ/γ,
        ``sigma_u``/``sigma_v``, ``scalar_*`` variants).  ``quadrature``
        evaluates the polar product rule at every eval (the reference).
@@ -79,76 +79,16 @@ import mitsuba as mi
 from .distributions import GGX, STD, prepare_tables as prepare_std_tables
 from .distributions.std import _lambda_fit as std_lambda
 from .fresnel import diffuse_reflectance_internal
-from .il._body_table import BodyTable, DEFAULT_BUILD_SAMPLES, DEFAULT_TABLE_PHI, DEFAULT_TABLE_THETA
-from .il import DEFAULT_BODY_SAMPLES, GAF_OPTIONS, InterfacedLambertian
+from .il._body_table import BodyTable
+from .il import InterfacedLambertian
 from . import sampling
-from .multiscatter import _all as multiscatter
+from ._bsdf_props import GAMMA_MIN as _GAMMA_MIN, SIGMA_MIN as _SIGMA_MIN
+from ._bsdf_props import BODY_OPTIONS as BODY_OPTIONS
+from ._bsdf_props import is_constant_zero as _is_constant_zero, read_properties
 
 __all__ = ["bsdf_class", "register", "PLUGIN_NAME"]
 
 PLUGIN_NAME = "ilstd"
-
-_KNOWN = {"sigma", "sigma_u", "sigma_v", "gamma", "ni", "kd", "gaf", "body_samples", "body",
-          "table_theta", "table_phi"} | multiscatter.PLUGIN_KEYS
-#: Body-term evaluation options (plugin parameter ``body``).
-BODY_OPTIONS = ("table", "quadrature")
-
-
-def _read_int(props, name, default, lo, hi):
-    value = props.get(name, default)
-    if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
-        raise ValueError(f"ilstd: '{name}' must be an integer in [{lo}, {hi}], got {value!r}")
-    return value
-
-
-# Floors applied while rendering (an optimiser may step a parameter out of range).
-_SIGMA_MIN, _GAMMA_MIN = 1e-4, 1.5 + 1e-4
-
-
-def _read_scalar_or_texture(props, name, default, lo, hi=None, *, strict_lo=True):
-    """A float parameter stored as an opaque ``mi.Float``, or a ``mi.Texture``."""
-    value = props.get(name) if name in props else default
-    if isinstance(value, mi.Texture):
-        return value
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ValueError(f"ilstd: '{name}' must be a float or a texture, got {type(value).__name__}")
-    value = float(value)
-    if not (value == value) or value in (float("inf"), float("-inf")):
-        raise ValueError(f"ilstd: '{name}' must be finite, got {value}")
-    if (strict_lo and value <= lo) or (not strict_lo and value < lo):
-        raise ValueError(f"ilstd: '{name}' must be {'>' if strict_lo else '>='} {lo:g}, got {value:g}")
-    if hi is not None and value > hi:
-        raise ValueError(f"ilstd: '{name}' must be <= {hi:g}, got {value:g}")
-    return mi.Float(value)
-
-
-def _check_texture_range(name, tex, lo, hi=None, strict=True):
-    """Check the texels of a bitmap texture or the value of a uniform one."""
-    params = mi.traverse(tex)
-    for key in params.keys():
-        vals = dr.ravel(params[key]).numpy() if hasattr(params[key], "numpy") else None
-        if vals is None:
-            continue
-        bad = (vals <= lo) if strict else (vals < lo)
-        if hi is not None:
-            bad |= vals > hi
-        if bad.any() or not (vals == vals).all():
-            bound = f"{'>' if strict else '>='} {lo:g}" + (f" and <= {hi:g}" if hi is not None else "")
-            raise ValueError(f"ilstd: '{name}' must be {bound} everywhere (texture '{key}')")
-
-
-def _is_constant_zero(tex):
-    """True for a uniform ``kd`` texture whose value is exactly 0 and carries no
-    gradient: the body term is then skipped (checked again on every update)."""
-    if tex.is_spatially_varying():
-        return False
-    params = mi.traverse(tex)
-    for key in params.keys():
-        v = params[key]
-        if dr.is_array_v(v) and (dr.grad_enabled(v) or bool(dr.any(dr.ravel(v) != 0, axis=None))):
-            return False
-    return len(params.keys()) > 0
-
 
 _CLASSES = {}
 
@@ -169,50 +109,18 @@ def _define_class():
 
         def __init__(self, props):
             mi.BSDF.__init__(self, props)
-            unknown = sorted(set(props.keys()) - _KNOWN)
-            if unknown:
-                raise ValueError(f"ilstd: unknown parameter(s) {unknown}; expected a subset of {sorted(_KNOWN)}")
-            if "sigma" in props and ("sigma_u" in props or "sigma_v" in props):
-                raise ValueError("ilstd: give either 'sigma' or 'sigma_u' and 'sigma_v', not both")
-            self.anisotropic = "sigma_u" in props or "sigma_v" in props
-            if self.anisotropic:
-                if not ("sigma_u" in props and "sigma_v" in props):
-                    raise ValueError("ilstd: anisotropy needs both 'sigma_u' and 'sigma_v'")
-                self.sigma_u = _read_scalar_or_texture(props, "sigma_u", 0.3, 0.0)
-                self.sigma_v = _read_scalar_or_texture(props, "sigma_v", 0.3, 0.0)
+            p = read_properties(props)
+            self.anisotropic = p.anisotropic
+            if p.anisotropic:
+                self.sigma_u, self.sigma_v = p.sigma_u, p.sigma_v
             else:
-                self.sigma = _read_scalar_or_texture(props, "sigma", 0.3, 0.0)
-            self.gamma = _read_scalar_or_texture(props, "gamma", 2.0, 1.5)
-            ni = props.get("ni", 1.5)
-            if isinstance(ni, bool) or not isinstance(ni, (int, float)):
-                raise ValueError(f"ilstd: 'ni' must be a float, got {type(ni).__name__}")
-            if not (float(ni) >= 1.0) or float(ni) == float("inf"):
-                raise ValueError(f"ilstd: 'ni' must be >= 1 and finite, got {ni}")
-            self.ni = mi.Float(float(ni))
-            self.kd = props.get_texture("kd", 0.5)
-            _check_texture_range("kd", self.kd, 0.0, 1.0, strict=False)
-            for name in ("sigma", "sigma_u", "sigma_v"):
-                if isinstance(getattr(self, name, None), mi.Texture):
-                    _check_texture_range(name, getattr(self, name), 0.0)
-            if isinstance(self.gamma, mi.Texture):
-                _check_texture_range("gamma", self.gamma, 1.5)
-            self.gaf = props.get("gaf", "smith")
-            if self.gaf not in GAF_OPTIONS:
-                raise ValueError(f"ilstd: 'gaf' must be one of {GAF_OPTIONS}, got {self.gaf!r}")
-            self.body = props.get("body", "table")
-            if self.body not in BODY_OPTIONS:
-                raise ValueError(f"ilstd: 'body' must be one of {BODY_OPTIONS}, got {self.body!r}")
-            textured = any(isinstance(getattr(self, n), mi.Texture)
-                           for n in self._roughness_params() + ("gamma",))
-            # the table needs uniform isotropic σ, γ and JIT arrays (not scalar_* variants)
-            self._use_table = self.body == "table" and not self.anisotropic and not textured and \
-                dr.is_jit_v(mi.Float)
-            self.body_samples = _read_int(props, "body_samples", DEFAULT_BUILD_SAMPLES if self._use_table
-                                          else DEFAULT_BODY_SAMPLES, 1, 4096)
-            self.table_theta = _read_int(props, "table_theta", DEFAULT_TABLE_THETA, 2, 512)
-            self.table_phi = _read_int(props, "table_phi", DEFAULT_TABLE_PHI, 2, 512)
+                self.sigma = p.sigma
+            self.gamma, self.ni, self.kd = p.gamma, p.ni, p.kd
+            self.gaf, self.body = p.gaf, p.body
+            self._use_table = p.use_table
+            self.body_samples, self.table_theta, self.table_phi = p.body_samples, p.table_theta, p.table_phi
             self._table = None
-            self._ms = multiscatter.plugin_options(props, gaf=self.gaf, textured=textured)
+            self._ms = p.multiscatter
 
             glossy = mi.BSDFFlags.GlossyReflection | mi.BSDFFlags.FrontSide
             diffuse = mi.BSDFFlags.DiffuseReflection | mi.BSDFFlags.FrontSide
@@ -319,8 +227,9 @@ def _define_class():
         def _model(self, si, active):
             dist = self._uniform_dist if self._uniform_dist is not None else self._distribution(si, active)
             kd = dr.clip(self.kd.eval(si, active), 0.0, 1.0)
-            return InterfacedLambertian(dist, self._ni, kd, gaf=self.gaf,
-                                        body_samples=self.body_samples, r_i=self._r_i, validate=False)
+            # the body evaluator: the table where there is one, else the polar rule
+            return InterfacedLambertian(dist, self._ni, kd, gaf=self.gaf, body_samples=self.body_samples,
+                                        body=self._table, r_i=self._r_i, validate=False)
 
         # ------------------------------------------------------------ BSDF API
         def _lobes(self, ctx):
@@ -341,10 +250,7 @@ def _define_class():
             model = self._model(si, active)
             value = mi.Color3f(0.0)
             if has_b and not self._kd_zero:     # Kd ≡ 0 (not differentiated): f_b = 0
-                if self._table is not None:     # f_b = Kd/(π ni² (1 − Kd r_i)) · B(i, o)
-                    value += model.body_factor() * self._table.eval(wi, wo)
-                else:
-                    value += model.body(wi, wo)
+                value += model.body(wi, wo)     # f_b = Kd/(π ni² (1 − Kd r_i)) · B(i, o)
             if has_s:
                 value += model.specular(wi, wo)
             value *= mi.Frame3f.cos_theta(wo)

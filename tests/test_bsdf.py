@@ -19,6 +19,7 @@ import itertools
 import os
 import sys
 import math
+import warnings
 
 import drjit as dr
 import mitsuba as mi
@@ -545,6 +546,21 @@ def test_scalar_variant_point_queries(gamma):
     env = dict(os.environ)
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=600)
     assert res.returncode == 0 and "ok" in res.stdout, res.stderr[-2000:]
+
+
+def test_import_warns_when_registration_fails(monkeypatch):
+    """``import ilstd`` with a variant set registers the plugin; a failure to register is a
+    RuntimeWarning that names the exception's type and message (not silence)."""
+    def broken():
+        raise ValueError("plugin definition is broken")
+    monkeypatch.setattr(ilstd, "register", broken)
+    with pytest.warns(RuntimeWarning, match="ValueError: plugin definition is broken"):
+        ilstd._auto_register()
+    monkeypatch.undo()
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        ilstd._auto_register()                      # a working registration is silent
+    assert mi.load_dict({"type": "ilstd"}) is not None
 
 
 def test_ni1_smooth_matches_diffuse():

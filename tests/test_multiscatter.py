@@ -16,7 +16,7 @@ from drjit.llvm.ad import Array3f, Float, UInt32
 from ilstd.multiscatter._rng import CounterRNG, hash_floats
 from ilstd.distributions import STD
 from ilstd.il import InterfacedLambertian
-from ilstd.multiscatter import EnergyCompensation, RandomWalkIL
+from ilstd.multiscatter import EnergyCompensation, RandomWalkIL, single_albedo
 
 BOUNCES = 64   # gamma = 1.6, sigma = 1 loses 8.6 % of the paths after 16 collisions, 0.08 % after 64
 
@@ -119,8 +119,7 @@ def test_first_order_matches_single_scattering_model(furnace):
     sub = [i for i, c in enumerate(GRID) if c[0] in (0.5, 1.0) and c[1] in (1.6, 8.0) and c[4] > 0]
     for i in sub:
         s, g, ni, kd, th = GRID[i]
-        ec = EnergyCompensation(_single_model(s, g, ni, kd))
-        ref = ec.single_albedo(ec.model, [math.cos(math.radians(th))])[0].numpy()[0]
+        ref = single_albedo(_single_model(s, g, ni, kd), [math.cos(math.radians(th))])[0].numpy()[0]
         single = w[i] * (order[i] == 1)
         tol = 4 * single.std() / math.sqrt(n) + 0.01 * ref
         assert abs(single.mean() - ref) < tol, (GRID[i], single.mean(), ref)
@@ -238,7 +237,7 @@ def test_compensation_coloured_kd():
     s, g, ni, kd, th, total_ref, _ = TABLE[3]
     ec = EnergyCompensation(_single_model(s, g, ni, kd))
     mu = math.cos(math.radians(th))
-    single = ec.single_albedo(ec.model, [mu])[0].numpy()[0]
+    single = single_albedo(ec.model, [mu])[0].numpy()[0]
     total = single + ec.albedo(Float(mu)).numpy()[0]
     assert abs(total - total_ref) < 0.03 * total_ref, (single, total, total_ref)
 
@@ -456,7 +455,8 @@ def test_plugin_compensate_gradients_match_finite_differences():
 
 # ------------------------------------------------------- V-groove multiple bounces (gaf='vcavity')
 from ilstd.distributions import vcavity_G  # noqa: E402
-from ilstd.multiscatter._all import VGrooveWalkIL, _frame  # noqa: E402
+from ilstd.multiscatter import VGrooveWalkIL  # noqa: E402
+from ilstd.multiscatter._facet import tangent_frame  # noqa: E402
 
 
 def _vcavity_single_mc(s, g, th, n=1000000, seed=0):
@@ -468,7 +468,7 @@ def _vcavity_single_mc(s, g, th, n=1000000, seed=0):
     m, _ = dist.sample(Array3f(0, 0, 1), Array2f(Float(rng.random(n)), Float(rng.random(n))), False)
     wi = Array3f(*_dir(th))
     u1, u2 = Float(rng.random(n)), Float(rng.random(n))
-    tx, ty = _frame(m)
+    tx, ty = tangent_frame(m)
     r = dr.sqrt(u1)
     sn, cs = dr.sincos(2 * math.pi * u2)
     o = dr.normalize(tx * (r * cs) + ty * (r * sn) + m * dr.sqrt(1 - u1))
@@ -548,5 +548,4 @@ def test_vgroove_eval_reciprocity_and_albedo():
 def _vgroove_spec1(walk, th):
     """Specular single-scattering albedo of the V-cavity model (deterministic quadrature)."""
     spec_only = InterfacedLambertian(walk.model.distribution, walk.model.ni, 0.0, gaf="vcavity")
-    return EnergyCompensation(spec_only).single_albedo(spec_only, [math.cos(math.radians(th))],
-                                                       n_spec=48, n_body=4)[0].numpy()[0]
+    return single_albedo(spec_only, [math.cos(math.radians(th))], n_spec=48, n_body=4)[0].numpy()[0]

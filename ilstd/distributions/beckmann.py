@@ -96,3 +96,8 @@ class Beckmann(MicrofacetDistribution):
         t = float_t(x, u)
         eps = 1e-15 if is_double(t) else 1e-7
         return dr.erfinv(dr.clip(2 * u - 1, -1 + eps, 1 - eps))
+
+    @property
+    def tail_shape(self):
+        """Shape ``a`` of the Student-t radial tail of the slopes: ∞ (the limit γ → ∞)."""
+        return math.inf

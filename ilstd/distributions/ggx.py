@@ -75,3 +75,8 @@ class GGX(MicrofacetDistribution):
         ny = t1
         nz = dr.maximum(sin_s * t2 + n3 * cos_s, 1e-150 if is_double(t) else 1e-18)
         return -nx / nz, -ny / nz, None
+
+    @property
+    def tail_shape(self):
+        """Shape ``a`` of the Student-t radial tail of the slopes: 1 (γ = 2)."""
+        return 1.0

@@ -1,9 +1,32 @@
-"""The interfaced-Lambertian (IL) microfacet model: specular and body terms."""
+"""The interfaced-Lambertian (IL) microfacet model: specular and body terms.
+
+The model and the evaluation of its body integral are kept apart:
+
+- ``_model.py``: :class:`InterfacedLambertian`, the model.  It owns the specular
+  term ``f_s`` (seed Eq. 2), the masking option and the body term's factorisation
+  ``f_b = body_factor · B(i, o)`` (seed Eq. 1 and 4); it evaluates nothing of ``B``
+  itself but calls its *body evaluator*.
+- A body evaluator is any object with ``integral(model, wi, wo) -> B(i, o)``:
+
+  - ``_body_quadrature.py``: ``PolarBodyRule``, the deterministic polar product rule
+    (the reference, the default, and what the tests compare against); it also
+    exposes its rings (``setup``, ``ring``, ``post_factor``, ``radial_rule``,
+    ``n_panels``) for the table;
+  - ``_body_table.py``: ``BodyTable``, ``B`` tabulated over ``(θi, θo, φ)`` for
+    uniform, isotropic parameters, built with AD from ``PolarBodyRule``'s rings (the
+    Mitsuba plugin's default).
+
+  A new evaluator (e.g. a parametric fit of ``B``) goes into a new private module
+  here and implements ``integral``; the model takes it as ``body=`` and nothing else
+  changes.
+
+The model knows nothing of the Mitsuba plugin, fitting or the CLI.
+"""
+from .._numerics.quadrature import fibonacci_nodes as fibonacci_nodes
+from ._body_quadrature import body_rule as body_rule
 from ._model import DEFAULT_BODY_SAMPLES as DEFAULT_BODY_SAMPLES
 from ._model import GAF_OPTIONS as GAF_OPTIONS
 from ._model import InterfacedLambertian as InterfacedLambertian
-from ._model import body_rule as body_rule
-from ._model import fibonacci_nodes as fibonacci_nodes
 from ._model import flat_body as flat_body
 
 __all__ = ["InterfacedLambertian", "GAF_OPTIONS", "DEFAULT_BODY_SAMPLES", "flat_body",

@@ -14,11 +14,11 @@ through ``(θi, θo, φ)``, ``φ = |φo − φi| ∈ [0, π]``, and it is recipr
 
 (``R → 1`` in the flat limit σ → 0, formulas.md §7.1, so the table is exact
 there; ``R = B`` for ``ni = 1``) on a regular grid in ``(θi, θo, φ)``, computed
-by the deterministic polar quadrature of ``body_integral`` with ``build_samples``
-nodes (≥ 480 for the 0.5 % accuracy of that rule), and interpolates it
-at eval — linearly on the two triangles of each (θi, θo) cell split along the
-diagonal θi = θo (B has a cusp there at φ = 0, the retro-reflection peak of i = o;
-bilinear interpolation across it was 1.7 % off at θi = θo = 85°), linearly in φ:
+by the deterministic polar rule (:class:`~ilstd.il._body_quadrature.PolarBodyRule`)
+with ``body_samples`` nodes (≥ 480 for the 0.5 % accuracy of that rule), and
+interpolates it at eval — linearly on the two triangles of each (θi, θo) cell split
+along the diagonal θi = θo (B has a cusp there at φ = 0, the retro-reflection peak of
+i = o, which bilinear interpolation across the diagonal smears), linearly in φ:
 
     B ≈ T(cos θi) T(cos θo) · exp(interp(log R)(θi, θo, φ)).
 
@@ -33,29 +33,31 @@ bilinear interpolation across it was 1.7 % off at θi = θo = 85°), linearly in
   θ node (``theta_max``) use the last node's ratio; ``T(cos θ)`` is evaluated exactly.
 * Trilinear gathers rather than ``dr.Texture3f``: the same code is generic over
   float32/float64 and scalar/LLVM/CUDA, and the (sorted) lookup stays exactly
-  reciprocal.  Cost per eval: 6 gathers, two Fresnel terms, three atan2, two logs, one exp.
+  reciprocal.
 
 Valid for a spatially uniform, isotropic STD (σ, γ, ni not textured); the
-plugin falls back to the quadrature otherwise.
+plugin falls back to the quadrature otherwise.  :class:`BodyTable` is a body evaluator
+of :class:`~ilstd.il.InterfacedLambertian` (``body=``).
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import drjit as dr
 
 from ..fresnel import fresnel_dielectric
+from ._body_quadrature import PolarBodyRule
 
 __all__ = ["BodyTable", "DEFAULT_TABLE_THETA", "DEFAULT_TABLE_PHI", "DEFAULT_BUILD_SAMPLES",
            "DEFAULT_JAC_THETA", "DEFAULT_JAC_PHI", "THETA_MAX_DEG"]
 
-#: Default grid: θ nodes per direction and φ nodes on [0, π] (README trade-off table).
+#: Default grid: θ nodes per direction and φ nodes on [0, π] (docs/theory/il.md).
 DEFAULT_TABLE_THETA = 96
 DEFAULT_TABLE_PHI = 96
 #: Grid of the Jacobian columns (∂ log R/∂σ, γ, ni), interpolated onto the table's nodes
-#: (Smith masking; V-cavity keeps the table's grid): the derivatives are smooth, and the
-#: forward-mode passes cost ~1.5× the primal each, so the coarser grid makes a rebuild with
-#: gradients ~2.5× cheaper (max deviation from the 96³ Jacobian: 4e-4 of its maximum).
+#: (Smith masking; V-cavity keeps the table's grid): the derivatives are smooth, so the
+#: coarser grid keeps their accuracy and makes a rebuild with gradients cheaper.
 DEFAULT_JAC_THETA = 48
 DEFAULT_JAC_PHI = 48
 #: Quadrature nodes per table entry (the polar rule meets 0.5 % at 480).
@@ -72,7 +74,7 @@ class BodyTable:
     - ``sigma``, ``gamma``: σ and γ of an isotropic STD, single (opaque) values;
       ``ni``: the relative index (single value).  Any of them may carry AD.
     - ``gaf``, ``body_samples``: masking option and node count of the
-      polar body rule (:meth:`ilstd.il.InterfacedLambertian.body_integral`) that
+      polar body rule (:class:`~ilstd.il._body_quadrature.PolarBodyRule`) that
       builds the table.
     - ``n_theta``, ``n_phi``: grid nodes per θ axis (on [0, ``theta_max``]) and
       on φ ∈ [0, π]; both ≥ 2.
@@ -83,15 +85,16 @@ class BodyTable:
     **Derivatives.**  The entries are ``R = S · Q`` with ``S`` the sum of the
     rule's radial rings and ``Q = G/(cos θi cos θo T_i T_o)``.  The rule is
     evaluated one radial node at a time (small kernels: a single kernel of the
-    whole 480-node rule takes minutes to compile in forward or reverse mode);
+    whole 480-node rule is slow to compile in forward or reverse mode);
     when σ, γ or ni carry AD, each ring's exact forward-mode derivatives
-    ``∂S/∂p`` (Dr.Jit AD; only for the parameters that carry AD) are accumulated, and the table is attached to the AD
-    graph as ``R + Σ_p ∂R/∂p (p − detach(p))`` (same primal; the adjoint of a
-    table entry reaches σ, γ and ni through the exact Jacobian of the rule).  The
-    Jacobian is computed on a coarser grid (``jac_theta`` × ``jac_theta`` × ``jac_phi``,
-    default 48³; ignored for ``gaf='vcavity'``) and interpolated onto the table's nodes.
-    :meth:`rebind` re-attaches a stored table to new AD variables of the same parameter
-    values without any quadrature.
+    ``∂S/∂p`` (Dr.Jit AD; only for the parameters that carry AD) are accumulated,
+    and the table is attached to the AD graph as ``R + Σ_p ∂R/∂p (p − detach(p))``
+    (same primal; the adjoint of a table entry reaches σ, γ and ni through the exact
+    Jacobian of the rule).  The Jacobian is computed on a coarser grid
+    (``jac_theta`` × ``jac_theta`` × ``jac_phi``, default 48³; ignored for
+    ``gaf='vcavity'``) and interpolated onto the table's nodes.  :meth:`rebind`
+    re-attaches a stored table to new AD variables of the same parameter values
+    without any quadrature.
     """
 
     def __init__(self, sigma, gamma, ni, gaf="smith", body_samples=DEFAULT_BUILD_SAMPLES,
@@ -99,68 +102,60 @@ class BodyTable:
                  warp=1.0, log=True, phi_warp=0.5, jac_theta=DEFAULT_JAC_THETA, jac_phi=DEFAULT_JAC_PHI):
         if n_theta < 2 or n_phi < 2:
             raise ValueError("BodyTable: n_theta and n_phi must be >= 2")
-        self.n_theta, self.n_phi = int(n_theta), int(n_phi)
+        self.grid = _Grid(int(n_theta), int(n_phi), math.radians(theta_max), float(warp),
+                          float(phi_warp))
         # the Jacobian grid: never finer than the table; the table's own for V-cavity, whose
-        # per-node masking makes the derivatives less smooth (1.2 % of their maximum off at 48³)
+        # per-node masking makes the derivatives less smooth
         if gaf == "vcavity":
             jac_theta = jac_phi = None
-        self.jac_theta = min(int(jac_theta or n_theta), self.n_theta)
-        self.jac_phi = min(int(jac_phi or n_phi), self.n_phi)
-        self.theta_max = math.radians(theta_max)
-        self.warp = float(warp)
+        self.jac_grid = self.grid.resized(min(int(jac_theta or n_theta), self.grid.n_theta),
+                                          min(int(jac_phi or n_phi), self.grid.n_phi))
         self.log = bool(log)
-        self.phi_warp = float(phi_warp)
         self.gaf, self.body_samples = gaf, body_samples
+        self.rule = PolarBodyRule(body_samples)
         self.ni = ni
         self.values = self._build(sigma, gamma, ni)
 
-    # ------------------------------------------------------------------ build
-    def _nodes(self, t):
-        """Directions (wi, wo) of the half table θi ≤ θo and its full index map."""
-        import numpy as np     # integer index bookkeeping only; every value is Dr.Jit
-        nt, nph = self.n_theta, self.n_phi
-        u_t = dr.uint32_array_t(t)
-        a_idx, b_idx = np.triu_indices(nt)
-        n_half = len(a_idx)
-        c_all = np.tile(np.arange(nph), n_half)
-        a_all = np.repeat(a_idx, nph)
-        b_all = np.repeat(b_idx, nph)
-        th_nodes = t(self.theta_nodes())
-        sa, ca = dr.sincos(dr.gather(t, th_nodes, u_t(np.asarray(a_all, np.uint32))))
-        sb, cb = dr.sincos(dr.gather(t, th_nodes, u_t(np.asarray(b_all, np.uint32))))
-        sp, cp = dr.sincos(dr.gather(t, t(self.phi_nodes()), u_t(np.asarray(c_all, np.uint32))))
-        v3 = _vector3_t(t)
-        wi = v3(sa, 0 * sa, ca)
-        wo = v3(sb * cp, sb * sp, cb)
-        pos = np.full((nt, nt), -1, np.int64)
-        pos[a_idx, b_idx] = np.arange(n_half)
-        pos[b_idx, a_idx] = np.arange(n_half)
-        full_idx = (pos[:, :, None] * nph + np.arange(nph)[None, None, :]).ravel()
-        return wi, wo, u_t(np.asarray(full_idx, np.uint32))
+    @property
+    def n_theta(self):
+        """θ nodes per direction."""
+        return self.grid.n_theta
 
+    @property
+    def n_phi(self):
+        """φ nodes on [0, π]."""
+        return self.grid.n_phi
+
+    def theta_nodes(self):
+        """θ nodes of the table (:meth:`_Grid.theta_nodes`)."""
+        return self.grid.theta_nodes()
+
+    def phi_nodes(self):
+        """φ nodes of the table (:meth:`_Grid.phi_nodes`)."""
+        return self.grid.phi_nodes()
+
+    # ------------------------------------------------------------------ build
     def _build(self, sigma, gamma, ni):
         t = type(sigma)
         if not dr.is_jit_v(t):
             raise TypeError("BodyTable needs Dr.Jit array parameters (JIT variants)")
         params = [sigma, gamma, ni]
         diff = [k for k, p in enumerate(params) if dr.grad_enabled(p)]   # Jacobian columns needed
-        wi, wo, full_idx = self._nodes(t)
-        coarse = diff and (self.jac_theta, self.jac_phi) != (self.n_theta, self.n_phi)
+        wi, wo, full_idx = self.grid.nodes(t)
+        coarse = diff and self.jac_grid != self.grid
         s_val, q_val, s_jac, q_jac = self._integrate(params, [] if coarse else diff, wi, wo)
         ratio = s_val * q_val
         value = dr.log(dr.maximum(ratio, 1e-30)) if self.log else ratio
         dr.eval(value)
         if coarse:
             # the columns on the coarse grid, interpolated (like eval) at this table's nodes
-            jt = BodyTable.__new__(BodyTable)
-            jt.__dict__.update(self.__dict__)
-            jt.n_theta, jt.n_phi = self.jac_theta, self.jac_phi
-            cwi, cwo, cidx = jt._nodes(t)
-            cs, cq, csj, cqj = jt._integrate(params, diff, cwi, cwo)
-            ccols = jt._columns(diff, cs, cq, csj, cqj)
+            jg = self.jac_grid
+            cwi, cwo, cidx = jg.nodes(t)
+            cs, cq, csj, cqj = self._integrate(params, diff, cwi, cwo)
+            ccols = self._columns(diff, cs, cq, csj, cqj)
             cols = {}
             for k, c in ccols.items():
-                cols[k] = jt._interp(dr.gather(t, c, cidx), wi, wo)
+                cols[k] = jg.interp(dr.gather(t, c, cidx), wi, wo)
                 dr.eval(cols[k])
         else:
             cols = self._columns(diff, s_val, q_val, s_jac, q_jac)
@@ -190,10 +185,11 @@ class BodyTable:
         from ._model import InterfacedLambertian
         t = type(params[0])
         with_grad = bool(diff)
+        rule = self.rule
 
         def model_of(ps):
             return InterfacedLambertian(STD(ps[0], ps[1], validate=False), ps[2], 1.0, gaf=self.gaf,
-                                        body_samples=self.body_samples, validate=False)
+                                        body_samples=self.body_samples, body=rule, validate=False)
 
         def fresh():       # detached copies; AD-enabled when derivatives are needed
             ps = [t(dr.detach(p)) for p in params]
@@ -220,19 +216,16 @@ class BodyTable:
         # post factor Q = G/(ci co T_i T_o)
         def post(model):
             trans = (1 - fresnel_dielectric(wi.z, model.ni)) * (1 - fresnel_dielectric(wo.z, model.ni))
-            return model._body_post(wi, wo) / trans
+            return rule.post_factor(model, wi, wo) / trans
 
         q_val, q_jac = value_and_jac(post)
         s_val, s_jac = 0, [0] * len(diff)
-        from ._model import body_rule, _gauss_legendre
-        n_s, _ = body_rule(self.body_samples)
-        rule = _gauss_legendre(n_s)
-        for panel in range(5):
-            for x_k, w_k in rule:
+        for panel in range(rule.n_panels):
+            for x_k, w_k in rule.radial_rule:
                 xk, wk = dr.opaque(t, x_k), dr.opaque(t, w_k)
 
                 def ring(model):
-                    return model._body_ring(model._body_setup(wi, wo), panel, xk, wk)
+                    return rule.ring(model, rule.setup(model, wi, wo), panel, xk, wk)
                 v, j = value_and_jac(ring)
                 s_val = s_val + v
                 s_jac = [a + b for a, b in zip(s_jac, j)] if with_grad else s_jac
@@ -273,6 +266,63 @@ class BodyTable:
         self.ni = ni              # the exact T(cos θ) factors of eval use it
         self.values = self._attach([sigma, gamma, ni])
         return self
+
+    # ------------------------------------------------------------------ eval
+    def eval(self, wi, wo):
+        """``B(i, o)`` by interpolation of the (log) ratio table (0 unless both
+        directions are above the surface)."""
+        ci, co = wi.z, wo.z
+        res = self.grid.interp(self.values, wi, wo)
+        if self.log:
+            res = dr.exp(res)
+        trans = (1 - fresnel_dielectric(dr.maximum(ci, 0), self.ni)) * \
+            (1 - fresnel_dielectric(dr.maximum(co, 0), self.ni))
+        return dr.select((ci > 0) & (co > 0), res * trans, 0)
+
+    def integral(self, model, wi, wo):
+        """``B(i, o)`` as a body evaluator of ``model`` (:meth:`eval`; the table holds
+        its own σ, γ, ni and masking)."""
+        return self.eval(wi, wo)
+
+
+@dataclasses.dataclass(frozen=True)
+class _Grid:
+    """The ``(θi, θo, φ)`` grid of a body table: ``n_theta`` warped θ nodes on
+    [0, ``theta_max``] (radians, warp β) per direction and ``n_phi`` warped φ nodes
+    on [0, π] (warp α = ``phi_warp``); its nodes and its interpolation."""
+
+    n_theta: int
+    n_phi: int
+    theta_max: float
+    warp: float
+    phi_warp: float
+
+    def resized(self, n_theta, n_phi):
+        """The same axes with other node counts."""
+        return dataclasses.replace(self, n_theta=n_theta, n_phi=n_phi)
+
+    def nodes(self, t):
+        """Directions (wi, wo) of the half table θi ≤ θo and its full index map."""
+        import numpy as np     # integer index bookkeeping only; every value is Dr.Jit
+        nt, nph = self.n_theta, self.n_phi
+        u_t = dr.uint32_array_t(t)
+        a_idx, b_idx = np.triu_indices(nt)
+        n_half = len(a_idx)
+        c_all = np.tile(np.arange(nph), n_half)
+        a_all = np.repeat(a_idx, nph)
+        b_all = np.repeat(b_idx, nph)
+        th_nodes = t(self.theta_nodes())
+        sa, ca = dr.sincos(dr.gather(t, th_nodes, u_t(np.asarray(a_all, np.uint32))))
+        sb, cb = dr.sincos(dr.gather(t, th_nodes, u_t(np.asarray(b_all, np.uint32))))
+        sp, cp = dr.sincos(dr.gather(t, t(self.phi_nodes()), u_t(np.asarray(c_all, np.uint32))))
+        v3 = _vector3_t(t)
+        wi = v3(sa, 0 * sa, ca)
+        wo = v3(sb * cp, sb * sp, cb)
+        pos = np.full((nt, nt), -1, np.int64)
+        pos[a_idx, b_idx] = np.arange(n_half)
+        pos[b_idx, a_idx] = np.arange(n_half)
+        full_idx = (pos[:, :, None] * nph + np.arange(nph)[None, None, :]).ravel()
+        return wi, wo, u_t(np.asarray(full_idx, np.uint32))
 
     def _s_of_theta(self, th, cos_th):
         """Warped θ coordinate ``s(θ) = θ − β log cos θ`` (node spacing ∝ 1/(1 + β tan θ):
@@ -317,19 +367,7 @@ class BodyTable:
         s_max = self.theta_max - self.warp * math.log(math.cos(self.theta_max))
         return self._s_of_theta(th, c) * ((self.n_theta - 1) / s_max)
 
-    # ------------------------------------------------------------------ eval
-    def eval(self, wi, wo):
-        """``B(i, o)`` by interpolation of the (log) ratio table (0 unless both
-        directions are above the surface)."""
-        ci, co = wi.z, wo.z
-        res = self._interp(self.values, wi, wo)
-        if self.log:
-            res = dr.exp(res)
-        trans = (1 - fresnel_dielectric(dr.maximum(ci, 0), self.ni)) * \
-            (1 - fresnel_dielectric(dr.maximum(co, 0), self.ni))
-        return dr.select((ci > 0) & (co > 0), res * trans, 0)
-
-    def _interp(self, values, wi, wo):
+    def interp(self, values, wi, wo):
         """Interpolation of a full table ``values`` of this grid at ``(wi, wo)``."""
         t = type(wi.z)
         u_t = dr.uint32_array_t(t)

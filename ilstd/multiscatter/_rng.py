@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import drjit as dr
 
-__all__ = ["pcg_hash", "hash_floats", "CounterRNG", "uniform_at"]
+__all__ = ["pcg_hash", "hash_floats", "CounterRNG", "uniform_at", "key_from_samples", "key_from_directions"]
 
 _M32 = 0xFFFFFFFF
 
@@ -104,3 +104,13 @@ def uniform_at(key, counter, t):
     f32 = dr.float32_array_t(t)
     u = f32(bits >> 8) * (1.0 / 16777216.0)
     return (u if t is f32 else t(u)), counter + u_t(1)
+
+
+def key_from_samples(sample1, sample2, seed=0):
+    """``UInt32`` walk key from Mitsuba's ``sample1`` (Float) and ``sample2`` (Point2f)."""
+    return hash_floats(sample1, sample2.x, sample2.y, seed=seed)
+
+
+def key_from_directions(wi, wo, seed=1):
+    """``UInt32`` key from the bits of ``(wi, wo)``: deterministic per direction pair."""
+    return hash_floats(wi.x, wi.y, wi.z, wo.x, wo.y, wo.z, seed=seed)

@@ -707,6 +707,11 @@ class STD(MicrofacetDistribution):
         s0 = tab.first_slope(self._g, _table_eta(mu), u1)
         return s0, (tab.newton_steps if self._regime == "exact" else 2), True
 
+    @property
+    def tail_shape(self):
+        """Shape ``a`` of the Student-t radial tail of the slopes: γ − 1."""
+        return self._a
+
 
 def _t_newton(residual, q, s, steps, lo=0.0, hi=0.5 * math.pi, evaluate=False):
     """Safeguarded Newton iteration for the t quantile in ``s = atan z``; returns ``z``."""
