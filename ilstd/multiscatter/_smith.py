@@ -26,7 +26,7 @@ import drjit as dr
 from .._numerics.arrays import tiny
 from ..fresnel import fresnel_dielectric
 from ._facet import array2_t, facet_body, scatter
-from ._rng import key_from_directions, uniform_at
+from ._rng import uniform_at
 from ._walk import Walk
 
 __all__ = ["RandomWalkIL", "C1", "invC1"]
@@ -92,97 +92,73 @@ class RandomWalkIL(Walk):
         return spec + facet_body(model, omega, wo, m)
 
     # ------------------------------------------------------------ walks
-    def sample(self, wi, key, *, return_order=False):
-        """Follow one walk from ``wi`` (``wi.z > 0``).
-
-        ``key``: a ``UInt32`` array (e.g. :func:`~ilstd.multiscatter.key_from_samples`).
-
-        Returns ``(wo, weight)`` with ``wo`` the escape direction and ``weight``
-        the path throughput (0 for paths still inside after ``max_bounces``);
-        ``E[weight · g(wo)] = ∫ f(wi, wo) cos θo g(wo) dωo``.  With
-        ``return_order=True`` also the number of collisions (``UInt32``).
-        """
+    def _walk_sample(self, wi, key):
+        """One walk from the detached ``wi`` (AD suspended): ``(wo, weight, order)``."""
         t, spec_t, u_t = self._types(wi)
         n = dr.width(wi)
         kmax = u_t(self.max_bounces)
         model = self.model
-        with dr.suspend_grad():
-            wi = dr.detach(wi)
-            wr = -wi
-            hr = dr.full(t, _H_START, n)
-            weight = dr.full(spec_t, 1, n)
-            alive = wi.z > 0
-            out_w = dr.zeros(spec_t, n)
-            out_o = type(wi)(0, 0, 1) + 0 * wi
-            order = dr.zeros(u_t, n)
-            ctr = dr.zeros(u_t, n)
-            k = dr.zeros(u_t, n)
+        wr = -wi
+        hr = dr.full(t, _H_START, n)
+        weight = dr.full(spec_t, 1, n)
+        alive = wi.z > 0
+        out_w = dr.zeros(spec_t, n)
+        out_o = type(wi)(0, 0, 1) + 0 * wi
+        order = dr.zeros(u_t, n)
+        ctr = dr.zeros(u_t, n)
+        k = dr.zeros(u_t, n)
 
-            def cond(wr, hr, weight, alive, out_w, out_o, order, ctr, k):
-                return alive & (k <= kmax)
+        def cond(wr, hr, weight, alive, out_w, out_o, order, ctr, k):
+            return alive & (k <= kmax)
 
-            def body(wr, hr, weight, alive, out_w, out_o, order, ctr, k):
-                u, ctr = uniform_at(key, ctr, t)
-                hr, escape = self._height(wr, hr, u)
-                esc = alive & escape
-                out_w = dr.select(esc, weight, out_w)
-                out_o = dr.select(esc, wr, out_o)
-                order = dr.select(esc, k, order)
-                alive = alive & ~escape
-                omega = -wr
-                m, ctr = self._sample_facet(omega, key, ctr, t)
-                o, _, weight, ctr = scatter(model, omega, m, weight, key, ctr, t)
-                wr = dr.select(alive, o, wr)
-                alive = alive & dr.isfinite(hr) & dr.isfinite(wr.z)
-                return wr, hr, weight, alive, out_w, out_o, order, ctr, k + 1
+        def body(wr, hr, weight, alive, out_w, out_o, order, ctr, k):
+            u, ctr = uniform_at(key, ctr, t)
+            hr, escape = self._height(wr, hr, u)
+            esc = alive & escape
+            out_w = dr.select(esc, weight, out_w)
+            out_o = dr.select(esc, wr, out_o)
+            order = dr.select(esc, k, order)
+            alive = alive & ~escape
+            omega = -wr
+            m, ctr = self._sample_facet(omega, key, ctr, t)
+            o, _, weight, ctr = scatter(model, omega, m, weight, key, ctr, t)
+            wr = dr.select(alive, o, wr)
+            alive = alive & dr.isfinite(hr) & dr.isfinite(wr.z)
+            return wr, hr, weight, alive, out_w, out_o, order, ctr, k + 1
 
-            state = self._loop((wr, hr, weight, alive, out_w, out_o, order, ctr, k), cond, body, "walk_sample")
-            out_o, out_w, order = state[5], state[4], state[6]
-            out_w = dr.select(dr.isfinite(out_w), out_w, 0)
-        if return_order:
-            return out_o, out_w, order
-        return out_o, out_w
+        state = self._loop((wr, hr, weight, alive, out_w, out_o, order, ctr, k), cond, body, "walk_sample")
+        return state[5], state[4], state[6]
 
-    def eval(self, wi, wo, key=None, *, min_order=1, max_order=None):
-        """Unbiased estimate of ``f(wi, wo) cos θo`` by NEE at every collision (detached).
-
-        - ``key``: ``UInt32`` array; default
-          :func:`~ilstd.multiscatter.key_from_directions` (``wi``, ``wo``).
-        - ``min_order`` / ``max_order``: keep only scattering orders in that
-          range (``min_order=2``: the multiple-scattering part alone).
-        """
+    def _walk_eval(self, wi, wo, key, kmin, kmax):
+        """NEE at every collision for the detached ``wi``, ``wo`` (AD suspended): the sum
+        ``Σ weight · p(ω, wo) · G1(wo, h)`` over the orders in ``[kmin, kmax]``."""
         t, spec_t, u_t = self._types(wi)
-        if key is None:
-            key = key_from_directions(wi, wo)
-        kmax, kmin = self._order_range(u_t, min_order, max_order)
         model = self.model
         n = max(dr.width(wi), dr.width(wo))
-        with dr.suspend_grad():
-            wi, wo = dr.detach(wi), dr.detach(wo)
-            lam_o = model.distribution.smith_lambda(wo)
-            wr = -wi + 0 * wo
-            hr = dr.full(t, _H_START, n)
-            weight = dr.full(spec_t, 1, n)
-            alive = (wi.z > 0) & (wo.z > 0)
-            total = dr.zeros(spec_t, n)
-            ctr = dr.zeros(u_t, n)
-            k = dr.zeros(u_t, n)
+        lam_o = model.distribution.smith_lambda(wo)
+        wr = -wi + 0 * wo
+        hr = dr.full(t, _H_START, n)
+        weight = dr.full(spec_t, 1, n)
+        alive = (wi.z > 0) & (wo.z > 0)
+        total = dr.zeros(spec_t, n)
+        ctr = dr.zeros(u_t, n)
+        k = dr.zeros(u_t, n)
 
-            def cond(wr, hr, weight, alive, total, ctr, k):
-                return alive & (k < kmax)
+        def cond(wr, hr, weight, alive, total, ctr, k):
+            return alive & (k < kmax)
 
-            def body(wr, hr, weight, alive, total, ctr, k):
-                u, ctr = uniform_at(key, ctr, t)
-                hr, escape = self._height(wr, hr, u)
-                alive = alive & ~escape
-                omega = -wr
-                m, ctr = self._sample_facet(omega, key, ctr, t)
-                nee = weight * self._phase_eval(omega, wo, m) * self._masking_at(wo, hr, lam_o)
-                total = total + dr.select(alive & (k + 1 >= kmin) & dr.isfinite(nee), nee, 0)
-                o, _, weight, ctr = scatter(model, omega, m, weight, key, ctr, t)
-                wr = dr.select(alive, o, wr)
-                alive = alive & dr.isfinite(hr) & dr.isfinite(wr.z)
-                return wr, hr, weight, alive, total, ctr, k + 1
+        def body(wr, hr, weight, alive, total, ctr, k):
+            u, ctr = uniform_at(key, ctr, t)
+            hr, escape = self._height(wr, hr, u)
+            alive = alive & ~escape
+            omega = -wr
+            m, ctr = self._sample_facet(omega, key, ctr, t)
+            nee = weight * self._phase_eval(omega, wo, m) * self._masking_at(wo, hr, lam_o)
+            total = total + dr.select(alive & (k + 1 >= kmin) & dr.isfinite(nee), nee, 0)
+            o, _, weight, ctr = scatter(model, omega, m, weight, key, ctr, t)
+            wr = dr.select(alive, o, wr)
+            alive = alive & dr.isfinite(hr) & dr.isfinite(wr.z)
+            return wr, hr, weight, alive, total, ctr, k + 1
 
-            state = self._loop((wr, hr, weight, alive, total, ctr, k), cond, body, "walk_eval")
+        state = self._loop((wr, hr, weight, alive, total, ctr, k), cond, body, "walk_eval")
         return state[4]

@@ -10,7 +10,7 @@ import drjit as dr
 from .._numerics.arrays import float_t
 from ..fresnel import fresnel_dielectric
 from ._facet import array2_t, facet_body, scatter
-from ._rng import key_from_directions, uniform_at
+from ._rng import uniform_at
 from ._walk import Walk
 
 __all__ = ["VGrooveWalkIL"]
@@ -99,110 +99,101 @@ class VGrooveWalkIL(Walk):
         pz = s + 0 * px
         return m_a, m_b, d, s, c, px, pz, ctr
 
-    def sample(self, wi, key, *, return_order=False):
-        """One walk in a groove: ``(wo, weight)`` as :meth:`~ilstd.multiscatter.RandomWalkIL.sample`
-        (escapes right after a specular event at order ≥ 2 get weight 0, see the class doc)."""
+    def _walk_sample(self, wi, key):
+        """One walk in a groove from the detached ``wi`` (AD suspended): ``(wo, weight,
+        order)``; escapes right after a specular event at order ≥ 2 get weight 0 (class doc)."""
         t, spec_t, u_t = self._types(wi)
         n = dr.width(wi)
         kmax = u_t(self.max_bounces)
         model = self.model
-        with dr.suspend_grad():
-            wi = dr.detach(wi)
-            m_a, m_b, d, s, c, px, pz, ctr = self._start(wi, key)
-            v = -wi
-            wall = dr.zeros(u_t, n)
-            weight = dr.full(spec_t, 1, n)
-            alive = wi.z > 0
-            out_w = dr.zeros(spec_t, n)
-            out_o = type(wi)(0, 0, 1) + 0 * wi
-            order = dr.zeros(u_t, n)
-            last_spec = dr.zeros(dr.mask_t(t), n)
-            prev_spec = dr.zeros(dr.mask_t(t), n)
-            k = dr.zeros(u_t, n)
+        m_a, m_b, d, s, c, px, pz, ctr = self._start(wi, key)
+        v = -wi
+        wall = dr.zeros(u_t, n)
+        weight = dr.full(spec_t, 1, n)
+        alive = wi.z > 0
+        out_w = dr.zeros(spec_t, n)
+        out_o = type(wi)(0, 0, 1) + 0 * wi
+        order = dr.zeros(u_t, n)
+        last_spec = dr.zeros(dr.mask_t(t), n)
+        prev_spec = dr.zeros(dr.mask_t(t), n)
+        k = dr.zeros(u_t, n)
 
-            def cond(px, pz, v, wall, weight, alive, out_w, out_o, order, last_spec, prev_spec, ctr, k):
-                return alive & (k <= kmax)
+        def cond(px, pz, v, wall, weight, alive, out_w, out_o, order, last_spec, prev_spec, ctr, k):
+            return alive & (k <= kmax)
 
-            def body(px, pz, v, wall, weight, alive, out_w, out_o, order, last_spec, prev_spec, ctr, k):
-                vx = dr.dot(v, d)
-                tt, hit, ok = self._trace(px, pz, vx, v.z, s, c, wall)
-                esc = alive & ok & (hit == 0)
-                keep = esc & ~(last_spec & prev_spec & (k >= 2))
-                out_w = dr.select(keep, weight, out_w)
-                out_o = dr.select(esc, v, out_o)
-                order = dr.select(esc, k, order)
-                alive = alive & ok & (hit != 0)
-                px, pz = px + tt * vx, pz + tt * v.z
-                m = dr.select(hit == 1, m_a, m_b)
-                o, spec, weight, ctr = scatter(model, -v, m, weight, key, ctr, t)
-                v = dr.select(alive, o, v)
-                wall = dr.select(alive, hit, wall)
-                prev_spec = last_spec
-                last_spec = spec
-                alive = alive & dr.isfinite(px) & dr.isfinite(v.z)
-                return px, pz, v, wall, weight, alive, out_w, out_o, order, last_spec, prev_spec, ctr, k + 1
+        def body(px, pz, v, wall, weight, alive, out_w, out_o, order, last_spec, prev_spec, ctr, k):
+            vx = dr.dot(v, d)
+            tt, hit, ok = self._trace(px, pz, vx, v.z, s, c, wall)
+            esc = alive & ok & (hit == 0)
+            keep = esc & ~(last_spec & prev_spec & (k >= 2))
+            out_w = dr.select(keep, weight, out_w)
+            out_o = dr.select(esc, v, out_o)
+            order = dr.select(esc, k, order)
+            alive = alive & ok & (hit != 0)
+            px, pz = px + tt * vx, pz + tt * v.z
+            m = dr.select(hit == 1, m_a, m_b)
+            o, spec, weight, ctr = scatter(model, -v, m, weight, key, ctr, t)
+            v = dr.select(alive, o, v)
+            wall = dr.select(alive, hit, wall)
+            prev_spec = last_spec
+            last_spec = spec
+            alive = alive & dr.isfinite(px) & dr.isfinite(v.z)
+            return px, pz, v, wall, weight, alive, out_w, out_o, order, last_spec, prev_spec, ctr, k + 1
 
-            state = self._loop((px, pz, v, wall, weight, alive, out_w, out_o, order, last_spec, prev_spec,
-                                ctr, k),
-                               cond, body, "vgroove_sample")
-            out_w, out_o, order = state[6], state[7], state[8]
-            out_w = dr.select(dr.isfinite(out_w), out_w, 0)
-        if return_order:
-            return out_o, out_w, order
-        return out_o, out_w
+        state = self._loop((px, pz, v, wall, weight, alive, out_w, out_o, order, last_spec, prev_spec,
+                            ctr, k),
+                           cond, body, "vgroove_sample")
+        return state[7], state[6], state[8]
 
-    def eval(self, wi, wo, key=None, *, min_order=1, max_order=None):
-        """Estimate of the body-connected part of ``f(wi, wo) cos θo`` (class doc), detached."""
+    def _walk_eval(self, wi, wo, key, kmin, kmax):
+        """The body-connected NEE estimate (class doc) for the detached ``wi``, ``wo``
+        (AD suspended), orders in ``[kmin, kmax]``."""
         t, spec_t, u_t = self._types(wi)
-        if key is None:
-            key = key_from_directions(wi, wo)
-        kmax, kmin = self._order_range(u_t, min_order, max_order)
         model = self.model
         n = max(dr.width(wi), dr.width(wo))
-        with dr.suspend_grad():
-            wi, wo = dr.detach(wi) + 0 * wo, dr.detach(wo) + 0 * wi
-            m_a, m_b, d, s, c, px, pz, ctr = self._start(wi, key)
-            wox = dr.dot(wo, d)
-            v = -wi
-            wall = dr.zeros(u_t, n)
-            weight = dr.full(spec_t, 1, n)
-            alive = (wi.z > 0) & (wo.z > 0)
-            total = dr.zeros(spec_t, n)
-            k = dr.zeros(u_t, n)
+        wi, wo = wi + 0 * wo, wo + 0 * wi
+        m_a, m_b, d, s, c, px, pz, ctr = self._start(wi, key)
+        wox = dr.dot(wo, d)
+        v = -wi
+        wall = dr.zeros(u_t, n)
+        weight = dr.full(spec_t, 1, n)
+        alive = (wi.z > 0) & (wo.z > 0)
+        total = dr.zeros(spec_t, n)
+        k = dr.zeros(u_t, n)
 
-            def cond(px, pz, v, wall, weight, alive, total, ctr, k):
-                return alive & (k < kmax)
+        def cond(px, pz, v, wall, weight, alive, total, ctr, k):
+            return alive & (k < kmax)
 
-            def body(px, pz, v, wall, weight, alive, total, ctr, k):
-                vx = dr.dot(v, d)
-                tt, hit, ok = self._trace(px, pz, vx, v.z, s, c, wall)
-                alive = alive & ok & (hit != 0)
-                px, pz = px + tt * vx, pz + tt * v.z
-                m = dr.select(hit == 1, m_a, m_b)
-                omega = -v
-                # next event: the body lobe of this facet towards wo, if the opening is visible
-                _, hit_o, ok_o = self._trace(px, pz, wox, wo.z, s, c, hit)
-                nee = weight * facet_body(model, omega, wo, m)
-                use = alive & ok_o & (hit_o == 0) & (k + 1 >= kmin) & dr.isfinite(nee)
-                total = total + dr.select(use, nee, 0)
-                # ... and through one specular reflection on the other facet (reflections
-                # preserve solid angle): body towards o1 = (I − 2 m mᵀ) wo, then F
-                other = dr.select(hit == 1, u_t(2), u_t(1))
-                m_o = dr.select(hit == 1, m_b, m_a)
-                c_wo = dr.dot(wo, m_o)
-                o1 = wo - 2 * c_wo * m_o                  # Householder: reflecting o1 on m_o gives wo
-                o1x = dr.dot(o1, d)
-                t1, hit1, ok1 = self._trace(px, pz, o1x, o1.z, s, c, hit)
-                _, hit2, ok2 = self._trace(px + t1 * o1x, pz + t1 * o1.z, wox, wo.z, s, c, hit1)
-                chain = weight * facet_body(model, omega, o1, m) * fresnel_dielectric(c_wo, model.ni)
-                use1 = alive & ok1 & ok2 & (hit1 == other) & (hit2 == 0) & (c_wo > 0) & \
-                    (k + 2 >= kmin) & (k + 2 <= kmax) & dr.isfinite(chain)
-                total = total + dr.select(use1, chain, 0)
-                o, _, weight, ctr = scatter(model, omega, m, weight, key, ctr, t)
-                v = dr.select(alive, o, v)
-                wall = dr.select(alive, hit, wall)
-                alive = alive & dr.isfinite(px) & dr.isfinite(v.z)
-                return px, pz, v, wall, weight, alive, total, ctr, k + 1
+        def body(px, pz, v, wall, weight, alive, total, ctr, k):
+            vx = dr.dot(v, d)
+            tt, hit, ok = self._trace(px, pz, vx, v.z, s, c, wall)
+            alive = alive & ok & (hit != 0)
+            px, pz = px + tt * vx, pz + tt * v.z
+            m = dr.select(hit == 1, m_a, m_b)
+            omega = -v
+            # next event: the body lobe of this facet towards wo, if the opening is visible
+            _, hit_o, ok_o = self._trace(px, pz, wox, wo.z, s, c, hit)
+            nee = weight * facet_body(model, omega, wo, m)
+            use = alive & ok_o & (hit_o == 0) & (k + 1 >= kmin) & dr.isfinite(nee)
+            total = total + dr.select(use, nee, 0)
+            # ... and through one specular reflection on the other facet (reflections
+            # preserve solid angle): body towards o1 = (I − 2 m mᵀ) wo, then F
+            other = dr.select(hit == 1, u_t(2), u_t(1))
+            m_o = dr.select(hit == 1, m_b, m_a)
+            c_wo = dr.dot(wo, m_o)
+            o1 = wo - 2 * c_wo * m_o                  # Householder: reflecting o1 on m_o gives wo
+            o1x = dr.dot(o1, d)
+            t1, hit1, ok1 = self._trace(px, pz, o1x, o1.z, s, c, hit)
+            _, hit2, ok2 = self._trace(px + t1 * o1x, pz + t1 * o1.z, wox, wo.z, s, c, hit1)
+            chain = weight * facet_body(model, omega, o1, m) * fresnel_dielectric(c_wo, model.ni)
+            use1 = alive & ok1 & ok2 & (hit1 == other) & (hit2 == 0) & (c_wo > 0) & \
+                (k + 2 >= kmin) & (k + 2 <= kmax) & dr.isfinite(chain)
+            total = total + dr.select(use1, chain, 0)
+            o, _, weight, ctr = scatter(model, omega, m, weight, key, ctr, t)
+            v = dr.select(alive, o, v)
+            wall = dr.select(alive, hit, wall)
+            alive = alive & dr.isfinite(px) & dr.isfinite(v.z)
+            return px, pz, v, wall, weight, alive, total, ctr, k + 1
 
-            state = self._loop((px, pz, v, wall, weight, alive, total, ctr, k), cond, body, "vgroove_eval")
+        state = self._loop((px, pz, v, wall, weight, alive, total, ctr, k), cond, body, "vgroove_eval")
         return state[6]

@@ -5,6 +5,7 @@ import drjit as dr
 
 from .._numerics.arrays import float_t
 from ._facet import spectrum_type
+from ._rng import key_from_directions
 
 __all__ = ["Walk"]
 
@@ -49,7 +50,45 @@ class Walk:
         t = float_t(wi)
         return t, spectrum_type(self.model, t), dr.uint32_array_t(t)
 
-    def _order_range(self, u_t, min_order, max_order):
-        """``(kmax, kmin)`` as ``u_t`` for the kept scattering orders of ``eval``."""
+    def sample(self, wi, key, *, return_order=False):
+        """Follow one walk from ``wi`` (``wi.z > 0``), detached from AD.
+
+        ``key``: a ``UInt32`` array (e.g. :func:`~ilstd.multiscatter.key_from_samples`).
+
+        Returns ``(wo, weight)`` with ``wo`` the escape direction and ``weight``
+        the path throughput (0 for paths still inside after ``max_bounces``, and
+        where the walk leaves out a path, see the walk's class docstring);
+        ``E[weight · g(wo)] = ∫ f(wi, wo) cos θo g(wo) dωo``.  With
+        ``return_order=True`` also the number of collisions (``UInt32``).
+        """
+        with dr.suspend_grad():
+            wo, weight, order = self._walk_sample(dr.detach(wi), key)
+            weight = dr.select(dr.isfinite(weight), weight, 0)
+        if return_order:
+            return wo, weight, order
+        return wo, weight
+
+    def eval(self, wi, wo, key=None, *, min_order=1, max_order=None):
+        """Estimate of ``f(wi, wo) cos θo`` by next-event estimation at every collision
+        (detached; unbiased for the Smith walk, the body-connected part for the V-groove
+        walk, see its class docstring).
+
+        - ``key``: ``UInt32`` array; default :func:`~ilstd.multiscatter.key_from_directions`
+          (``wi``, ``wo``).
+        - ``min_order`` / ``max_order``: keep only scattering orders in that
+          range (``min_order=2``: the multiple-scattering part alone).
+        """
+        u_t = dr.uint32_array_t(float_t(wi))
+        if key is None:
+            key = key_from_directions(wi, wo)
         max_order = self.max_bounces if max_order is None else min(max_order, self.max_bounces)
-        return u_t(max_order), u_t(min_order)
+        with dr.suspend_grad():
+            return self._walk_eval(dr.detach(wi), dr.detach(wo), key, u_t(min_order), u_t(max_order))
+
+    def _walk_sample(self, wi, key):
+        """``(wo, weight, order)`` of one walk from the detached ``wi``."""
+        raise NotImplementedError
+
+    def _walk_eval(self, wi, wo, key, kmin, kmax):
+        """The estimate for the detached ``wi``, ``wo``, orders in ``[kmin, kmax]``."""
+        raise NotImplementedError
