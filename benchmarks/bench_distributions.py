@@ -128,9 +128,7 @@ def run(log2n=22, reps=9, variant="llvm_ad_rgb", sigma=0.3, gamma=4.0, only=None
     cpp_all = mi.MicrofacetDistribution(mi.MicrofacetType.GGX, alpha, False)
     ggx = GGX(alpha)
     std = STD(alpha, g)
-    from ilstd.distributions.std._distribution import prepare_tables
-    prepare_tables(mi.Float)          # the visible-sampling start tables, built once (~1 s)
-    std.prepare_sampling(mi.Float)    # and the distribution's own first-slope table (~0.1 s)
+    std.prepare_sampling()            # the sampling tables of its γ, built once (~0.2 s)
     k_pow = dr.opaque(mi.Float, gamma - 2)
 
     def floor_ggx():
@@ -253,8 +251,7 @@ The row "eval floor" is what is physically achievable for STD's D with Dr.Jit's
 transcendentals: its "ilstd GGX" column is GGX's D written as a plain Dr.Jit kernel, its
 "ilstd STD" column the same kernel plus the one power x^(γ−2) (`dr.exp(k * dr.log(x))`)
 that STD's D needs and GGX's does not. STD visible sampling takes its first slope from a
-table of the distribution's γ (`STD.prepare_sampling`, called before timing, after the shared
-tables of `ilstd.distributions.std.prepare_tables`).
+table of the distribution's γ (`STD.prepare_sampling`, called before timing).
 
 The last column is the number of operations in the traced kernels (Dr.Jit's kernel
 history), a load-independent measure of the work; it includes the operations on the

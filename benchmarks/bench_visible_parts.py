@@ -1,4 +1,4 @@
-"""Where the time of float32 STD visible-normal sampling goes (issue 2's 3× goal).
+"""Where the time of float32 STD visible-normal sampling goes.
 
 Times, on one thread (``dr.set_thread_count(1)``, so that per-lane costs are compared) and
 2^22 lanes of llvm_ad_rgb, Mitsuba's C++ GGX ``sample`` and ilstd's ``STD.sample(wi, u,
@@ -52,8 +52,9 @@ def main(argv=None):
     from bench_distributions import _git_commit, _measure, build_inputs
 
     import ilstd._numerics.fastmath as fm
-    import ilstd.distributions.std._distribution as std_mod
     from ilstd.distributions import STD
+    from ilstd.distributions.std._sampling_tables import ShapeTables
+    from ilstd.distributions.std._stencils import table_eta
 
     dr.set_flag(dr.JitFlag.KernelHistory, True)
     dr.set_thread_count(args.threads)
@@ -61,7 +62,7 @@ def main(argv=None):
     sigma, gamma = dr.opaque(mi.Float, 0.3), dr.opaque(mi.Float, 4.0)
     cpp = mi.MicrofacetDistribution(mi.MicrofacetType.GGX, sigma, True)
     std = STD(sigma, gamma)
-    std_mod.prepare_tables(mi.Float)
+    std.prepare_sampling()
 
     def timed(name, fn):
         _measure(fn)                                   # compile
@@ -75,7 +76,7 @@ def main(argv=None):
     print("| kernel | ms (median) | IR ops |\n|---|---|---|")
     base = timed("C++ GGX sample (visible)", lambda: cpp.sample(wi, u))
     full = timed("STD sample (visible)", lambda: std.sample(wi, u, visible=True))
-    with _patched(std_mod._GammaTables, "newton_steps", 1):
+    with _patched(ShapeTables, "newton_steps", 1):
         timed("… plus one Newton step", lambda: std.sample(wi, u, visible=True))
     with _patched(STD, "_conditional_slope", lambda self, x, v: 0 * x):
         timed("… no second slope", lambda: std.sample(wi, u, visible=True))
@@ -86,14 +87,14 @@ def main(argv=None):
     sin_s = dr.sqrt(dr.maximum(1 - cos_s * cos_s, 0))
     mu, area, log_phi = std._visible_setup(cos_s, sin_s)
     log_u = fm.log(u.x)
-    eta = std_mod._table_eta(mu)
+    eta = table_eta(mu)
     tab = std._tables(mi.Float)
-    xi0 = tab.first_slope(std._g, eta, u.x)
+    xi0 = tab.first_slope(gamma, eta, u.x)
     x0 = dr.sinh(xi0)
     m_s, _ = std.sample(wi, u, visible=True)
     dr.eval(sin_s, mu, area, log_phi, log_u, eta, xi0, x0, m_s)
     timed("setup (μ, σ_t, log Φ) alone", lambda: std._visible_setup(cos_s, sin_s))
-    timed("table start alone", lambda: tab.first_slope(std._g, eta, u.x))
+    timed("table start alone", lambda: tab.first_slope(gamma, eta, u.x))
     timed("one Newton residual alone (AD only)", lambda: std._visible_residual(xi0, mu, log_phi, log_u))
     timed("second slope alone", lambda: std._conditional_slope(x0, u.y))
     timed("visible pdf alone", lambda: std._visible_pdf(wi, m_s, area, sin_s))

@@ -1,7 +1,7 @@
 """Accuracy of the first visible slope of float32 STD sampling, and of table-only alternatives.
 
 float32 STD visible sampling with one γ takes the first slope ``ξ = asinh x̃`` from a per-γ
-table in ``(η = asinh μ, p = logit u₁)`` (``ilstd/distributions/std.py``, ``_GammaTables``).
+table in ``(η = asinh μ, p = logit u₁)`` (``ilstd/distributions/std/_sampling_tables.py``, ``ShapeTables``).
 Until this study it was a bilinear table followed by one float32 Newton step, the largest
 part of the kernel; the study measured that the step did not reach float32 accuracy and
 that a fine bicubic table alone is both more accurate and cheaper, which the code now uses:
@@ -29,25 +29,18 @@ import sys
 def exact_first_slope(dr, t64, gamma, eta, p, steps=60):
     """``(ξ, ∂ξ/∂p)`` of the exact float64 inversion (safeguarded Newton from the generic start)."""
     import numpy as np
-    from ilstd.distributions.base import MicrofacetDistribution
-    from ilstd.distributions.std._distribution import STD
-    d = STD.__new__(STD)
-    MicrofacetDistribution.__init__(d, 1.0, validate=False)
-    d._setup(t64(gamma), "exact")
+    import mitsuba as mi
+    from ilstd.distributions.base import visible_setup
+    from ilstd.distributions.std import _reference
+    from ilstd.distributions.std._constants import std_constants
+    from ilstd.distributions.std._sampling_tables import solve_first_slopes
+    k = std_constants(t64(gamma), t64, "exact")
     mu_n = np.sinh(eta)
+    s = solve_first_slopes(t64(gamma), mu_n, p, mi.Float, steps=steps)
     cs, ss = t64(mu_n / np.sqrt(1 + mu_n ** 2)), t64(1 / np.sqrt(1 + mu_n ** 2))
-    mu, _, log_phi = d._visible_setup(cs, ss)
-    log_u, u = t64(-np.log1p(np.exp(-p))), t64(1 / (1 + np.exp(-p)))
-    lo, hi = -dr.asinh(1e30) + 0 * mu, dr.asinh(dr.minimum(mu, 1e30))
-    s = MicrofacetDistribution._visible_start(d, mu, u, log_u, cs, t64)[0]
-    s = dr.clip(s, lo + 1e-3 * (hi - lo), hi - 1e-3 * (hi - lo))
-    for _ in range(steps):
-        f, df = d._visible_residual(s, mu, log_phi, log_u)
-        lo, hi = dr.select(f < 0, s, lo), dr.select(f >= 0, s, hi)
-        s_new = s - f / dr.maximum(df, 1e-300)
-        s = dr.select((s_new >= lo) & (s_new <= hi), s_new, 0.5 * (lo + hi))
-        dr.eval(s, lo, hi)
-    _, df = d._visible_residual(s, mu, log_phi, log_u)
+    mu, _, log_phi = visible_setup(lambda c, s_: _reference.excess(k, c, s_), cs, ss)
+    log_u = t64(-np.log1p(np.exp(-p)))
+    _, df = _reference.visible_residual(k, s, mu, log_phi, log_u)
     return s.numpy(), (1 - 1 / (1 + np.exp(-p))) / df.numpy()
 
 
@@ -82,7 +75,7 @@ def accuracy(dr, t64, gamma, grids, n=200000, sigma=0.3, h=0.05):
     ps = [np.log(u / (1 - u)) for u in us]
     exact = [exact_first_slope(dr, t64, gamma, eta, p)[0] for p in ps]
     # lanes with |x̃| > 1e15 (normals within 1e-15 of the horizon) are left out: the float32
-    # residual caps |x̃|/√a at 1e18 there (STD._visible_residual_fit)
+    # residual caps |x̃|/√a at 1e18 there (std._fast.visible_residual_fit)
     keep = (np.abs(exact[0]) < math.asinh(1e15)) & (np.abs(exact[2]) < math.asinh(1e15)) & \
         (exact[2] > exact[0])
 
@@ -93,6 +86,7 @@ def accuracy(dr, t64, gamma, grids, n=200000, sigma=0.3, h=0.05):
               f"{ed.max():.1e} | {np.sqrt(np.mean(ed ** 2)):.1e} |", flush=True)
 
     d32 = STD(1.0, mi.Float(gamma))          # the float32 sampler of the checked-out code
+    d32.prepare_sampling()
     mu = np.sinh(eta)
     cs, ss = mi.Float(mu / np.sqrt(1 + mu ** 2)), mi.Float(1 / np.sqrt(1 + mu ** 2))
     row("ilstd float32 sampler (the checked-out code)", "", [

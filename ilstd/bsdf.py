@@ -76,8 +76,7 @@ from __future__ import annotations
 import drjit as dr
 import mitsuba as mi
 
-from .distributions import GGX, STD, prepare_tables as prepare_std_tables
-from .distributions.std import _lambda_fit as std_lambda
+from .distributions import GGX, STD, SamplingTables, STDShape
 from .fresnel import diffuse_reflectance_internal
 from .il._body_table import BodyTable, DEFAULT_BUILD_SAMPLES, DEFAULT_TABLE_PHI, DEFAULT_TABLE_THETA
 from .il import DEFAULT_BODY_SAMPLES, GAF_OPTIONS, InterfacedLambertian
@@ -212,6 +211,7 @@ def _define_class():
             self.table_theta = _read_int(props, "table_theta", DEFAULT_TABLE_THETA, 2, 512)
             self.table_phi = _read_int(props, "table_phi", DEFAULT_TABLE_PHI, 2, 512)
             self._table = None
+            self._std_tables = None
             self._ms = multiscatter.plugin_options(props, gaf=self.gaf, textured=textured)
 
             glossy = mi.BSDFFlags.GlossyReflection | mi.BSDFFlags.FrontSide
@@ -250,31 +250,24 @@ def _define_class():
             self._r_i = diffuse_reflectance_internal(ni)
             dr.make_opaque(self._r_i)
             self._ggx = self._gamma_is_two()
-            if not self._ggx and not dr.flag(dr.JitFlag.SymbolicScope):
-                # the starting-point tables of STD visible sampling must exist before a render
-                # traces the sampler in a symbolic loop (else it falls back to plain Newton)
-                prepare_std_tables(mi.Float)
+            # the γ-dependent state of STD, built here, outside the render's symbolic scopes:
+            # one shape of a uniform γ (with its sampling tables), shared by the STDs of a
+            # textured σ; for a textured γ the parameter-free tables of per-lane γ
+            symbolic = dr.flag(dr.JitFlag.SymbolicScope)
+            self._std_shape = None
+            if not isinstance(self.gamma, mi.Texture):
+                self._std_shape = STDShape(dr.maximum(self.gamma, _GAMMA_MIN), mi.Float, validate=False)
+                if not self._ggx and not symbolic:
+                    self._std_shape.prepare_sampling()
+            elif self._std_tables is None and not symbolic and dr.is_jit_v(mi.Float) and \
+                    dr.type_v(mi.Float) == dr.VarType.Float32:
+                self._std_tables = SamplingTables(mi.Float)
             self._uniform_dist = None
-            self._lambda_fit = None
-            self._gamma_tables = None
             std_dist = None
             if not any(isinstance(getattr(self, n), mi.Texture)
                        for n in self._roughness_params() + ("gamma",)):
                 std_dist = self._distribution(None, True, ggx=False)
                 self._uniform_dist = self._distribution(None, True) if self._ggx else std_dist
-                if not self._ggx and not dr.flag(dr.JitFlag.SymbolicScope):
-                    std_dist.prepare_sampling(mi.Float)     # its own fine first-slope table
-            elif not isinstance(self.gamma, mi.Texture) and not self._ggx:
-                # textured σ, uniform γ: the STD rebuilt per lane inside the render cannot fit
-                # its float32 Λ there (symbolic scope); it takes this fit of the same γ
-                gamma = dr.maximum(self.gamma, _GAMMA_MIN)
-                if std_lambda.can_fit(mi.Float, gamma):
-                    self._lambda_fit = std_lambda.fit(mi.Float, gamma)
-                # likewise the per-γ tables of its visible sampling (they depend on γ only)
-                if not dr.flag(dr.JitFlag.SymbolicScope):
-                    twin = STD(1.0, gamma, validate=False, _lambda_fit=self._lambda_fit)
-                    if twin.prepare_sampling(mi.Float):
-                        self._gamma_tables = twin._gamma_tables
             self._kd_zero = _is_constant_zero(self.kd)
             if self._use_table and not self._kd_zero:
                 # rebuilt only when σ, γ or ni changed value or a Jacobian column is missing;
@@ -312,9 +305,11 @@ def _define_class():
                 sigma = dr.maximum(self._value("sigma", si, active), _SIGMA_MIN)
             if self._ggx if ggx is None else ggx:
                 return GGX(sigma, validate=False)
-            gamma = dr.maximum(self._value("gamma", si, active), _GAMMA_MIN)
-            return STD(sigma, gamma, validate=False, _lambda_fit=getattr(self, "_lambda_fit", None),
-                       _gamma_tables=getattr(self, "_gamma_tables", None))
+            shape = self._std_shape
+            if shape is None:
+                shape = STDShape(dr.maximum(self._value("gamma", si, active), _GAMMA_MIN), mi.Float,
+                                 tables=self._std_tables, validate=False)
+            return STD(sigma, shape, validate=False)
 
         def _model(self, si, active):
             dist = self._uniform_dist if self._uniform_dist is not None else self._distribution(si, active)

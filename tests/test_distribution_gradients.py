@@ -3,7 +3,7 @@
 Forward (dr.forward) and reverse (dr.backward) mode against Richardson-extrapolated
 central differences (relative step 1e-3, see :func:`fd`); tolerance 1e-5 relative (with a floor of 1e-5 of
 the largest derivative of the batch, where a derivative crosses zero).
-:func:`test_lambda_fit_gradients` checks the float32 Chebyshev-fit Λ (std_lambda.py) the
+:func:`test_lambda_fit_gradients` checks the float32 Chebyshev-fit Λ (std/_lambda_fit.py) the
 same way against the float64 reference (tolerance 1e-3).
 :func:`test_float32_reverse_mode_at_render_scale_adjoints` checks every float32 kernel's
 reverse mode with the tiny adjoints of a render against float64.
@@ -143,7 +143,7 @@ def test_sample_gradients(sigma, gamma, visible, which):
     assert (np.abs(ad - ref) / scale).max() < 1e-4
 
 
-# ------------------------------------------------------------ float32 Λ fit (std_lambda.py)
+# ------------------------------------------------------------ float32 Λ fit (std/_lambda_fit.py)
 from conftest import F32  # noqa: E402
 
 N32 = 200
@@ -186,7 +186,7 @@ def test_lambda_fit_gradients(sigma, gamma, which, mode):
     p = s if which == 'sigma' else g
     dr.enable_grad(p)
     d = STD(s, g)
-    assert d._lambda_fit is not None
+    assert d.shape._lambda_fit is not None
     out = d.projected_area(F32.Array3f(*[F32.Float(x) for x in W32]))
     if mode == 'forward':
         dr.forward(p)

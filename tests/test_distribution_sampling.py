@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 
 from conftest import F32, F64
-from ilstd.distributions import STD, GGX, Beckmann
+from ilstd.distributions import STD, GGX, Beckmann, SamplingTables, STDShape
 
 
 class LogSlopeDomain:
@@ -63,11 +63,21 @@ def opaque(v):
     return dr.opaque(mi.Float, v)
 
 
-def make(kind, sigma, gamma):
+def make(kind, sigma, gamma, prepared=True):
+    """A distribution with opaque parameters; STD with its sampling tables (``prepared``) or
+    sampling by Newton's method from generic starts."""
     sig = tuple(opaque(s) for s in sigma) if isinstance(sigma, tuple) else opaque(sigma)
     if kind == 'std':
-        return STD(sig, opaque(gamma))
+        d = STD(sig, opaque(gamma))
+        assert not prepared or d.prepare_sampling()
+        return d
     return {'ggx': GGX, 'beckmann': Beckmann}[kind](sig)
+
+
+@pytest.fixture(scope='module')
+def shared_tables():
+    """The parameter-free sampling tables of per-lane γ (built once, ~1 s)."""
+    return SamplingTables(mi.Float)
 
 
 def chi2(dist, theta, phi, visible, gamma, scale, test_count=1, n=1_000_000):
@@ -97,10 +107,11 @@ def test_chi2_std_grid(sigma, gamma, theta, visible):
     assert ok, test.messages
 
 
-@pytest.mark.parametrize('sigma,gamma,theta,visible', [
-    (0.3, 1.6, 45.0, True), (0.05, 30.0, 80.0, True), (0.8, 4.0, 89.0, True), (0.3, 1.6, 0.0, False)])
-def test_chi2_std_quick(sigma, gamma, theta, visible):
-    ok, test = chi2(make('std', sigma, gamma), theta, 0.0, visible, gamma, sigma)
+@pytest.mark.parametrize('sigma,gamma,theta,visible,prepared', [
+    (0.3, 1.6, 45.0, True, True), (0.05, 30.0, 80.0, True, True), (0.8, 4.0, 89.0, True, True),
+    (0.3, 1.6, 0.0, False, True), (0.3, 4.0, 80.0, True, False)])
+def test_chi2_std_quick(sigma, gamma, theta, visible, prepared):
+    ok, test = chi2(make('std', sigma, gamma, prepared), theta, 0.0, visible, gamma, sigma)
     assert ok, test.messages
 
 
@@ -175,20 +186,18 @@ def _wi_grid(T, n, rng):
 
 @pytest.mark.parametrize('gamma', [1.6, 2.0, 4.0, 30.0, 200.0, 1000.0])
 def test_table_sampler_matches_reference(gamma):
-    """float32 visible sampling from the tables (std.prepare_tables) agrees with the Newton
-    reference from generic starts and with the float64 sampler, to the tolerance of
-    test_fast_visible_sampling_matches_float64; its pdf is pdf(wi, m)."""
-    from ilstd.distributions.std._distribution import prepare_tables
-    assert prepare_tables(F32.Float)
+    """float32 visible sampling from the tables of one γ (STD.prepare_sampling) agrees with the
+    Newton reference from generic starts (an unprepared STD) and with the float64 sampler, to
+    the tolerance of test_fast_visible_sampling_matches_float64; its pdf is pdf(wi, m)."""
     rng = np.random.default_rng(21)
     n = 20000
     wi = _wi_grid(F32, n, rng)
     u = rng.random((2, n)).astype(np.float32)
     U = F32.Array2f(F32.Float(u[0]), F32.Float(u[1]))
     d = STD(0.3, F32.Float(gamma))
+    assert d.prepare_sampling()
     m, p = d.sample(wi, U, True)
     d_ref = STD(0.3, F32.Float(gamma))
-    d_ref._use_tables = False
     m_ref = np.array(d_ref.sample(wi, U, True)[0], dtype=np.float64)
     wi64 = F64.Array3f(*(F64.Float(np.array(c, dtype=np.float64)) for c in wi))
     m64 = np.array(STD(0.3, F64.Float(gamma)).sample(wi64, F64.Array2f(*u.astype(np.float64)), True)[0])
@@ -222,8 +231,7 @@ def test_table_first_slope_and_its_density(gamma, xi_tol, rms_tol):
     rms 3e-5 / 9e-6 / 9e-6 / 9e-6 at γ = 1.6 / 4 / 30 / 200; the bilinear start plus one
     float32 Newton step that this replaced failed it (ξ 1.3e-3 / 1.9e-3 / 8.8e-4, density rms
     5e-4, max 17 %)."""
-    from ilstd.distributions.std._distribution import _solve_first_slopes, prepare_tables
-    assert prepare_tables(F32.Float)
+    from ilstd.distributions.std._sampling_tables import solve_first_slopes
     rng = np.random.default_rng(11)
     n, h = 20000, 0.05
     cos = rng.uniform(0, 1, n)
@@ -232,10 +240,11 @@ def test_table_first_slope_and_its_density(gamma, xi_tol, rms_tol):
     p0 = -np.log(1 / rng.uniform(1e-7, 1 - 1e-5, n) - 1)
     us = [(1 / (1 + np.exp(-(p0 + k * h)))).astype(np.float32).astype(np.float64) for k in (-1, 0, 1)]
     d = STD(1.0, F32.Float(gamma))
+    assert d.prepare_sampling()
     cs, ss = F32.Float(mu / np.sqrt(1 + mu * mu)), F32.Float(1 / np.sqrt(1 + mu * mu))
     got = [np.arcsinh(np.array(d._sample_visible_slopes(cs, ss, F32.Float(u), F32.Float(0.5))[0],
                                dtype=np.float64)) for u in us]
-    ref = [np.array(_solve_first_slopes(F64.Float(gamma), mu, np.log(u / (1 - u)), F32.Float))
+    ref = [np.array(solve_first_slopes(F64.Float(gamma), mu, np.log(u / (1 - u)), F32.Float))
            for u in us]
     keep = (np.abs(ref[0]) < 34) & (np.abs(ref[2]) < 34)     # |x̃| < 3e14: off the horizon
     err = np.abs(got[1] - ref[1])[keep]
@@ -247,7 +256,7 @@ def test_table_first_slope_and_its_density(gamma, xi_tol, rms_tol):
 
 @pytest.mark.parametrize('which', ['shared', 'per-gamma'])
 @pytest.mark.parametrize('gamma', [1.5001, 1.6, 2.0, 4.0, 30.0, 200.0, 999.0])
-def test_table_t_quantile_density(gamma, which):
+def test_table_t_quantile_density(gamma, which, shared_tables):
     """The density of the table-sampled conditional slope is the Student-t density that
     ``pdf`` assumes: ``dq/dz`` of the interpolated quantile (forward-mode AD through the
     table map), against scipy's t density at the returned ``z``; and the tail probability
@@ -255,13 +264,14 @@ def test_table_t_quantile_density(gamma, which):
     and a 1e-3 tail bias; the bicubic leaves float32 noise, amplified by ν in the far tail.)
     Both the shared tables (ζ/λ over (1/ν, λ)) and a distribution's own cut (z/λ over λ)."""
     from scipy import stats
-    from ilstd.distributions.std import _distribution as std_mod
-    assert std_mod.prepare_tables(F32.Float)
+    from ilstd.distributions.std._sampling_tables import ShapeTables
     if which == 'shared':
-        tab = std_mod._get_tables(F32.Float)
+        tab = shared_tables
     else:
-        tab = STD(0.3, F32.Float(gamma))._tables(F32.Float)
-        assert isinstance(tab, std_mod._GammaTables)
+        d = STD(0.3, F32.Float(gamma))
+        assert d.prepare_sampling()
+        tab = d._tables(F32.Float)
+        assert isinstance(tab, ShapeTables)
     nu = 2 * gamma - 1
     qn = np.concatenate([np.geomspace(1e-7, 1e-3, 4000), np.linspace(1e-3, 0.4999, 8000)])
     q = F32.Float(qn)
@@ -277,17 +287,15 @@ def test_table_t_quantile_density(gamma, which):
     assert np.max(np.abs(stats.t.sf(zn, nu) / qn - 1)) < 5e-5
 
 
-def test_prepare_sampling_builds_the_fine_table_lazily():
-    """A float32 STD of one γ gets its fine first-slope table from ``prepare_sampling`` or its
-    first sampling outside a symbolic scope, not at construction (eval-only users, e.g. fits,
-    do not pay for it); a loop after ``prepare_sampling`` samples exactly as outside it, and
-    the coarse start (before the build) is within the tolerance of the float64 sampler."""
-    import ilstd.distributions.std._distribution as std_mod
+def test_prepare_sampling_builds_the_tables_explicitly():
+    """A float32 STD of one γ gets its sampling tables from ``prepare_sampling`` only, not at
+    construction (eval-only users, e.g. fits, do not pay for them) nor by sampling; a loop
+    after ``prepare_sampling`` samples exactly as outside it, and the Newton fallback (before
+    the build) is within the tolerance of the float64 sampler."""
     Float = mi.Float
-    std_mod.prepare_tables(Float)
     d = STD(opaque(0.3), opaque(3.3))
-    assert d._gamma_tables is not None and d._gamma_tables.fine is None
-    assert not STD(0.3, F64.Float(3.3)).prepare_sampling(F64.Float)
+    assert not d.shape.sampling_prepared
+    assert not STD(0.3, F64.Float(3.3)).prepare_sampling()
     rng = np.random.default_rng(8)
     n = 2048
     wi = _wi_grid(F32, n, rng)
@@ -300,33 +308,38 @@ def test_prepare_sampling_builds_the_fine_table_lazily():
         return np.array(dr.while_loop((dr.zeros(mi.UInt32, n), dr.zeros(mi.Vector3f, n)),
                                       lambda i, out: i < 1, body)[1])
 
-    coarse = in_loop()                               # traced before the build: coarse + Newton
-    assert d._gamma_tables.fine is None
-    assert d.prepare_sampling(Float) and d._gamma_tables.fine is not None
+    fallback = in_loop()                             # traced before the build: Newton
+    fallback_outside = np.array(d.sample(wi, u, True)[0])
+    assert not d.shape.sampling_prepared              # sampling builds nothing
+    assert np.allclose(fallback, fallback_outside, atol=1e-6)
+    assert d.prepare_sampling() and d.shape.sampling_prepared
     fine_loop, outside = in_loop(), np.array(d.sample(wi, u, True)[0])
     assert np.allclose(fine_loop, outside, atol=1e-6)
     up = np.array(wi.z) > 0
-    assert np.max(np.linalg.norm(coarse - outside, axis=0)[up]) < 3e-3
-    assert not np.array_equal(coarse, outside)
+    assert np.max(np.linalg.norm(fallback - outside, axis=0)[up]) < 3e-3
+    assert not np.array_equal(fallback, outside)
     # inside a symbolic scope prepare_sampling builds nothing (and raises nothing)
     d2, built = STD(opaque(0.3), opaque(3.7)), []
     dr.while_loop((dr.zeros(mi.UInt32, 1),), lambda i: i < 1,
-                  lambda i: (built.append(d2.prepare_sampling(Float)), i + 1)[1:])
-    assert built == [False] and d2._gamma_tables.fine is None
+                  lambda i: (built.append(d2.prepare_sampling()), i + 1)[1:])
+    assert built == [False] and not d2.shape.sampling_prepared
 
 
-def test_table_sampler_in_symbolic_scope():
+def test_table_sampler_in_symbolic_scope(shared_tables):
     """Inside a symbolic loop the prepared tables are used (same samples as outside); without
-    them the sampler falls back to the Newton reference (no table built, no error)."""
-    import ilstd.distributions.std._distribution as std_mod
+    them the sampler falls back to the Newton reference (no table built, no error).  A shape of
+    per-lane γ with the shared tables samples the same inside a loop as outside, within the
+    fallback's tolerance of the Newton reference.  Tables are built outside symbolic scopes
+    only, and used with their own float type only."""
+    from ilstd.distributions.std._sampling_tables import ShapeTables
     Float, UInt = mi.Float, mi.UInt32
-    std_mod.prepare_tables(Float)
     rng = np.random.default_rng(5)
     n = 4096
     wi = _wi_grid(F32, n, rng)
     wi = mi.Vector3f(wi.x, wi.y, wi.z)
     u = mi.Point2f(Float(rng.random(n)), Float(rng.random(n)))
     d = STD(opaque(0.3), opaque(2.5))
+    assert d.prepare_sampling()
 
     def in_loop():
         i = dr.zeros(UInt, n)
@@ -340,18 +353,23 @@ def test_table_sampler_in_symbolic_scope():
 
     outside = np.array(d.sample(wi, u, True)[0])
     assert np.allclose(in_loop(), outside, atol=1e-6)
-    assert isinstance(d._tables(Float), std_mod._GammaTables)     # cut down to γ = 2.5, kept
-    saved = std_mod._TABLES.pop(Float)
-    try:
-        d = STD(opaque(0.3), opaque(2.5))      # a new object: no tables to cut down
-        loop_ref = in_loop()
-        assert Float not in std_mod._TABLES
-        d._use_tables = False
-        ref = np.array(d.sample(wi, u, True)[0])
-        del d._use_tables
-        assert np.allclose(loop_ref, ref, atol=1e-6)
-        with pytest.raises(RuntimeError):            # (re-raised by dr.while_loop)
-            dr.while_loop((dr.zeros(UInt, 1),), lambda i: i < 1,
-                          lambda i: (std_mod.prepare_tables(Float), i + 1)[1:])
-    finally:
-        std_mod._TABLES[Float] = saved
+    assert isinstance(d._tables(Float), ShapeTables)               # γ = 2.5's own, kept
+    d = STD(opaque(0.3), opaque(2.5))      # a new object: no tables
+    loop_ref = in_loop()
+    assert not d.shape.sampling_prepared and d._tables(Float) is None
+    ref = np.array(d.sample(wi, u, True)[0])
+    assert np.allclose(loop_ref, ref, atol=1e-6)
+    # per-lane γ with the shared tables: the coarse start and one Newton step
+    d = STD(opaque(0.3), STDShape(Float(np.full(n, 2.5)), tables=shared_tables))
+    assert d._tables(Float) is shared_tables
+    coarse = np.array(d.sample(wi, u, True)[0])
+    assert np.allclose(in_loop(), coarse, atol=1e-6)
+    up = np.array(wi.z) > 0
+    assert np.max(np.linalg.norm(coarse - ref, axis=0)[up]) < 3e-3
+    with pytest.raises(RuntimeError):            # (re-raised by dr.while_loop)
+        dr.while_loop((dr.zeros(UInt, 1),), lambda i: i < 1,
+                      lambda i: (SamplingTables(Float), i + 1)[1:])
+    with pytest.raises(TypeError):
+        STDShape(F64.Float(2.5), tables=shared_tables)
+    with pytest.raises(TypeError):
+        SamplingTables(F64.Float)

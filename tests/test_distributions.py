@@ -430,6 +430,15 @@ def test_bad_parameter_arrays():
 
 
 # ----------------------------------------------------------------- 8. fast paths vs references
+from ilstd.distributions.std import _fast, _reference  # noqa: E402
+from ilstd.distributions.std._constants import std_constants  # noqa: E402
+
+
+def _k(T, gamma):
+    """The STD kernels' constants of γ for the float type of ``T``."""
+    return std_constants(T.Float(gamma), T.Float)
+
+
 # The float32 kernels use cheaper forms (continued fraction by the forward recurrence,
 # power-form D, fewer-transcendental visible-slope CDF); each is compared here with the
 # simple reference it replaced, evaluated in float64.
@@ -437,7 +446,7 @@ def test_wallis_cf_matches_lentz():
     from ilstd._numerics.special import betacf, betacf_coefficients, betacf_wallis
     for g in (1.55, 2.0, 4.0, 30.0, 200.0):
         # the parameters and argument ranges of the kernels: Λ (branches A, B of
-        # STD._excess_fast) and the t CDF (both branches of the marginal's betainc)
+        # _fast.excess) and the t CDF (both branches of the marginal's betainc)
         for A, B, xmax in ((g, -0.5, 1 - 0.99 / (g + 1.5)), (0.5, g - 1, 0.99 / (g + 1.5)),
                            (g - 1, 0.5, g / (g + 1.5)), (0.5, g - 1, 1.5 / (g + 1.5))):
             x = np.linspace(0, xmax, 501)
@@ -453,8 +462,8 @@ def test_fast_lambda_matches_exact(gamma):
     t = np.logspace(-3, 3.5, 2000)
     th = np.arctan(t)
     c, s = np.cos(th), np.sin(th)
-    ref = np.array(STD(1.0, F64.Float(gamma))._excess_exact(F64.Float(c), F64.Float(s)))
-    fast = np.array(STD(1.0, F32.Float(gamma))._excess_fast(F32.Float(c), F32.Float(s * s)), dtype=np.float64)
+    ref = np.array(_reference.excess(_k(F64, gamma), F64.Float(c), F64.Float(s)))
+    fast = np.array(_fast.excess(_k(F32, gamma), F32.Float(c), F32.Float(s * s)), dtype=np.float64)
     ok = ref > 1e-30
     rel = np.abs(fast[ok] / ref[ok] - 1)
     # measured: 4e-6 (γ ≤ 4), 3e-5 (20), 5e-5 (49), 8e-5 (200)
@@ -477,7 +486,7 @@ def _fit_inputs():
 
 @pytest.mark.parametrize('gamma', FIT_GAMMAS)
 def test_lambda_fit_matches_exact(gamma):
-    """The float32 per-γ Chebyshev fit of A = cos θ · Λ (std_lambda.py) against the float64
+    """The float32 per-γ Chebyshev fit of A = cos θ · Λ (std/_lambda_fit.py) against the float64
     two-branch reference (150 continued-fraction steps: accurate to 1e-11 at γ = 1000).
 
     Where the exponent E = (γ − 1) log w of w^(γ−1) is small (|E| ≤ 2, Λ not exponentially
@@ -487,9 +496,9 @@ def test_lambda_fit_matches_exact(gamma):
     """
     c32, s2_32, c, s2 = _fit_inputs()
     g32 = float(np.float32(gamma))
-    ref = np.array(STD(1.0, F64.Float(g32))._excess_exact(F64.Float(c), F64.Float(np.sqrt(s2)), steps=150))
+    ref = np.array(_reference.excess(_k(F64, g32), F64.Float(c), F64.Float(np.sqrt(s2)), steps=150))
     d = STD(1.0, op(F32, gamma))
-    assert d._lambda_fit is not None
+    assert d.shape._lambda_fit is not None
     fit = np.array(d._excess_sq(F32.Float(c32), F32.Float(s2_32)), dtype=np.float64)
     a = g32 - 1
     e = np.abs(a * np.log(a * s2 / (c * c + a * s2)))
@@ -519,10 +528,10 @@ def test_lambda_fit_is_used():
     the reference paths run unchanged."""
     w = vec(F32, random_dirs(1000, np.random.default_rng(5)))
     d = STDo(F32, 0.3, 4.0)
-    assert d._lambda_fit is not None
+    assert d.shape._lambda_fit is not None
     fit_ops = sum(k['operation_count'] for k in _kernel_ops(lambda: d.smith_lambda(w)))
     per_lane = STD(op(F32, 0.3), F32.Float(np.full(1000, 4.0)))        # per-lane γ: no fit
-    assert per_lane._lambda_fit is None
+    assert per_lane.shape._lambda_fit is None
     cf_ops = sum(k['operation_count'] for k in _kernel_ops(lambda: per_lane.smith_lambda(w)))
     assert fit_ops < 250 < 600 < cf_ops, (fit_ops, cf_ops)
     lam_fit = np.array(d.smith_lambda(w), dtype=np.float64)
@@ -530,13 +539,13 @@ def test_lambda_fit_is_used():
     sel = lam_cf > 1e-20
     assert np.max(np.abs(lam_fit[sel] / lam_cf[sel] - 1)) < 2e-5
     for other in (STDo(F64, 0.3, 4.0), STD(0.3, 4.0), STDo(F32, 0.3, 2000.0)):
-        assert other._lambda_fit is None
+        assert other.shape._lambda_fit is None
     # inside a symbolic scope no fit is made (it could not be evaluated there)
     made = []
 
     def body(i, acc):
         dd = STD(op(F32, 0.3), op(F32, 4.0), validate=False)
-        made.append(dd._lambda_fit)
+        made.append(dd.shape._lambda_fit)
         return i + 1, acc + dd.smith_lambda(w)
 
     i, acc = dr.while_loop((dr.llvm.ad.UInt32(0), F32.Float(np.zeros(1000))),
@@ -548,7 +557,7 @@ def test_lambda_fit_is_used():
 def test_lambda_fit_no_recompile():
     """A new γ (also one with another fit scale k) compiles no new kernel: the coefficients and
     k² are opaque, and the float64 node kernel takes γ as an opaque value too (one node kernel
-    per range of γ with its own continued-fraction steps, std_lambda.NODE_CF_STEPS)."""
+    per range of γ with its own continued-fraction steps, _lambda_fit.NODE_CF_STEPS)."""
     w = vec(F32, random_dirs(500, np.random.default_rng(6)))
     run = lambda g: _kernel_ops(lambda: (lambda d: (d.smith_lambda(w), d.smith_g1(w, w)))(
         STD(op(F32, 0.3), op(F32, g))))
@@ -560,15 +569,18 @@ def test_lambda_fit_no_recompile():
 
 
 def test_gamma_tables_no_recompile():
-    """Cutting the sampling tables to a new γ and fitting its tail (_GammaTables, _TailFit),
-    then sampling, compiles no new kernel for a new opaque γ (a Python float is a literal in
-    the sampling kernel itself, as everywhere in Dr.Jit)."""
-    from ilstd.distributions import prepare_tables
-    assert prepare_tables(F32.Float)
+    """Building the sampling tables of a new γ (STDShape.prepare_sampling: the fine first-slope
+    table, the t quantile, the tail fit), then sampling, compiles no new kernel for a new
+    opaque γ (a Python float is a literal in the sampling kernel itself, as everywhere in
+    Dr.Jit)."""
     rng = np.random.default_rng(8)
     w = vec(F32, random_dirs(500, rng))
     u = F32.Array2f(F32.Float(rng.random(500)), F32.Float(rng.random(500)))
-    run = lambda g: _kernel_ops(lambda: STD(op(F32, 0.3), op(F32, g)).sample(w, u))
+
+    def sample(d):
+        assert d.prepare_sampling()
+        return d.sample(w, u)
+    run = lambda g: _kernel_ops(lambda: sample(STD(op(F32, 0.3), op(F32, g))))
     for g in (3.0, 40.0):                                        # warm, both tail scales k
         run(g)
     for g in (2.5, 7.0, 300.0):
@@ -591,7 +603,7 @@ def test_lambda_fit_extremes(gamma, sigma):
             p = s if which == 'sigma' else g
             dr.enable_grad(p)
             d = STD(s, g)
-            assert d._lambda_fit is not None
+            assert d.shape._lambda_fit is not None
             out = [d.projected_area(vec(F32, w)), d.smith_g1(vec(F32, w), vec(F32, [0, 0, 1])),
                    d.smith_lambda(vec(F32, w[:, :-1]))]
             vals = [np.array(o, dtype=np.float64) for o in out]
@@ -629,14 +641,13 @@ def test_fast_visible_residual_matches_reference(gamma, form):
     per-γ tail fit (the default once γ's tables are cut, beyond |x̃| = 1e17 √(γ − 1) only
     finite: its w is capped there)."""
     from ilstd.distributions.base import MicrofacetDistribution as Base
-    import ilstd.distributions.std._distribution as std_mod
     xi = np.linspace(-69, 69, 4001)
-    d32 = STD(1.0, F32.Float(gamma))
     if form == 'fit':
-        assert isinstance(d32._tables(F32.Float), std_mod._GammaTables)
+        d32 = STD(1.0, F32.Float(gamma))
+        assert d32.prepare_sampling()
         residual = d32._visible_residual
     else:
-        residual = d32._visible_residual_fast
+        residual = lambda *args: _fast.visible_residual(_k(F32, gamma), *args)
     for mu in (-0.3, 1.0, 1e6):
         f64, df64 = (np.array(v) for v in Base._visible_residual(
             STD(1.0, F64.Float(gamma)), F64.Float(xi), F64.Float(mu), F64.Float(0.3), F64.Float(-1.0)))
@@ -658,14 +669,14 @@ def test_fast_visible_residual_matches_reference(gamma, form):
 @pytest.mark.parametrize('gamma', [1.5 + 1e-4, 1.55, 2.0, 4.0, 10.0, 30.0, 200.0, 1000.0])
 def test_tail_fit_matches_exact_marginal(gamma):
     """The per-γ Chebyshev tail ``w^a T(z)/(2aB)`` (float32) against the float64 marginal."""
-    import ilstd.distributions.std._distribution as std_mod
+    from ilstd.distributions.std._tail_fit import TailFit
     x = np.concatenate([np.linspace(0, 3, 301), np.geomspace(3, 1e15, 300)])
     from ilstd._numerics.special import betainc
     a = gamma - 1
     w64 = a / (a + x * x)
     # tail = ½ I_w(a, ½), 200 continued-fraction steps (the float64 default 30 is 1e-6 off at 1000)
     ref = 0.5 * np.array(betainc(F64.Float(a), 0.5, F64.Float(w64), F64.Float(x * x / (a + x * x)), steps=200))
-    fit = std_mod._TailFit(STD(1.0, F32.Float(gamma)), F32.Float)
+    fit = TailFit(F32.Float(gamma), F32.Float)
     w = w64
     got = np.exp(a * np.log(w)) * np.array(fit(F32.Float(x)), dtype=np.float64) * np.array(fit.inv_2ab)[0]
     sel = ref > 1e-30
@@ -707,10 +718,10 @@ def test_conditional_slope_is_student_t_quantile(gamma):
 def test_fast_radial_sample_matches_reference(gamma):
     """The one-exp radial inverse CDF of D cos θ (§5.1) against the expm1 form it replaced."""
     u = np.concatenate([np.logspace(-30, 0, 3000), 1 - np.logspace(-7, -1, 300)])
-    ref = np.array(STD(0.3, F64.Float(gamma))._sample_r_reference(F64.Float(u)))
+    ref = np.array(_reference.sample_r(_k(F64, gamma), F64.Float(u)))
     for T, tol in ((F64, 1e-12), (F32, 3e-5)):
         uu = np.array(T.Float(u), dtype=np.float64)
-        ref_t = np.array(STD(0.3, F64.Float(gamma))._sample_r_reference(F64.Float(uu)))
+        ref_t = np.array(_reference.sample_r(_k(F64, gamma), F64.Float(uu)))
         r = np.array(STD(0.3, T.Float(gamma))._sample_r(T.Float(uu)), dtype=np.float64)
         ok = ref_t > 0
         assert np.all(np.isfinite(r)) and np.max(np.abs(r[ok] / ref_t[ok] - 1)) < tol, T.name

@@ -20,14 +20,10 @@ import drjit as dr
 
 from .._numerics import fastmath as fm
 from .._numerics.arrays import float_t, is_double, log1p, replace_grad, tiny
+from .._numerics.newton import NEWTON_STEPS, bracketed_step, implicit_step
 from .._validate import check_range, check_sigma_pair, check_width
 
 __all__ = ["MicrofacetDistribution"]
-
-#: Newton steps of the visible-slope inversions (float32, float64).  Measured:
-#: max |Δm| vs a 30-step float64 reference ≤ 1e-5 (float32, away from u → 1) and
-#: ≤ 1e-11 (float64) over γ ∈ [1.6, 200], θ ∈ [0°, 89°].
-_NEWTON_STEPS = {False: 8, True: 10}
 
 
 class MicrofacetDistribution:
@@ -70,6 +66,14 @@ class MicrofacetDistribution:
     def is_anisotropic(self) -> bool:
         """True when ``sigma_u`` and ``sigma_v`` are distinct parameters."""
         return self.sigma_u is not self.sigma_v
+
+    @property
+    def tail_shape(self):
+        """The shape ``a`` of the radial tail of the slope distribution: the slope density
+        falls off like that of a Student-t with ``2a + 1`` degrees of freedom,
+        ``P22 ∝ (1 + r²/a)^(−(a + 1))`` (``a = γ − 1`` for STD, 1 for GGX, ``math.inf`` for
+        Beckmann's Gaussian tail)."""
+        raise NotImplementedError
 
     # ------------------------------------------------- unit-roughness pieces
     def _log_p22(self, r2):
@@ -273,20 +277,7 @@ class MicrofacetDistribution:
         with one reciprocal of ``sin θ``: ``σ_t`` (floored at 1e-37) is at most ``1 + A`` of a
         unit-roughness direction and ``sin θ`` is floored at ``1/μ_max`` = 1e-15, so the quotient
         is a normal float32 (1e-37 to ~1e16); others take the difference of two logarithms."""
-        t = float_t(cos_s, sin_s)
-        mu_max = 1e150 if is_double(t) else 1e15
-        sin_c = dr.maximum(sin_s, 1 / mu_max)
-        fast = fm.fast_path(cos_s, sin_s)
-        inv_s = 1 / sin_c if fast else None
-        mu = dr.clip(cos_s * inv_s if fast else cos_s / sin_c, -mu_max, mu_max)
-        c = dr.abs(cos_s)
-        area = self._excess(c, sin_s)
-        area = dr.select(cos_s > 0, c + area, area)
-        if fast:
-            log_phi = fm.log(dr.maximum(area, tiny(t)) * inv_s)
-        else:
-            log_phi = fm.log(dr.maximum(area, tiny(t))) - fm.log(sin_c)
-        return mu, area, log_phi
+        return visible_setup(self._excess, cos_s, sin_s)
 
     def _visible_first_slope(self, mu, log_phi, log_u, u1, cos_s, steps=None, start=None):
         """Detached ``ξ* = asinh x̃*`` solving ``log C(x̃) = log u`` (safeguarded Newton).
@@ -315,26 +306,23 @@ class MicrofacetDistribution:
                 s = dr.clip(s0, lo + 1e-3 * (hi - lo), hi - 1e-3 * (hi - lo))
             for _ in range(n_steps):
                 f, df = self._visible_residual(s, mu, log_phi, log_u)
+                if not clamp:
+                    s, lo, hi = bracketed_step(s, f, df, lo, hi, tiny(t))
+                    continue
                 lo = dr.select(f < 0, s, lo)
                 hi = dr.select(f >= 0, s, hi)
                 s_new = s - f / dr.maximum(df, tiny(t))
-                if clamp:
-                    # A close start: keep it where the step leaves the bracket, or where
-                    # |f| is at the rounding level of log C (u → 1 at small θ, where
-                    # log C ≈ log u ≈ 0 is the difference of two O(log Φ) numbers).
-                    noise = (2.0 ** -21 if not is_double(t) else 1e-13) * (1 + dr.abs(log_phi))
-                    s = dr.select((s_new >= lo) & (s_new <= hi) & (dr.abs(f) > noise), s_new, s)
-                else:
-                    inside = (s_new >= lo) & (s_new <= hi)
-                    s = dr.select(inside, s_new, 0.5 * (lo + hi))
+                # A close start: keep it where the step leaves the bracket, or where
+                # |f| is at the rounding level of log C (u → 1 at small θ, where
+                # log C ≈ log u ≈ 0 is the difference of two O(log Φ) numbers).
+                noise = (2.0 ** -21 if not is_double(t) else 1e-13) * (1 + dr.abs(log_phi))
+                s = dr.select((s_new >= lo) & (s_new <= hi) & (dr.abs(f) > noise), s_new, s)
         return s
 
     def _visible_start(self, mu, u1, log_u, cos_s, t):
         """Newton's start for the first visible slope: ``(ξ₀, steps, clamp)``; by default
         :meth:`_visible_guess` of the closed-form GGX visible slope."""
-        xmax = _slope_max(t)
-        s0 = dr.asinh(dr.clip(self._visible_guess(_ggx_visible_slope_x(mu, u1)), -xmax, xmax))
-        return s0, self._newton_steps(t), False
+        return generic_visible_start(self._visible_guess, mu, u1, t), self._newton_steps(t), False
 
     def _sample_visible_slopes(self, cos_s, sin_s, u1, u2):
         """``(x̃, ỹ, σ_t)``: unit-roughness visible slopes for the direction
@@ -360,23 +348,18 @@ class MicrofacetDistribution:
                 dr.schedule(xi0)
             f, df = self._visible_residual(xi0, mu, log_phi, log_u)
             # where σ_t underflows (wi far below the horizon) the CDF is noise: no derivative
-            xi = _implicit_step(xi0, f, df, area > (1e-280 if is_double(t) else 1e-30))
+            xi = implicit_step(xi0, f, df, area > (1e-280 if is_double(t) else 1e-30))
         x = dr.minimum(_sinh_slope(xi), mu)         # x̃ ≤ μ: the facet faces wi
         return x, self._conditional_slope(x, u2), area
 
     def _newton_steps(self, t):
         """Newton steps of the first visible slope for array type ``t``."""
-        return _NEWTON_STEPS[is_double(t)]
+        return NEWTON_STEPS[is_double(t)]
 
     def _visible_residual(self, xi, mu, log_phi, log_u):
         """``(log C(x) − log u, d/dξ log C)`` at ``x = sinh ξ`` (§5.2): the Newton residual
         of :meth:`_sample_visible_slopes`, from :meth:`_visible_cdf_log`."""
-        x = dr.sinh(xi)
-        log_c, log_dc = self._visible_cdf_log(x, mu, log_phi)
-        # d/dξ log C = C'/C · cosh ξ
-        axi = dr.abs(xi)
-        log_cosh = axi + _log1p_exp_neg(2 * axi) - math.log(2)
-        return log_c - log_u, dr.exp(dr.minimum(log_dc - log_c + log_cosh, 80))
+        return visible_residual(lambda x: self._visible_cdf_log(x, mu, log_phi), xi, log_u)
 
     def _visible_guess(self, x_ggx):
         """Newton's starting point, from the GGX visible slope ``x_ggx`` of the same sample."""
@@ -387,6 +370,41 @@ class MicrofacetDistribution:
 
     def _parameters(self):
         return (self.sigma_u, self.sigma_v)
+
+
+def visible_setup(excess, cos_s, sin_s):
+    """``(μ, σ_t, log Φ)`` of the unit-roughness direction ``(sin_s, 0, cos_s)`` given its
+    excess ``excess(c, s) = cos θ · Λ`` (see :meth:`MicrofacetDistribution._visible_setup`)."""
+    t = float_t(cos_s, sin_s)
+    mu_max = 1e150 if is_double(t) else 1e15
+    sin_c = dr.maximum(sin_s, 1 / mu_max)
+    fast = fm.fast_path(cos_s, sin_s)
+    inv_s = 1 / sin_c if fast else None
+    mu = dr.clip(cos_s * inv_s if fast else cos_s / sin_c, -mu_max, mu_max)
+    c = dr.abs(cos_s)
+    area = excess(c, sin_s)
+    area = dr.select(cos_s > 0, c + area, area)
+    if fast:
+        log_phi = fm.log(dr.maximum(area, tiny(t)) * inv_s)
+    else:
+        log_phi = fm.log(dr.maximum(area, tiny(t))) - fm.log(sin_c)
+    return mu, area, log_phi
+
+
+def visible_residual(cdf_log, xi, log_u):
+    """``(log C(x) − log u, d/dξ log C)`` at ``x = sinh ξ`` from ``cdf_log(x) = (log C, log C')``:
+    ``d/dξ log C = C'/C · cosh ξ``, with ``log cosh ξ`` overflow-free."""
+    log_c, log_dc = cdf_log(dr.sinh(xi))
+    axi = dr.abs(xi)
+    log_cosh = axi + _log1p_exp_neg(2 * axi) - math.log(2)
+    return log_c - log_u, dr.exp(dr.minimum(log_dc - log_c + log_cosh, 80))
+
+
+def generic_visible_start(guess, mu, u1, t):
+    """Newton's generic start ``ξ₀ = asinh(guess(x_GGX))`` for the first visible slope, from the
+    closed-form GGX visible slope of the same sample (clamped to the slope range of ``t``)."""
+    xmax = _slope_max(t)
+    return dr.asinh(dr.clip(guess(_ggx_visible_slope_x(mu, u1)), -xmax, xmax))
 
 
 def _sinh_slope(xi):
@@ -405,21 +423,6 @@ def _sinh_slope(xi):
     e = fm.exp(dr.detach(xi))
     ie = 1 / e
     return replace_grad(0.5 * (e - ie), xi, 0.5 * (e + ie))
-
-
-def _implicit_step(x_star, f, df, active=True):
-    """Attach the implicit-function derivative to a root ``x*`` of ``f(x, θ) = 0``.
-
-    Returns ``x* − (f − detach(f)) / detach(∂f/∂x)``: the primal value is exactly
-    ``x*`` (whatever the residual left by the solver), and the derivative is
-    ``dx*/dθ = −(∂f/∂θ)/(∂f/∂x)``.  Lanes where ``∂f/∂x`` is not a positive finite
-    number, or ``f`` is not finite, get no derivative (instead of NaN).
-    """
-    t = float_t(x_star)
-    df = dr.detach(df)
-    ok = (df > 0) & dr.isfinite(df) & dr.isfinite(dr.detach(f)) & active
-    inv = dr.select(ok, 1 / dr.maximum(df, tiny(t)), 0)
-    return x_star - dr.select(ok, f - dr.detach(f), 0) * inv
 
 
 def _mz_floor(t):

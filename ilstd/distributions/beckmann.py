@@ -31,6 +31,11 @@ class Beckmann(MicrofacetDistribution):
 
     name = "beckmann"
 
+    @property
+    def tail_shape(self) -> float:
+        """``math.inf``: Beckmann's Gaussian slopes are STD's γ → ∞ limit."""
+        return math.inf
+
     def _log_p22(self, r2):
         return -math.log(math.pi) - r2
 

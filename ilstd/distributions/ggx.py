@@ -11,6 +11,7 @@ import drjit as dr
 
 from .._numerics.arrays import float_t, is_double, log1p, log1p_sq, tiny
 from .base import MicrofacetDistribution, softplus
+from .std._reference import log_x
 
 __all__ = ["GGX"]
 
@@ -24,17 +25,21 @@ class GGX(MicrofacetDistribution):
 
     name = "ggx"
 
+    @property
+    def tail_shape(self) -> float:
+        """1: GGX's slopes have the radial tail of a Student-t with 3 degrees of freedom
+        (STD at γ = 2)."""
+        return 1.0
+
     def eval(self, m):
         """``D(m) = 1/(π σu σv b²)``, ``b = (m_x/σu)² + (m_y/σv)² + m_z²`` (formulas.md §2.4;
         Mitsuba's rational form: no transcendental).  ``m_z`` is floored at 1e-30 / 1e-200
         as in the log-space reference (:meth:`MicrofacetDistribution._log_eval`)."""
-        from .std._distribution import _log_x
-        _, inv_b = _log_x(m, self.sigma_u, self.sigma_v, 1.0, need_log=False)
+        _, inv_b = log_x(m, self.sigma_u, self.sigma_v, 1.0, need_log=False)
         return dr.select(m.z > 0, dr.square(inv_b) / (math.pi * self.sigma_u * self.sigma_v), 0)
 
     def _log_eval(self, m):
-        from .std._distribution import _log_x
-        _, inv_b = _log_x(m, self.sigma_u, self.sigma_v, 1.0, need_log=False)
+        _, inv_b = log_x(m, self.sigma_u, self.sigma_v, 1.0, need_log=False)
         return 2 * dr.log(inv_b) - dr.log(math.pi * self.sigma_u * self.sigma_v)
 
     def _log_p22(self, r2):

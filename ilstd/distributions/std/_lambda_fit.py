@@ -1,4 +1,4 @@
-"""STD's float32 Smith Λ by a per-γ Chebyshev fit (issue 2).
+"""STD's float32 Smith Λ by a per-γ Chebyshev fit.
 
 The excess ``A = cos θ · Λ`` is evaluated in the cancellation-free form of formulas.md §3.4
 (§3.6 for the overflow-free variables): with ``c = cos θ``, ``s² = σ_ω² sin²θ``, ``a = γ − 1``,
@@ -31,18 +31,18 @@ to float32, Clenshaw in float32) is within 4.5e-7 of the float64 reference where
 by it, adds up to ~3e-7 ``|(γ − 1) log w|`` where Λ is exponentially small
 (tests/test_distributions.py, ``test_lambda_fit_matches_exact``).
 
-The coefficients depend on γ only.  :func:`fit` computes them once per distribution (outside
-any symbolic scope): the node values in float64 from the reference machinery (Lentz's
-continued fraction :func:`~ilstd.special.betacf`, 30 to 120 steps by γ (``NODE_CF_STEPS``: the
+The coefficients depend on γ only.  :func:`fit` computes them once per
+:class:`~ilstd.distributions.STDShape` (at its construction, outside any symbolic scope): the node values in float64 from the reference machinery (Lentz's
+continued fraction :func:`~ilstd._numerics.special.betacf`, 30 to 120 steps by γ (``NODE_CF_STEPS``: the
 float64 default of 30 is only 1e-6 accurate at γ = 1000); the two branches of formulas.md §3.6), then the
 coefficients as a constant matrix times the node vector in Dr.Jit operations, so derivatives
 with respect to γ flow through them; ``C`` is folded in, and the results are float32,
 evaluated and opaque (a new γ recompiles no kernel).  :func:`excess` is the per-lane kernel
 (Clenshaw's recurrence, one ``rsqrt``, one ``sqrt``, one division and one power by
-:mod:`ilstd._fastmath`).  :meth:`STD._excess_fast` (the 13-term continued fraction) stays the
-reference for per-lane γ, inside symbolic scopes and where no fit was made (the Mitsuba
-plugin makes the fit of a uniform γ in ``parameters_changed`` and passes it to the per-lane
-STD of a textured σ).  Derivatives are automatic, except that of ``w``, which is written
+:mod:`ilstd._numerics.fastmath`).  :func:`._fast.excess` (the 13-term continued fraction)
+serves per-lane γ, shapes made inside symbolic scopes and float32 types without JIT (the
+Mitsuba plugin builds the shape of a uniform γ in ``parameters_changed`` and shares it with
+the per-lane STD of a textured σ).  Derivatives are automatic, except that of ``w``, which is written
 cancellation-free (:func:`_ratio_w`; float32 ``∂Λ/∂γ`` within 2e-4 of the float64 reference
 at γ = 1000, tests/test_distribution_gradients.py).
 """
@@ -57,6 +57,7 @@ from ..._numerics.arrays import tiny
 from ..._numerics.fastmath import exp2, log2_1m
 from ..._numerics.special import betacf
 from ..._numerics.chebyshev import chebyshev_nodes, clenshaw, coefficients
+from ._constants import GAMMA_ASYMPTOTIC
 
 __all__ = ["LambdaFit", "fit", "excess", "DEGREE", "K_MAX", "NODE_CF_STEPS", "can_fit"]
 
@@ -122,7 +123,6 @@ def fit(t, g):
     underflows at large γ), branch B as ``B − B₀ = 2 − √v w^(1−γ)/(2C) + 4 a v H(½, a, v)``
     (``A_B/(C w^(γ−1) √den) − B₀``; ``4a/(2γ − 3) − B₀ = 2``).
     """
-    from ._distribution import GAMMA_ASYMPTOTIC
     t64 = dr.float64_array_t(t)
     if dr.is_array_v(g):
         gval = float(dr.detach(g)[0])
@@ -163,7 +163,7 @@ def fit(t, g):
 
 def power(a, w, v):
     """``w^a`` for ``w = 1 − v`` given both (each with full relative precision): the one
-    power of :func:`excess`, by :mod:`ilstd._fastmath` (``exp2(a log2 w)``)."""
+    power of :func:`excess`, by :mod:`ilstd._numerics.fastmath` (``exp2(a log2 w)``)."""
     return exp2(a * log2_1m(w, v), clip_high=False)          # w ≤ 1
 
 
