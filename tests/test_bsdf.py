@@ -818,7 +818,7 @@ def test_textured_sigma_uses_uniform_gamma_lambda_fit():
     sig_img = mi.Bitmap(rng.uniform(0.02, 0.8, (8, 8, 1)).astype(np.float32))
     bsdf = mi.load_dict({"type": "ilstd", "gamma": 3.0, "ni": 1.5, "kd": 0.5,
                          "sigma": {"type": "bitmap", "bitmap": sig_img, "raw": True}})
-    assert bsdf._uniform_dist is None and bsdf._lambda_fit is not None
+    assert bsdf._uniform_dist is None and bsdf._std_shape._lambda_fit is not None
     n = 512
     wi = mi.Vector3f(*[mi.Float(x) for x in f32(np.stack([R.direction(t, p) for t, p in
                                                           zip(rng.uniform(0, 89, n), rng.uniform(0, 360, n))], 1))])
@@ -829,15 +829,15 @@ def test_textured_sigma_uses_uniform_gamma_lambda_fit():
     ctx = mi.BSDFContext()
     fit_vals = np.array(bsdf.eval(ctx, si, wo), dtype=np.float64)
     fit_pdf = np.array(bsdf.pdf(ctx, si, wo), dtype=np.float64)
-    from ilstd.distributions import STD
-    fit_obj, bsdf._lambda_fit = bsdf._lambda_fit, None          # the reference path
-    STD._use_lambda_fit = False
+    from ilstd.distributions import STDShape
+    # the reference path: a shape of per-lane γ (the same value), which has no Λ fit
+    shape, bsdf._std_shape = bsdf._std_shape, STDShape(dr.full(mi.Float, 3.0, n), mi.Float)
+    assert bsdf._std_shape._lambda_fit is None
     try:
         ref_vals = np.array(bsdf.eval(ctx, si, wo), dtype=np.float64)
         ref_pdf = np.array(bsdf.pdf(ctx, si, wo), dtype=np.float64)
     finally:
-        STD._use_lambda_fit = True
-        bsdf._lambda_fit = fit_obj
+        bsdf._std_shape = shape
     # the fit is traced into the render's symbolic loop
     scene = mi.load_dict({"type": "scene", "integrator": {"type": "path", "max_depth": 3},
                           "sensor": {"type": "perspective", "film": {"type": "hdrfilm", "width": 16,

@@ -184,10 +184,18 @@ def _wi_grid(T, n, rng):
     return T.Array3f(T.Float(s * np.cos(phi)), T.Float(s * np.sin(phi)), T.Float(c))
 
 
+class _NewtonSTD(STD):
+    """An STD sampled by Newton's method from the generic starts even where its shape has
+    sampling tables (the residuals are those of the prepared shape)."""
+
+    def _tables(self, t):
+        return None
+
+
 @pytest.mark.parametrize('gamma', [1.6, 2.0, 4.0, 30.0, 200.0, 1000.0])
 def test_table_sampler_matches_reference(gamma):
     """float32 visible sampling from the tables of one γ (STD.prepare_sampling) agrees with the
-    Newton reference from generic starts (an unprepared STD) and with the float64 sampler, to
+    Newton reference from generic starts (with the same residuals) and with the float64 sampler, to
     the tolerance of test_fast_visible_sampling_matches_float64; its pdf is pdf(wi, m)."""
     rng = np.random.default_rng(21)
     n = 20000
@@ -197,7 +205,7 @@ def test_table_sampler_matches_reference(gamma):
     d = STD(0.3, F32.Float(gamma))
     assert d.prepare_sampling()
     m, p = d.sample(wi, U, True)
-    d_ref = STD(0.3, F32.Float(gamma))
+    d_ref = _NewtonSTD(0.3, d.shape)
     m_ref = np.array(d_ref.sample(wi, U, True)[0], dtype=np.float64)
     wi64 = F64.Array3f(*(F64.Float(np.array(c, dtype=np.float64)) for c in wi))
     m64 = np.array(STD(0.3, F64.Float(gamma)).sample(wi64, F64.Array2f(*u.astype(np.float64)), True)[0])

@@ -3,5 +3,6 @@
 - :mod:`.arrays`: Dr.Jit type helpers and stable elementary forms;
 - :mod:`.fastmath`: float32 bit-split ``log2``/``exp2`` and the functions built on them;
 - :mod:`.special`: the incomplete beta function and its continued fractions;
-- :mod:`.chebyshev`: Chebyshev fits and Clenshaw evaluation.
+- :mod:`.chebyshev`: Chebyshev fits and Clenshaw evaluation;
+- :mod:`.newton`: safeguarded Newton iterations and the implicit-function derivative of roots.
 """

@@ -1,4 +1,4 @@
-"""Per-γ Chebyshev interpolants of the smooth factors of STD's closed forms (issue 2's speed).
+"""Per-γ Chebyshev interpolants of the smooth factors of STD's closed forms.
 
 With γ fixed, the continued fractions of the float32 kernels (Λ of formulas.md §3.4, the
 slope CDFs of §2.3) are smooth functions of one variable.  Such a function is sampled at the
@@ -6,8 +6,8 @@ Chebyshev points (first kind) of [0, 1], by the exact float64 formulas and with 
 samples are turned into coefficients by a constant matrix (:func:`coefficients`), so
 derivatives with respect to γ flow through the coefficients.  The per-lane cost is then
 :func:`clenshaw`, ``n`` fused multiply-adds, instead of a continued fraction's ``4n``
-operations and divisions.  Used by :mod:`~ilstd.distributions.std_lambda` (Λ) and by
-:class:`~ilstd.distributions.std._TailFit` (the marginal's tail).
+operations and divisions.  Used by STD's float32 Λ (``ilstd/distributions/std/_lambda_fit.py``) and the tail of its
+slope marginal (``ilstd/distributions/std/_tail_fit.py``).
 
 The coefficients are width-1 evaluated (opaque) variables: a new γ gives new values, not a new
 kernel.

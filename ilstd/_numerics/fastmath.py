@@ -1,4 +1,4 @@
-"""Cheap float32 ``log2`` and ``exp2`` for the hot STD kernels (issue 2's speed goals).
+"""Cheap float32 ``log2`` and ``exp2`` for the hot STD kernels.
 
 STD's D and Λ each need one non-integer power (``x^(γ−2)``, ``w^(γ−1)``, formulas.md §2.1,
 §3.4).  Dr.Jit's ``exp``/``log`` handle every special case (NaN, ±∞, negative and subnormal
@@ -31,7 +31,7 @@ Only float32 JIT arrays take the fast path; float64 and Python floats get Dr.Jit
 ``math``'s) functions, so every kernel stays generic.  Derivatives are exact: where an input
 carries a gradient, the fast value is given the derivative of the plain formula
 (``1/(x ln 2)``, ``2^p ln 2``).  The coefficients are reproduced by ``python -m
-ilstd._fastmath`` (a linear-programming minimax fit; needs SciPy).
+ilstd._numerics.fastmath`` (a linear-programming minimax fit; needs SciPy).
 """
 from __future__ import annotations
 
@@ -84,7 +84,7 @@ def _split(x, shift=0):
 
 def _dlog2(x):
     """``d log2 x/dx = 1/(x ln 2)``, finite at ``x = 0`` (a flushed subnormal): an infinite
-    factor would put ``0 · ∞ = NaN`` into the value through :func:`~ilstd._array.replace_grad`."""
+    factor would put ``0 · ∞ = NaN`` into the value through :func:`~ilstd._numerics.arrays.replace_grad`."""
     return (1 / _LN2) / dr.maximum(x, 1.1754944e-38)
 
 

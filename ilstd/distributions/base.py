@@ -410,8 +410,8 @@ def generic_visible_start(guess, mu, u1, t):
 def _sinh_slope(xi):
     """The slope ``x̃ = sinh ξ`` of the sampler's variable ``ξ`` (``|ξ| ≤ asinh 1e30`` in float32).
 
-    float32 JIT: ``(e − 1/e)/2`` with the bit-split ``e = exp ξ`` of :mod:`ilstd._fastmath`,
-    ~20 operations instead of Dr.Jit's 51 (measured against float64: within 2.5e-7 of
+    float32 JIT: ``(e − 1/e)/2`` with the bit-split ``e = exp ξ`` of :mod:`ilstd._numerics.fastmath`
+    (measured against float64: within 2.5e-7 of
     ``sinh ξ`` absolute for ``|ξ| < 1``, where the relative precision of a tiny slope is not
     needed, the normal built from it being exact to float32 either way; within
     ``1.8e-7 · |ξ|`` relative above, 3.6e-6 at the clamp, where half an ulp of the float32 ``ξ``
