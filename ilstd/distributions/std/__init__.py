@@ -21,30 +21,22 @@ one of the private modules: :mod:`._reference` (float64 and reference forms), :m
 (float32), :mod:`._asymptotic` (float32, large γ), :mod:`._lambda_fit`, :mod:`._tail_fit`
 and :mod:`._sampling_tables`.  Evaluation and sampling never build or change anything.
 
-==========================  ==================================  ==============================
-quantity                    float64 (and Python floats)          float32
-==========================  ==================================  ==============================
-D, pdf                      ``log_x`` + ``exp``                 JIT: ``log2_x`` (bit-split
-                                                                ``log2``/``exp2``); else as
-                                                                float64
-Λ (γ ≤ GAMMA_ASYMPTOTIC)    ``_reference.excess`` (Lentz)       the shape's Λ fit (one γ, JIT,
-                                                                shape made outside a symbolic
-                                                                scope), else ``_fast.excess``
-                                                                (Wallis recurrence)
-Λ (γ > GAMMA_ASYMPTOTIC)    ``_reference.excess``               ``_asymptotic.excess``
-first visible slope         Newton, 10 steps from the generic   prepared shape: fine table, no
-                            start, ``_reference`` residual      step; ``SamplingTables``: coarse
-                                                                trilinear start + 1 step;
-                                                                neither: 8 steps from the
-                                                                generic start (``_fast``
-                                                                residual)
-conditional slope (t        Cornish–Fisher + 10 Newton steps    prepared shape: 1-D cubic, no
-quantile)                                                       step; ``SamplingTables``:
-                                                                bicubic, no step; neither:
-                                                                Cornish–Fisher + 8 steps
-implicit derivative of the  ``_reference`` residuals            prepared shape: the tail fit's
-samples                                                         residual; else ``_fast``
-==========================  ==================================  ==============================
+- D and the visible pdf: float32 JIT ``_fast.log2_x`` (bit-split ``log2``/``exp2``);
+  otherwise ``_reference.log_x`` and ``exp``.
+- Λ: float64 ``_reference.excess`` (Lentz's continued fraction).  float32, γ ≤
+  ``GAMMA_ASYMPTOTIC``: the shape's Λ fit where it was made (one γ, a JIT type, the shape
+  built outside a symbolic scope), else ``_fast.excess`` (the Wallis recurrence); float32,
+  γ > ``GAMMA_ASYMPTOTIC``: ``_asymptotic.excess``.
+- First visible slope: float64 10 safeguarded Newton steps from the generic start with the
+  ``_reference`` residual.  float32: a prepared shape's fine table with no step; else the
+  shape's :class:`SamplingTables` (coarse trilinear start and one step); else 8 steps from
+  the generic start with the ``_fast`` residual.
+- Conditional slope (the t quantile): float64 Cornish–Fisher and 10 Newton steps.  float32:
+  a prepared shape's 1-D cubic table, or the bicubic of :class:`SamplingTables`, no step;
+  else Cornish–Fisher and 8 steps (``_fast`` residual); γ > ``GAMMA_ASYMPTOTIC``:
+  Cornish–Fisher alone.
+- The implicit derivative of the samples: the residual of the first slope, float32 with the
+  prepared shape's tail fit (``_fast.visible_residual_fit``), else as above.
 
 Per-lane γ with lanes on both sides of ``GAMMA_ASYMPTOTIC`` (or γ not readable, inside a
 symbolic scope) evaluates both float32 forms and selects per lane, the exact forms on γ
