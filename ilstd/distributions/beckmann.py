@@ -31,6 +31,11 @@ class Beckmann(MicrofacetDistribution):
 
     name = "beckmann"
 
+    @property
+    def tail_shape(self) -> float:
+        """``math.inf``: Beckmann's Gaussian slopes are STD's γ → ∞ limit."""
+        return math.inf
+
     def _log_p22(self, r2):
         return -math.log(math.pi) - r2
 
@@ -96,8 +101,3 @@ class Beckmann(MicrofacetDistribution):
         t = float_t(x, u)
         eps = 1e-15 if is_double(t) else 1e-7
         return dr.erfinv(dr.clip(2 * u - 1, -1 + eps, 1 - eps))
-
-    @property
-    def tail_shape(self):
-        """Shape ``a`` of the Student-t radial tail of the slopes: ∞ (the limit γ → ∞)."""
-        return math.inf
