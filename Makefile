@@ -2,6 +2,7 @@
 #
 #   make demo    create .venv if missing, install ilstd, draw the figures into out/
 #   make test    the whole test suite (slow tests included), as CI runs it
+#   make test-fast  the tests not marked slow (a few minutes)
 #   make bench   the distribution benchmark (writes benchmarks/RESULTS.md)
 #
 # Dr.Jit's LLVM backend needs a system libLLVM >= 16 (Debian bookworm's LLVM 15
@@ -21,13 +22,16 @@ DRJIT_LIBLLVM_PATH ?= $(shell .ci/find-libllvm)
 export DRJIT_LIBLLVM_PATH
 export MPLBACKEND ?= Agg
 
-.PHONY: demo test bench venv check-llvm clean
+.PHONY: demo test test-fast bench venv check-llvm clean
 
 demo: venv check-llvm
 	$(PY) examples/demo.py $(DEMO_ARGS)
 
 test: venv check-llvm
 	$(PY) -m pytest -q $(PYTEST_ARGS) tests
+
+test-fast: venv check-llvm
+	$(PY) -m pytest -q -m "not slow" $(PYTEST_ARGS) tests
 
 bench: venv check-llvm
 	$(PY) benchmarks/bench_distributions.py --write benchmarks/RESULTS.md --readme README.md

@@ -1,4 +1,7 @@
-"""Shared fixtures: the 'llvm_ad_rgb' variant and float32 / float64 Dr.Jit types."""
+"""Shared fixtures: the 'llvm_ad_rgb' variant, float32 / float64 Dr.Jit types, the
+location of the measured data, and the known failures."""
+import os
+from pathlib import Path
 from types import SimpleNamespace
 
 import mitsuba as mi
@@ -33,14 +36,53 @@ def ftypes(request):
 
 
 # ----------------------------------------------------------------------------------
+# Measured data: the RGL files (``<name>.bsdf``) live outside the repository, in
+# $ILSTD_DATA_DIR if set, else in ../shared/data/rgl beside the repository root.  A test
+# that needs one calls measured_data_file(name): where the file is missing the test is
+# skipped with the path and the variable as its reason, or fails with the same message
+# under CI (CI=true), where the data must be present.
+DATA_DIR_VARIABLE = "ILSTD_DATA_DIR"
+_REPO = Path(__file__).resolve().parents[1]
+
+
+def measured_data_dir() -> Path:
+    """The directory of the measured RGL files: ``$ILSTD_DATA_DIR``, else
+    ``<repo>/../shared/data/rgl``."""
+    env = os.environ.get(DATA_DIR_VARIABLE)
+    return Path(env) if env else _REPO.parent / "shared" / "data" / "rgl"
+
+
+def _under_ci() -> bool:
+    return os.environ.get("CI", "").strip().lower() in ("true", "1", "yes")
+
+
+def measured_data_file(name: str) -> Path:
+    """The path of the measured file ``<name>.bsdf``; skips the calling test (fails it
+    under ``CI=true``) when the file is missing."""
+    path = measured_data_dir() / f"{name}.bsdf"
+    if not path.is_file():
+        msg = (f"measured data not found: {path} (set {DATA_DIR_VARIABLE} to the directory "
+               f"of the RGL .bsdf files; default <repo>/../shared/data/rgl)")
+        if _under_ci():
+            pytest.fail(msg + " [CI=true: the data is required]", pytrace=False)
+        pytest.skip(msg)
+    return path
+
+
+def pytest_report_header(config):
+    d = measured_data_dir()
+    state = "found" if d.is_dir() else (
+        "MISSING: the data tests " + ("fail (CI=true)" if _under_ci() else "are skipped"))
+    return f"measured data ({DATA_DIR_VARIABLE}): {d} [{state}]"
+
+
+# ----------------------------------------------------------------------------------
 # Known failures: tests of requirements the implementation does not meet yet.  They
 # stay in the suite and run (reported as XFAIL, or XPASS once fixed); each line of
 # tests/known_failures.txt is "<node id prefix>  # reason" and refers to an open issue.
-import os as _os  # noqa: E402
-
 _KNOWN = []
-_path = _os.path.join(_os.path.dirname(__file__), "known_failures.txt")
-if _os.path.exists(_path):
+_path = os.path.join(os.path.dirname(__file__), "known_failures.txt")
+if os.path.exists(_path):
     with open(_path, encoding="utf-8") as _f:
         for _line in _f:
             _line = _line.strip()

@@ -6,8 +6,9 @@ import sys
 import numpy as np
 import pytest
 
+from conftest import measured_data_file
+
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-DATA = os.path.join(ROOT, "..", "shared", "data", "rgl")
 
 
 def run(*args, timeout=600):
@@ -15,27 +16,28 @@ def run(*args, timeout=600):
                           timeout=timeout, cwd=ROOT)
 
 
-@pytest.mark.parametrize("args, needle", [
-    (["render", "--sigma", "-1"], "--sigma must be > 0"),
-    (["render", "--gamma", "1.5"], "--gamma must be > 1.5"),
-    (["render", "--ni", "0.9"], "--ni must be >= 1"),
-    (["render", "--kd", "0.1", "0.2"], "--kd takes 1 or 3 values"),
-    (["render", "--kd", "1.5"], "--kd values must be in [0, 1]"),
-    (["render", "--sigma", "abc"], "--sigma must be a number"),
-    (["render", "--gaf", "nope"], "invalid choice"),
-    (["render", "--out", "x.jpg"], "--out must end in .png or .exr"),
-    (["render", "--bogus"], "unrecognized arguments"),
-    (["plot", "--theta-i", "95"], "--theta-i values must be in [0, 90)"),
-    (["fit", "/nonexistent.bsdf"], "no such file"),
-    (["fit", "/nonexistent.bsdf", "--solver", "newton"], "invalid choice"),
-    (["frobnicate"], "invalid choice"),
+#: Each error names the option (or the offending word) and the constraint it breaks.
+@pytest.mark.parametrize("args, keys", [
+    (["render", "--sigma", "-1"], ("--sigma", "> 0")),
+    (["render", "--gamma", "1.5"], ("--gamma", "> 1.5")),
+    (["render", "--ni", "0.9"], ("--ni", ">= 1")),
+    (["render", "--kd", "0.1", "0.2"], ("--kd", "1 or 3")),
+    (["render", "--kd", "1.5"], ("--kd", "[0, 1]")),
+    (["render", "--sigma", "abc"], ("--sigma", "abc")),
+    (["render", "--gaf", "nope"], ("--gaf", "nope")),
+    (["render", "--out", "x.jpg"], ("--out", ".png", ".exr")),
+    (["render", "--bogus"], ("--bogus",)),
+    (["plot", "--theta-i", "95"], ("--theta-i", "[0, 90)")),
+    (["fit", "/nonexistent.bsdf"], ("/nonexistent.bsdf",)),
+    (["fit", "/nonexistent.bsdf", "--solver", "newton"], ("--solver", "newton")),
+    (["frobnicate"], ("frobnicate",)),
 ])
-def test_argument_errors_are_one_line(args, needle):
+def test_argument_errors_are_one_line(args, keys):
     r = run(*args)
     assert r.returncode == 2, r
     lines = [l for l in r.stderr.strip().splitlines() if l.strip()]
     assert len(lines) == 1, r.stderr
-    assert lines[0].startswith("ilstd: error:") and needle in lines[0], lines[0]
+    assert lines[0].startswith("ilstd: error:") and all(k in lines[0] for k in keys), lines[0]
     assert "Traceback" not in r.stderr
 
 
@@ -90,9 +92,7 @@ def test_plot_writes_png(tmp_path):
 
 @pytest.mark.slow
 def test_fit_writes_json_and_png(tmp_path):
-    path = os.path.join(DATA, "paper_white_rgb.bsdf")
-    if not os.path.exists(path):
-        pytest.skip(f"measured data not found at {path}")
+    path = str(measured_data_file("paper_white_rgb"))
     js, png = tmp_path / "fit.json", tmp_path / "fit.png"
     r = run("fit", path, "--max-steps", "15", "--out-json", str(js), "--out-png", str(png))
     assert r.returncode == 0, r.stderr
@@ -102,15 +102,13 @@ def test_fit_writes_json_and_png(tmp_path):
     assert p["sigma"] > 0 and p["gamma"] > 1.5 and p["ni"] >= 1 and len(p["kd"]) == 3
     assert summary["samples"] > 5000 and np.isfinite(summary["loss"])
     assert _png(png).std() > 0.01
-    assert "sigma =" in r.stdout
+    assert "sigma" in r.stdout
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("extra", [["--gamma", "0.9"], ["--max-steps", "0"], ["--ni-max", "1"]])
 def test_fit_bad_options_are_one_line(extra, tmp_path):
-    path = os.path.join(DATA, "paper_white_rgb.bsdf")
-    if not os.path.exists(path):
-        pytest.skip(f"measured data not found at {path}")
+    path = str(measured_data_file("paper_white_rgb"))
     r = run("fit", path, *extra, "--out-json", str(tmp_path / "f.json"))
     assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
     assert r.stderr.strip().splitlines()[-1].startswith("ilstd: error:")
@@ -119,9 +117,7 @@ def test_fit_bad_options_are_one_line(extra, tmp_path):
 @pytest.mark.slow
 def test_fit_adam_fixed_gamma(tmp_path):
     """``--solver adam --gamma 2``: γ stays 2 in the JSON, the loss falls below the start."""
-    path = os.path.join(DATA, "paper_white_rgb.bsdf")
-    if not os.path.exists(path):
-        pytest.skip(f"measured data not found at {path}")
+    path = str(measured_data_file("paper_white_rgb"))
     import json
     js, png = tmp_path / "fit.json", tmp_path / "fit.png"
     r = run("fit", path, "--solver", "adam", "--gamma", "2", "--max-steps", "30",

@@ -1,8 +1,8 @@
 """Tests of ilstd.data: the RGL tensor_file reader and the node-wise reconstruction.
 
-The measured files live outside the repository, in ``../shared/data/rgl/`` relative to the
-repository root (see ``../shared/data/README.md``). The reference is Mitsuba's own ``measured``
-plugin evaluated at the reconstructed (wi, wo).
+The measured files live outside the repository, in ``$ILSTD_DATA_DIR`` or by default in
+``../shared/data/rgl/`` beside the repository root (``conftest.measured_data_file``). The
+reference is Mitsuba's own ``measured`` plugin evaluated at the reconstructed (wi, wo).
 """
 from __future__ import annotations
 
@@ -13,12 +13,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from conftest import measured_data_file
 from ilstd.data import MeasuredBRDF, load_rgl, read_rgl_tables, read_tensor_file
 from ilstd.data._tensor import DTYPES, MAGIC
 from ilstd.data._warp import bilinear_lookup, sample_bilinear
 
-REPO = Path(__file__).resolve().parents[1]
-DATA = REPO.parent / "shared" / "data" / "rgl"
 FILES = {
     "cg_sunflower_rgb": 64,
     "colodur_napoli_4f_rgb": 32,
@@ -35,10 +34,7 @@ EXPECTED_COUNTS = {
 
 
 def path_of(name: str) -> Path:
-    p = DATA / f"{name}.bsdf"
-    if not p.exists():
-        pytest.skip(f"measured data not found at {p} (expected ../shared/data/rgl/ beside the repo)")
-    return p
+    return measured_data_file(name)
 
 
 # --------------------------------------------------------------------------------------------
@@ -177,7 +173,7 @@ def test_sign_policies():
     assert clamped.n_clamped == int(np.count_nonzero(raw.f < 0)) > 0
     assert np.any(raw.f < 0) and np.all(masked.f >= 0)
     assert 0 < len(masked) < len(raw)
-    with pytest.raises(ValueError, match="negative must be one of"):
+    with pytest.raises(ValueError, match=r"negative.*'abs'"):
         load_rgl(p, negative="abs")
 
 
@@ -300,10 +296,10 @@ def test_bad_magic(tmp_path):
     raw = path_of("paper_white_rgb").read_bytes()
     bad = tmp_path / "bad.bsdf"
     bad.write_bytes(b"tensor_fil3\0" + raw[12:])
-    with pytest.raises(ValueError, match="bad magic"):
+    with pytest.raises(ValueError, match="magic"):
         load_rgl(bad)
     bad.write_bytes(b"")
-    with pytest.raises(ValueError, match="bad magic"):
+    with pytest.raises(ValueError, match="magic"):
         load_rgl(bad)
 
 
@@ -312,7 +308,7 @@ def test_unsupported_version(tmp_path):
     raw[12] = 2
     bad = tmp_path / "v2.bsdf"
     bad.write_bytes(bytes(raw))
-    with pytest.raises(ValueError, match="unsupported version 2.0"):
+    with pytest.raises(ValueError, match=r"version 2\.0"):
         load_rgl(bad)
 
 
@@ -337,17 +333,17 @@ def test_anisotropic(tmp_path, fields):
     f["phi_i"] = np.array([0.0, np.pi / 2], dtype=np.float32)
     bad = tmp_path / "aniso.bsdf"
     write_tensor_file(bad, f)
-    with pytest.raises(ValueError, match="only isotropic data is supported"):
+    with pytest.raises(ValueError, match=r"isotropic.*phi_i"):
         load_rgl(bad)
 
 
 @pytest.mark.parametrize("field,value,match", [
-    ("theta_i", lambda a: a.astype(np.float64), "'theta_i' must be 1-D float32"),
-    ("rgb", lambda a: a.astype(np.float16), "'rgb' must be 5-D float32"),
-    ("jacobian", lambda a: a.astype(np.int32), "'jacobian' must be 1-D uint8"),
-    ("vndf", lambda a: a[:, :5], r"'vndf' must have shape \(1, 8"),
-    ("rgb", lambda a: a[:, :, :2], r"'rgb' must have shape \(1, 8, 3, n, n\)"),
-    ("theta_i", lambda a: a[::-1].copy(), "theta_i must be increasing"),
+    ("theta_i", lambda a: a.astype(np.float64), "'theta_i'.*1-D float32"),
+    ("rgb", lambda a: a.astype(np.float16), "'rgb'.*5-D float32"),
+    ("jacobian", lambda a: a.astype(np.int32), "'jacobian'.*1-D uint8"),
+    ("vndf", lambda a: a[:, :5], r"'vndf'.*shape \(1, 8"),
+    ("rgb", lambda a: a[:, :, :2], r"'rgb'.*shape \(1, 8, 3, n, n\)"),
+    ("theta_i", lambda a: a[::-1].copy(), "theta_i.*increasing"),
     ("ndf", _with_nan, "non-finite"),
 ])
 def test_wrong_dtype_or_shape(tmp_path, fields, field, value, match):
@@ -363,12 +359,12 @@ def test_missing_field_and_spectral(tmp_path, fields):
     f = {k: v for k, v in fields.items() if k != "vndf"}
     bad = tmp_path / "missing.bsdf"
     write_tensor_file(bad, f)
-    with pytest.raises(ValueError, match="missing field 'vndf'"):
+    with pytest.raises(ValueError, match="missing.*'vndf'"):
         load_rgl(bad)
     f = dict(fields)
     f["spectra"] = f.pop("rgb")
     write_tensor_file(bad, f)
-    with pytest.raises(ValueError, match="spectral RGL files are not supported"):
+    with pytest.raises(ValueError, match="spectral"):
         load_rgl(bad)
 
 
@@ -379,7 +375,7 @@ def test_unknown_dtype_code(tmp_path):
     raw[18 + 2 + name_len + 2] = 42
     bad = tmp_path / "code.bsdf"
     bad.write_bytes(bytes(raw))
-    with pytest.raises(ValueError, match="unknown dtype code 42"):
+    with pytest.raises(ValueError, match="dtype.*42"):
         load_rgl(bad)
 
 

@@ -102,7 +102,8 @@ def test_demo_command_line(tmp_path):
 def test_demo_rejects_bad_arguments():
     proc = subprocess.run([sys.executable, os.path.join(EXAMPLES, "demo.py"), "--quick", "--hq"],
                           capture_output=True, text=True, timeout=120)
-    assert proc.returncode == 2 and "not allowed with" in proc.stderr
+    error = proc.stderr.strip().splitlines()[-1]            # the usage line names every option
+    assert proc.returncode == 2 and "--hq" in error and "--quick" in error, proc.stderr
 
 
 def test_rendered_figures_differ_between_parameters(demo_run):

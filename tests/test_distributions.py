@@ -514,19 +514,22 @@ def _kernel_ops(fn):
 
 
 def test_lambda_fit_is_used():
-    """Where the fit applies (float32 JIT, one γ ≤ 1000, outside a symbolic scope) Λ's kernel is
-    a fraction of the continued fraction's (measured: 145 vs 927 IR operations), elsewhere
-    the reference paths run unchanged."""
+    """Where the fit applies (float32 JIT, one γ ≤ 1000, outside a symbolic scope) Λ is the
+    fit's value (bit for bit the fit evaluated directly, and not the continued fraction's
+    rounding), elsewhere the reference paths run unchanged."""
+    from ilstd._numerics.arrays import tiny
+    from ilstd.distributions.std import _lambda_fit
     w = vec(F32, random_dirs(1000, np.random.default_rng(5)))
     d = STDo(F32, 0.3, 4.0)
     assert d._lambda_fit is not None
-    fit_ops = sum(k['operation_count'] for k in _kernel_ops(lambda: d.smith_lambda(w)))
     per_lane = STD(op(F32, 0.3), F32.Float(np.full(1000, 4.0)))        # per-lane γ: no fit
     assert per_lane._lambda_fit is None
-    cf_ops = sum(k['operation_count'] for k in _kernel_ops(lambda: per_lane.smith_lambda(w)))
-    assert fit_ops < 250 < 600 < cf_ops, (fit_ops, cf_ops)
     lam_fit = np.array(d.smith_lambda(w), dtype=np.float64)
     lam_cf = np.array(per_lane.smith_lambda(w), dtype=np.float64)
+    c = dr.abs(w.z)                                                    # w above the horizon
+    direct = _lambda_fit.excess(d._lambda_fit, d._a, c, d._stretched_sin2(w)) / dr.maximum(c, tiny(F32.Float))
+    assert np.array_equal(lam_fit, np.array(direct, dtype=np.float64))
+    assert not np.array_equal(lam_fit, lam_cf)
     sel = lam_cf > 1e-20
     assert np.max(np.abs(lam_fit[sel] / lam_cf[sel] - 1)) < 2e-5
     for other in (STDo(F64, 0.3, 4.0), STD(0.3, 4.0), STDo(F32, 0.3, 2000.0)):

@@ -8,6 +8,7 @@ import pytest
 pytest.importorskip("jax")
 pytest.importorskip("optimistix")
 
+from conftest import measured_data_file  # noqa: E402
 from ilstd.fit import FitResult, eval_brdf, fit_brdf  # noqa: E402
 
 BODY = 32          # the model and the fit use the same quadrature: exact recovery is possible
@@ -169,9 +170,7 @@ def test_measured_gamma_free_beats_fixed(material):
     import os
     import sys
     root = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..")
-    path = os.path.join(root, "..", "shared", "data", "rgl", material + ".bsdf")
-    if not os.path.exists(path):
-        pytest.skip(f"measured data not found at {path}")
+    path = str(measured_data_file(material))
     sys.path.insert(0, os.path.join(root, "examples"))
     from fit_measured import MATERIAL_OPTIONS, fit_material
     fits, _ = fit_material(path, stride=8, max_steps=60, log=None,
