@@ -36,12 +36,28 @@ def ftypes(request):
 
 
 # ----------------------------------------------------------------------------------
+# Test tiers: `make test-fast` runs `-m "not slow"`, `make test` (CI) everything.
+def tiered(argnames, cases, fast):
+    """``parametrize`` arguments in which only the cases in ``fast`` belong to the fast
+    tier; the others are marked ``slow``.  The node ids are those of the plain list::
+
+        @pytest.mark.parametrize(*tiered('sigma,gamma', CASES, fast=[(0.5, 4.0)]))
+    """
+    n = len([a for a in argnames.split(',') if a.strip()])
+    params = [c if c in fast else pytest.param(*(c if n > 1 else (c,)), marks=pytest.mark.slow)
+              for c in cases]
+    assert all(f in cases for f in fast), "a fast case is not among the cases"
+    return argnames, params
+
+
+# ----------------------------------------------------------------------------------
 # Measured data: the RGL files (``<name>.bsdf``) live outside the repository, in
 # $ILSTD_DATA_DIR if set, else in ../shared/data/rgl beside the repository root.  A test
 # that needs one calls measured_data_file(name): where the file is missing the test is
 # skipped with the path and the variable as its reason, or fails with the same message
 # under CI (CI=true), where the data must be present.
 DATA_DIR_VARIABLE = "ILSTD_DATA_DIR"
+_MISSING = "measured data not found"
 _REPO = Path(__file__).resolve().parents[1]
 
 
@@ -61,7 +77,7 @@ def measured_data_file(name: str) -> Path:
     under ``CI=true``) when the file is missing."""
     path = measured_data_dir() / f"{name}.bsdf"
     if not path.is_file():
-        msg = (f"measured data not found: {path} (set {DATA_DIR_VARIABLE} to the directory "
+        msg = (f"{_MISSING}: {path} (set {DATA_DIR_VARIABLE} to the directory "
                f"of the RGL .bsdf files; default <repo>/../shared/data/rgl)")
         if _under_ci():
             pytest.fail(msg + " [CI=true: the data is required]", pytrace=False)
@@ -74,6 +90,15 @@ def pytest_report_header(config):
     state = "found" if d.is_dir() else (
         "MISSING: the data tests " + ("fail (CI=true)" if _under_ci() else "are skipped"))
     return f"measured data ({DATA_DIR_VARIABLE}): {d} [{state}]"
+
+
+def pytest_terminal_summary(terminalreporter):
+    """One line, also under ``-q``, when tests were skipped for want of the measured data."""
+    skipped = [r for r in terminalreporter.stats.get("skipped", []) if _MISSING in str(r.longrepr)]
+    if skipped:
+        terminalreporter.write_line(
+            f"{len(skipped)} test(s) skipped: {_MISSING} in {measured_data_dir()} "
+            f"(set {DATA_DIR_VARIABLE}; under CI=true they fail)", yellow=True)
 
 
 # ----------------------------------------------------------------------------------

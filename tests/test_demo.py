@@ -31,9 +31,19 @@ def _load(name):
 
 @pytest.fixture(scope="module")
 def demo_run(tmp_path_factory):
+    """Every figure in quick mode (minutes: the renders); the tests that use it are slow."""
     demo = _load("demo")
     out = tmp_path_factory.mktemp("demo")
     index, results = demo.run(str(out), "quick", progress=False)
+    return demo, out, index, results
+
+
+@pytest.fixture(scope="module")
+def demo_slopes(tmp_path_factory):
+    """Only the slope-distribution figure (no render), as ``--only fig1_std_slopes`` draws it."""
+    demo = _load("demo")
+    out = tmp_path_factory.mktemp("demo_slopes")
+    index, results = demo.run(str(out), "quick", only=["fig1_std_slopes"], progress=False)
     return demo, out, index, results
 
 
@@ -44,6 +54,7 @@ def _read_png(path):
     return np.asarray(mpimg.imread(path), dtype=np.float64)
 
 
+@pytest.mark.slow
 def test_every_figure_is_written_and_indexed(demo_run):
     demo, out, index, results = demo_run
     assert set(results) == {name for name, *_ in demo.FIGURES}
@@ -55,6 +66,7 @@ def test_every_figure_is_written_and_indexed(demo_run):
         assert os.path.basename(res.path) in page
 
 
+@pytest.mark.slow
 def test_images_are_not_blank(demo_run):
     _, _, _, results = demo_run
     for res in results.values():
@@ -65,8 +77,8 @@ def test_images_are_not_blank(demo_run):
         assert colored.mean() > 0.002
 
 
-def test_slope_curves_differ_between_gamma(demo_run):
-    _, _, _, results = demo_run
+def test_slope_curves_differ_between_gamma(demo_slopes):
+    _, _, _, results = demo_slopes
     curves = results["fig1_std_slopes"].curves
     mod = _load("plot_std_slopes")
     for sigma in mod.SIGMAS:
@@ -87,11 +99,14 @@ def test_slope_curves_differ_between_gamma(demo_run):
                                    rtol=1e-12)
 
 
-def test_demo_command_line(tmp_path):
-    """The script as `make demo` runs it: prints the figure paths and the index last."""
+@pytest.mark.parametrize("only", [pytest.param(["--only", "fig1_std_slopes"], id="one-figure"),
+                                  pytest.param([], id="all", marks=pytest.mark.slow)])
+def test_demo_command_line(tmp_path, only):
+    """The script as `make demo` runs it (quick; all figures, or one in the fast tier): prints
+    the figure paths and the index last."""
     env = dict(os.environ, MPLBACKEND="Agg")
     proc = subprocess.run([sys.executable, os.path.join(EXAMPLES, "demo.py"), "--quick",
-                           "--no-progress", "--out", str(tmp_path)],
+                           "--no-progress", *only, "--out", str(tmp_path)],
                           capture_output=True, text=True, env=env, timeout=600)
     assert proc.returncode == 0, proc.stderr
     lines = proc.stdout.strip().splitlines()
@@ -106,6 +121,7 @@ def test_demo_rejects_bad_arguments():
     assert proc.returncode == 2 and "--hq" in error and "--quick" in error, proc.stderr
 
 
+@pytest.mark.slow
 def test_rendered_figures_differ_between_parameters(demo_run):
     """Issue 6: the renders are not blank and change with σ, γ, ni and the GAF."""
     _, _, _, results = demo_run
@@ -127,6 +143,7 @@ def test_rendered_figures_differ_between_parameters(demo_run):
     assert not np.allclose(gaf.curves["smith"], gaf.curves["vcavity"])
 
 
+@pytest.mark.slow
 def test_multiple_scattering_figure(demo_run):
     """Figure 6 (issue 5 point 6): the renders exist and are not blank, and multiple
     bounces make the rough Lambertian sphere brighter than single scattering."""

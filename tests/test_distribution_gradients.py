@@ -12,7 +12,7 @@ import drjit as dr
 import numpy as np
 import pytest
 
-from conftest import F32, F64
+from conftest import F32, F64, tiered
 from ilstd.distributions import STD
 
 T = F64
@@ -84,7 +84,8 @@ def check(ad, ref, tol=1e-5):
     assert err.max() < tol, (err.max(), ad[np.argmax(err)], ref[np.argmax(err)])
 
 
-@pytest.mark.parametrize('sigma,gamma', [(0.3, 1.6), (0.1, 4.0), (0.8, 30.0), (0.5, 2.0)])
+@pytest.mark.parametrize(*tiered('sigma,gamma', [(0.3, 1.6), (0.1, 4.0), (0.8, 30.0), (0.5, 2.0)],
+                                  fast=[(0.3, 1.6), (0.8, 30.0)]))
 @pytest.mark.parametrize('which', ['sigma', 'gamma'])
 @pytest.mark.parametrize('qty', sorted(QUANTITIES))
 @pytest.mark.parametrize('mode', ['forward', 'backward'])
@@ -106,7 +107,7 @@ def test_parameter_gradients(sigma, gamma, which, qty, mode):
 
 
 @pytest.mark.parametrize('sigma,gamma', [(0.3, 1.6), (0.2, 4.0), ((0.2, 0.5), 8.0)])
-@pytest.mark.parametrize('visible', [True, False])
+@pytest.mark.parametrize('visible', [pytest.param(True, marks=pytest.mark.slow), False])
 @pytest.mark.parametrize('which', ['sigma', 'gamma'])
 def test_sample_gradients(sigma, gamma, visible, which):
     """d m / dθ of sample() (reparameterisation) against central differences of the sampled m."""
@@ -170,8 +171,9 @@ def _fd64(sigma, gamma, which):
     return (4 * central(h / 2) - central(h)) / 3
 
 
-@pytest.mark.parametrize('sigma,gamma', [(0.3, 1.6), (0.5, 2.0), (0.1, 4.0), (0.8, 30.0), (0.5, 200.0),
-                                         (0.5, 1000.0), (2.0, 1000.0), (1e-4, 1.5 + 1e-6), (0.3, 1.5 + 1e-6)])
+@pytest.mark.parametrize(*tiered('sigma,gamma', [(0.3, 1.6), (0.5, 2.0), (0.1, 4.0), (0.8, 30.0), (0.5, 200.0),
+                                                  (0.5, 1000.0), (2.0, 1000.0), (1e-4, 1.5 + 1e-6), (0.3, 1.5 + 1e-6)],
+                                  fast=[(0.3, 1.6), (2.0, 1000.0), (1e-4, 1.5 + 1e-6)]))
 @pytest.mark.parametrize('which', ['sigma', 'gamma'])
 @pytest.mark.parametrize('mode', ['forward', 'backward'])
 def test_lambda_fit_gradients(sigma, gamma, which, mode):
@@ -204,9 +206,11 @@ def test_lambda_fit_gradients(sigma, gamma, which, mode):
 ADJOINT = 2.0 ** -60
 
 
-@pytest.mark.parametrize('sigma,gamma', [(0.3, 1.8), (0.05, 4.0), ((0.2, 0.6), 30.0)])
-@pytest.mark.parametrize('which', ['sigma', 'gamma'])
-@pytest.mark.parametrize('qty', sorted(QUANTITIES) + ['sample_vis', 'sample'])
+@pytest.mark.parametrize(*tiered('sigma,gamma', [(0.3, 1.8), (0.05, 4.0), ((0.2, 0.6), 30.0)], fast=[(0.3, 1.8)]))
+@pytest.mark.parametrize(*tiered('qty,which', [(q, w) for q in sorted(QUANTITIES) + ['sample_vis', 'sample']
+                                               for w in ('sigma', 'gamma')],
+                                  fast=[(q, w) for q in sorted(QUANTITIES) + ['sample_vis', 'sample']
+                                        for w in ('sigma', 'gamma') if (q, w) != ('sample_vis', 'gamma')]))
 def test_float32_reverse_mode_at_render_scale_adjoints(sigma, gamma, which, qty):
     """float32 ``dr.backward`` of ``ADJOINT · Σ out`` with width-1 σ, γ (as in a scene; the
     fast float32 kernels and the Λ fit), divided by ``ADJOINT``, against the float64

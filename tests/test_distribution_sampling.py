@@ -19,7 +19,7 @@ import mitsuba as mi
 import numpy as np
 import pytest
 
-from conftest import F32, F64
+from conftest import F32, F64, tiered
 from ilstd.distributions import STD, GGX, Beckmann
 
 
@@ -131,7 +131,7 @@ def test_harness_limit_reference():
     assert test.run(0.01, quiet=True), test.messages
 
 
-@pytest.mark.parametrize('T', [F32, F64], ids=['float32', 'float64'])
+@pytest.mark.parametrize('T', [F32, pytest.param(F64, marks=pytest.mark.slow)], ids=['float32', 'float64'])
 @pytest.mark.parametrize('kind,sigma,gamma', [('std', 0.3, 1.6), ('std', 0.05, 30.0), ('std', (0.1, 0.5), 4.0),
                                               ('ggx', 0.2, 2.0), ('beckmann', 0.4, 0.0)])
 def test_returned_pdf_matches_pdf(T, kind, sigma, gamma):
@@ -173,7 +173,7 @@ def _wi_grid(T, n, rng):
     return T.Array3f(T.Float(s * np.cos(phi)), T.Float(s * np.sin(phi)), T.Float(c))
 
 
-@pytest.mark.parametrize('gamma', [1.6, 2.0, 4.0, 30.0, 200.0, 1000.0])
+@pytest.mark.parametrize(*tiered('gamma', [1.6, 2.0, 4.0, 30.0, 200.0, 1000.0], fast=[1.6, 1000.0]))
 def test_table_sampler_matches_reference(gamma):
     """float32 visible sampling from the tables (std.prepare_tables) agrees with the Newton
     reference from generic starts and with the float64 sampler, to the tolerance of

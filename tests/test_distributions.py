@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from scipy import integrate, special
 
-from conftest import F32, F64
+from conftest import F32, F64, tiered
 from ilstd.distributions import STD, GGX, Beckmann, vcavity_g1, vcavity_G
 
 
@@ -70,7 +70,7 @@ def hemisphere_nodes(scale, n_s=3000, n_phi=64):
     return m, w
 
 
-@pytest.mark.parametrize('sigma,gamma', NORM_CASES)
+@pytest.mark.parametrize(*tiered('sigma,gamma', NORM_CASES, fast=[(0.01, 1.55), (0.5, 4.0), (1.5, 200.0)]))
 def test_normalisation_isotropic(sigma, gamma):
     m, w = hemisphere_nodes(sigma, n_phi=4)
     d = STDo(F64, sigma, gamma)
@@ -78,8 +78,8 @@ def test_normalisation_isotropic(sigma, gamma):
     assert abs(np.sum(D * m[2] * w) - 1) < 1e-4
 
 
-@pytest.mark.parametrize('sigma,gamma', [((0.01, 0.05), 1.55), ((0.5, 0.1), 4.0), ((1.5, 0.3), 200.0),
-                                         ((0.2, 1.0), 2.0)])
+@pytest.mark.parametrize(*tiered('sigma,gamma', [((0.01, 0.05), 1.55), ((0.5, 0.1), 4.0), ((1.5, 0.3), 200.0),
+                                                  ((0.2, 1.0), 2.0)], fast=[((0.01, 0.05), 1.55)]))
 def test_normalisation_anisotropic(sigma, gamma):
     m, w = hemisphere_nodes(math.sqrt(sigma[0] * sigma[1]), n_s=4000, n_phi=256)
     for d in (STDo(F64, sigma, gamma), GGXo(F64, sigma), Beckmanno(F64, sigma)):
@@ -205,9 +205,9 @@ def sphere_nodes_around(axis, scale, n_s=1500, n_phi=128):
     return dirs, (W * np.sin(th) ** 2).ravel()
 
 
-@pytest.mark.parametrize('sigma', [0.1, 0.5, 1.0])
-@pytest.mark.parametrize('gamma', [1.6, 4.0, 30.0])
-@pytest.mark.parametrize('theta_o', [0.0, 45.0, 80.0])
+@pytest.mark.parametrize(*tiered('theta_o,gamma,sigma', [(t, g, s) for t in (0.0, 45.0, 80.0) for g in (1.6, 4.0, 30.0)
+                                                         for s in (0.1, 0.5, 1.0)],
+                                  fast=[(0.0, 4.0, 0.5), (45.0, 30.0, 0.1), (80.0, 1.6, 1.0)]))
 def test_weak_white_furnace(sigma, gamma, theta_o):
     """∫ D(h) G1(wo, h) / (4 |cos θo|) dωi = 1 over the whole sphere of wi.
 
@@ -433,6 +433,7 @@ def test_bad_parameter_arrays():
 # The float32 kernels use cheaper forms (continued fraction by the forward recurrence,
 # power-form D, fewer-transcendental visible-slope CDF); each is compared here with the
 # simple reference it replaced, evaluated in float64.
+@pytest.mark.slow
 def test_wallis_cf_matches_lentz():
     from ilstd._numerics.special import betacf, betacf_coefficients, betacf_wallis
     for g in (1.55, 2.0, 4.0, 30.0, 200.0):
@@ -475,7 +476,7 @@ def _fit_inputs():
     return c, s2, c.astype(np.float64), s2.astype(np.float64)
 
 
-@pytest.mark.parametrize('gamma', FIT_GAMMAS)
+@pytest.mark.parametrize(*tiered('gamma', FIT_GAMMAS, fast=[1.5 + 1e-6, 4.0, 1000.0]))
 def test_lambda_fit_matches_exact(gamma):
     """The float32 per-γ Chebyshev fit of A = cos θ · Λ (std_lambda.py) against the float64
     two-branch reference (150 continued-fraction steps: accurate to 1e-11 at γ = 1000).
@@ -579,8 +580,8 @@ def test_gamma_tables_no_recompile():
         assert hist and all(k['cache_hit'] for k in hist), (g, hist)
 
 
-@pytest.mark.parametrize('gamma', [1.5 + 1e-6, 1000.0])
-@pytest.mark.parametrize('sigma', [1e-4, 1.0])
+@pytest.mark.parametrize(*tiered('sigma,gamma', [(s, g) for s in (1e-4, 1.0) for g in (1.5 + 1e-6, 1000.0)],
+                                  fast=[(1e-4, 1.5 + 1e-6)]))
 def test_lambda_fit_extremes(gamma, sigma):
     """Finite values and σ, γ gradients at the extremes (σ = 1e-4, cos θ = 1e-7 and 0,
     γ = 1.5 + 1e-6 and 1000), values against the float64 reference."""
@@ -625,8 +626,8 @@ def test_fast_eval_matches_log_space_reference(gamma):
             assert np.max(np.abs(d[sel] / ref[sel] - 1)) < tol, (sigma, T.name)
 
 
-@pytest.mark.parametrize('gamma', [1.6, 2.0, 4.0, 30.0, 200.0])
-@pytest.mark.parametrize('form', ['fraction', 'fit'])
+@pytest.mark.parametrize(*tiered('form,gamma', [(f, g) for f in ('fraction', 'fit') for g in (1.6, 2.0, 4.0, 30.0, 200.0)],
+                                  fast=[('fraction', 1.6), ('fit', 200.0)]))
 def test_fast_visible_residual_matches_reference(gamma, form):
     """Both float32 residuals: the continued-fraction one (no tables) and the one with the
     per-γ tail fit (the default once γ's tables are cut, beyond |x̃| = 1e17 √(γ − 1) only
@@ -658,7 +659,8 @@ def test_fast_visible_residual_matches_reference(gamma, form):
         assert np.max(np.abs(df32[sel] / df64[sel] - 1)) < 3e-4
 
 
-@pytest.mark.parametrize('gamma', [1.5 + 1e-4, 1.55, 2.0, 4.0, 10.0, 30.0, 200.0, 1000.0])
+@pytest.mark.parametrize(*tiered('gamma', [1.5 + 1e-4, 1.55, 2.0, 4.0, 10.0, 30.0, 200.0, 1000.0],
+                                  fast=[1.5 + 1e-4, 1000.0]))
 def test_tail_fit_matches_exact_marginal(gamma):
     """The per-γ Chebyshev tail ``w^a T(z)/(2aB)`` (float32) against the float64 marginal."""
     import ilstd.distributions.std._distribution as std_mod
@@ -677,6 +679,7 @@ def test_tail_fit_matches_exact_marginal(gamma):
     assert rel.max() < (2e-6 if gamma <= 200 else 1e-5), rel.max()
 
 
+@pytest.mark.slow
 def test_fast_visible_sampling_matches_float64():
     rng = np.random.default_rng(13)
     n = 20000
@@ -690,7 +693,7 @@ def test_fast_visible_sampling_matches_float64():
             assert np.max(np.linalg.norm(m - ref, axis=0)) < 3e-4, (gamma, theta)
 
 
-@pytest.mark.parametrize('gamma', [1.5 + 1e-3, 1.6, 2.0, 4.0, 30.0, 200.0])
+@pytest.mark.parametrize(*tiered('gamma', [1.5 + 1e-3, 1.6, 2.0, 4.0, 30.0, 200.0], fast=[1.5 + 1e-3, 200.0]))
 def test_conditional_slope_is_student_t_quantile(gamma):
     """ỹ | x̃ = √((γ − 1 + x̃²)/ν) · T⁻¹_ν(u), ν = 2γ − 1 (formulas.md §5.2), vs scipy."""
     from scipy import stats

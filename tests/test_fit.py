@@ -186,7 +186,7 @@ def test_measured_gamma_free_beats_fixed(material):
     assert fits["ggx"].params["gamma"] == 2.0 and fits["g100"].params["gamma"] == 100.0
 
 
-@pytest.mark.parametrize("loss", ["log_cos", "l2"])
+@pytest.mark.parametrize("loss", ["log_cos", pytest.param("l2", marks=pytest.mark.slow)])
 def test_jacobian_fast_path_matches_forward_ad_and_fd(dirs, loss):
     """The fit's Jacobian (forward AD for σ, γ, ni on the Kd-free pieces, analytic Kd columns,
     chain rule in NumPy) against forward AD through the whole residual and central differences;
@@ -215,6 +215,7 @@ def test_jacobian_fast_path_matches_forward_ad_and_fd(dirs, loss):
             assert np.linalg.norm(j1[:, k] - fd) < 2e-3 * np.linalg.norm(fd), (free[k], loss)
 
 
+@pytest.mark.slow
 def test_ni_max_bounds_ni(dirs):
     """``ni_max`` holds ni below it (here below the truth, so the bound is active) and the
     unbounded fit still recovers the truth's ni."""
