@@ -221,6 +221,10 @@ def _body_reference(cases):
 
 
 _GRID = default_grid()
+#: The fast tier's share of the grid: every σ×γ×gaf once, the direction pairs in rotation.
+_GRID_FAST = [_GRID[k * len(DIRS) + k % len(DIRS)] for k in range(len(_GRID) // len(DIRS))]
+#: The body grids: the whole grid (slow: the brute-force reference takes minutes) and its share.
+BODY_GRIDS = [pytest.param(_GRID, id="grid", marks=pytest.mark.slow), pytest.param(_GRID_FAST, id="fast-share")]
 
 #: All σ×γ×ni×Kd(>0)×gaf at 4 direction pairs (the slow full-product tests).
 _FULL_PRODUCT = [(s, g, ni, kd, *dir_pair(*d), gaf)
@@ -237,12 +241,13 @@ def _body_errors(cases, ref, body_samples):
     return err
 
 
-def test_body_bruteforce():
+@pytest.mark.parametrize("grid", BODY_GRIDS)
+def test_body_bruteforce(grid):
     """fb within 0.5 % of the reference at BODY_SAMPLES_ACCURATE nodes (issue 3, point 1)."""
-    ref = _body_reference(_GRID)
-    err = _body_errors(_GRID, ref, BODY_SAMPLES_ACCURATE)
+    ref = _body_reference(grid)
+    err = _body_errors(grid, ref, BODY_SAMPLES_ACCURATE)
     j = int(np.argmax(err))
-    c = _GRID[j]
+    c = grid[j]
     assert err[j] < FB_TOL, (f"max fb error {err[j]:.3g} at sigma={c[0]} gamma={c[1]} ni={c[2]} kd={c[3]} "
                              f"gaf={c[6]} theta_i={math.degrees(math.acos(c[4][2])):.0f} "
                              f"theta_o={math.degrees(math.acos(c[5][2])):.0f}; "
@@ -313,12 +318,13 @@ def _report(cases, err):
             f"{np.mean(err > FB_TOL):.1%} of {len(err)} points above {FB_TOL}")
 
 
-def test_body_table_bruteforce():
+@pytest.mark.parametrize("grid", BODY_GRIDS)
+def test_body_table_bruteforce(grid):
     """The plugin's default body (the table) within 0.5 % of the brute-force reference
     over the issue's grid (issue 3, point 1, with the default options)."""
-    ref = _body_reference(_GRID)
-    err = _table_errors(_GRID, ref)
-    assert err.max() < FB_TOL, _report(_GRID, err)
+    ref = _body_reference(grid)
+    err = _table_errors(grid, ref)
+    assert err.max() < FB_TOL, _report(grid, err)
 
 
 @pytest.mark.slow

@@ -266,7 +266,8 @@ ENERGY = [
 
 
 @pytest.mark.parametrize("cfg", ENERGY, ids=lambda c: _id((*c, 0.0)))
-@pytest.mark.parametrize("theta", (0.0, 60.0, 85.0))
+@pytest.mark.parametrize("theta", (pytest.param(0.0, marks=pytest.mark.slow),
+                                   pytest.param(60.0, marks=pytest.mark.slow), 85.0))
 def test_mean_weight_bounded(cfg, theta):
     """pbrt-style energy check: E[weight] = albedo(wi) ≤ 1, weights finite and bounded."""
     n = 1 << 18
