@@ -31,6 +31,7 @@ from ilstd.distributions import STD  # noqa: E402
 from ilstd.il import DEFAULT_BODY_SAMPLES, InterfacedLambertian  # noqa: E402
 
 import bsdf_reference as R  # noqa: E402
+from conftest import tiered  # noqa: E402
 
 ilstd.register()
 
@@ -221,8 +222,10 @@ def _body_reference(cases):
 
 
 _GRID = default_grid()
-#: The fast tier's share of the grid: every σ×γ×gaf once, the direction pairs in rotation.
-_GRID_FAST = [_GRID[k * len(DIRS) + k % len(DIRS)] for k in range(len(_GRID) // len(DIRS))]
+#: The fast tier's share of the grid: 9 of the σ×γ×gaf combinations (every σ, every γ and
+#: every gaf among them), each at 3 of the direction pairs, all 12 pairs in rotation.
+_GRID_FAST = [_GRID[k * len(DIRS) + (k + 4 * j) % len(DIRS)] for k in range(0, len(_GRID) // len(DIRS), 7)
+              for j in range(3)]
 #: The body grids: the whole grid (slow: the brute-force reference takes minutes) and its share.
 BODY_GRIDS = [pytest.param(_GRID, id="grid", marks=pytest.mark.slow), pytest.param(_GRID_FAST, id="fast-share")]
 
@@ -336,7 +339,7 @@ def test_body_table_bruteforce_full_product():
     assert err.max() < FB_TOL, _report(cases, err)
 
 
-@pytest.mark.parametrize("gaf", ["smith", "vcavity"])
+@pytest.mark.parametrize("gaf", ["smith", pytest.param("vcavity", marks=pytest.mark.slow)])
 def test_body_table_gradients_match_fd(gaf):
     """d Σ f_b / d(σ, γ, ni, Kd) through the table (AD, the path PRB uses) against central
     differences of the table path (each side rebuilds the table)."""
@@ -565,7 +568,8 @@ def test_ni1_smooth_matches_diffuse():
         assert np.max(rel_err(e1, e2)) < 1e-3
 
 
-@pytest.mark.parametrize("ni", [1.2, 1.33, 1.5])
+@pytest.mark.parametrize("ni", [pytest.param(1.2, marks=pytest.mark.slow),
+                                pytest.param(1.33, marks=pytest.mark.slow), 1.5])
 def test_flat_limit_closed_form(ni):
     """σ = 1e-3 against Kd (1 − F(θi))(1 − F(θo)) / (π ni² (1 − Kd r_i)), and the table of
     formulas.md §7.1 (Kd = 0.6, θi = 0, θo = 0/30/60/80/89°)."""
@@ -588,7 +592,7 @@ def test_flat_limit_closed_form(ni):
 
 
 # -------------------------------------------------------------- 3. reciprocity
-@pytest.mark.parametrize("gaf", GAFS)
+@pytest.mark.parametrize("gaf", [GAFS[0]] + [pytest.param(g, marks=pytest.mark.slow) for g in GAFS[1:]])
 def test_reciprocity(gaf):
     n = 1000
     rng = np.random.default_rng(5)
@@ -655,9 +659,10 @@ def _albedo(model_and_params, theta_i, n_h=192, n_phi=96, n_mu=64, n_o_phi=64):
     return spec, body
 
 
-@pytest.mark.parametrize("sigma,gamma,ni,gaf", [(0.2, 2.0, 1.5, "smith"), (0.5, 4.0, 2.0, "smith_separable"),
-                                               (0.9, 8.0, 1.33, "vcavity"), (0.05, 40.0, 1.5, "smith"),
-                                               (0.9, 1.6, 1.0, "vcavity")])
+@pytest.mark.parametrize(*tiered("sigma,gamma,ni,gaf", [(0.2, 2.0, 1.5, "smith"), (0.5, 4.0, 2.0, "smith_separable"),
+                                                        (0.9, 8.0, 1.33, "vcavity"), (0.05, 40.0, 1.5, "smith"),
+                                                        (0.9, 1.6, 1.0, "vcavity")],
+                                  fast=[(0.2, 2.0, 1.5, "smith"), (0.9, 1.6, 1.0, "vcavity")]))
 def test_albedo_at_most_one(sigma, gamma, ni, gaf):
     model = _opaque_model(sigma, gamma, ni, 1.0, gaf)
     for th in [0, 45, 70, 85]:
@@ -665,7 +670,8 @@ def test_albedo_at_most_one(sigma, gamma, ni, gaf):
         assert spec + body <= 1 + 1e-3, (th, spec, body)
 
 
-@pytest.mark.parametrize("ni", [1.0, 1.5, 2.0])
+@pytest.mark.parametrize("ni", [pytest.param(1.0, marks=pytest.mark.slow), 1.5,
+                                pytest.param(2.0, marks=pytest.mark.slow)])
 def test_white_furnace_smooth(ni):
     """Kd = 1, σ = 1e-3: every photon leaves (albedo 1 within 1 %); the specular part
     is F(θi) (integrated over half vectors, not assumed)."""
