@@ -1,4 +1,7 @@
-"""Shared fixtures: the 'llvm_ad_rgb' variant and float32 / float64 Dr.Jit types."""
+"""Shared fixtures: the 'llvm_ad_rgb' variant, float32 / float64 Dr.Jit types, the
+location of the measured data, and the known failures."""
+import os
+from pathlib import Path
 from types import SimpleNamespace
 
 import mitsuba as mi
@@ -33,14 +36,78 @@ def ftypes(request):
 
 
 # ----------------------------------------------------------------------------------
+# Test tiers: `make test-fast` runs `-m "not slow"`, `make test` (CI) everything.
+def tiered(argnames, cases, fast):
+    """``parametrize`` arguments in which only the cases in ``fast`` belong to the fast
+    tier; the others are marked ``slow``.  The node ids are those of the plain list::
+
+        @pytest.mark.parametrize(*tiered('sigma,gamma', CASES, fast=[(0.5, 4.0)]))
+    """
+    n = len([a for a in argnames.split(',') if a.strip()])
+    params = [c if c in fast else pytest.param(*(c if n > 1 else (c,)), marks=pytest.mark.slow)
+              for c in cases]
+    assert all(f in cases for f in fast), "a fast case is not among the cases"
+    return argnames, params
+
+
+# ----------------------------------------------------------------------------------
+# Measured data: the RGL files (``<name>.bsdf``) live outside the repository, in
+# $ILSTD_DATA_DIR if set, else in ../shared/data/rgl beside the repository root.  A test
+# that needs one calls measured_data_file(name): where the file is missing the test is
+# skipped with the path and the variable as its reason, or fails with the same message
+# under CI (CI=true), where the data must be present.
+DATA_DIR_VARIABLE = "ILSTD_DATA_DIR"
+_MISSING = "measured data not found"
+_REPO = Path(__file__).resolve().parents[1]
+
+
+def measured_data_dir() -> Path:
+    """The directory of the measured RGL files: ``$ILSTD_DATA_DIR``, else
+    ``<repo>/../shared/data/rgl``."""
+    env = os.environ.get(DATA_DIR_VARIABLE)
+    return Path(env) if env else _REPO.parent / "shared" / "data" / "rgl"
+
+
+def _under_ci() -> bool:
+    return os.environ.get("CI", "").strip().lower() in ("true", "1", "yes")
+
+
+def measured_data_file(name: str) -> Path:
+    """The path of the measured file ``<name>.bsdf``; skips the calling test (fails it
+    under ``CI=true``) when the file is missing."""
+    path = measured_data_dir() / f"{name}.bsdf"
+    if not path.is_file():
+        msg = (f"{_MISSING}: {path} (set {DATA_DIR_VARIABLE} to the directory "
+               f"of the RGL .bsdf files; default <repo>/../shared/data/rgl)")
+        if _under_ci():
+            pytest.fail(msg + " [CI=true: the data is required]", pytrace=False)
+        pytest.skip(msg)
+    return path
+
+
+def pytest_report_header(config):
+    d = measured_data_dir()
+    state = "found" if d.is_dir() else (
+        "MISSING: the data tests " + ("fail (CI=true)" if _under_ci() else "are skipped"))
+    return f"measured data ({DATA_DIR_VARIABLE}): {d} [{state}]"
+
+
+def pytest_terminal_summary(terminalreporter):
+    """One line, also under ``-q``, when tests were skipped for want of the measured data."""
+    skipped = [r for r in terminalreporter.stats.get("skipped", []) if _MISSING in str(r.longrepr)]
+    if skipped:
+        terminalreporter.write_line(
+            f"{len(skipped)} test(s) skipped: {_MISSING} in {measured_data_dir()} "
+            f"(set {DATA_DIR_VARIABLE}; under CI=true they fail)", yellow=True)
+
+
+# ----------------------------------------------------------------------------------
 # Known failures: tests of requirements the implementation does not meet yet.  They
 # stay in the suite and run (reported as XFAIL, or XPASS once fixed); each line of
 # tests/known_failures.txt is "<node id prefix>  # reason" and refers to an open issue.
-import os as _os  # noqa: E402
-
 _KNOWN = []
-_path = _os.path.join(_os.path.dirname(__file__), "known_failures.txt")
-if _os.path.exists(_path):
+_path = os.path.join(os.path.dirname(__file__), "known_failures.txt")
+if os.path.exists(_path):
     with open(_path, encoding="utf-8") as _f:
         for _line in _f:
             _line = _line.strip()

@@ -32,6 +32,7 @@ from ilstd.distributions import STD  # noqa: E402
 from ilstd.il import DEFAULT_BODY_SAMPLES, InterfacedLambertian  # noqa: E402
 
 import bsdf_reference as R  # noqa: E402
+from conftest import tiered  # noqa: E402
 
 ilstd.register()
 
@@ -222,6 +223,12 @@ def _body_reference(cases):
 
 
 _GRID = default_grid()
+#: The fast tier's share of the grid: 9 of the σ×γ×gaf combinations (every σ, every γ and
+#: every gaf among them), each at 3 of the direction pairs, all 12 pairs in rotation.
+_GRID_FAST = [_GRID[k * len(DIRS) + (k + 4 * j) % len(DIRS)] for k in range(0, len(_GRID) // len(DIRS), 7)
+              for j in range(3)]
+#: The body grids: the whole grid (slow: the brute-force reference takes minutes) and its share.
+BODY_GRIDS = [pytest.param(_GRID, id="grid", marks=pytest.mark.slow), pytest.param(_GRID_FAST, id="fast-share")]
 
 #: All σ×γ×ni×Kd(>0)×gaf at 4 direction pairs (the slow full-product tests).
 _FULL_PRODUCT = [(s, g, ni, kd, *dir_pair(*d), gaf)
@@ -238,12 +245,13 @@ def _body_errors(cases, ref, body_samples):
     return err
 
 
-def test_body_bruteforce():
+@pytest.mark.parametrize("grid", BODY_GRIDS)
+def test_body_bruteforce(grid):
     """fb within 0.5 % of the reference at BODY_SAMPLES_ACCURATE nodes (issue 3, point 1)."""
-    ref = _body_reference(_GRID)
-    err = _body_errors(_GRID, ref, BODY_SAMPLES_ACCURATE)
+    ref = _body_reference(grid)
+    err = _body_errors(grid, ref, BODY_SAMPLES_ACCURATE)
     j = int(np.argmax(err))
-    c = _GRID[j]
+    c = grid[j]
     assert err[j] < FB_TOL, (f"max fb error {err[j]:.3g} at sigma={c[0]} gamma={c[1]} ni={c[2]} kd={c[3]} "
                              f"gaf={c[6]} theta_i={math.degrees(math.acos(c[4][2])):.0f} "
                              f"theta_o={math.degrees(math.acos(c[5][2])):.0f}; "
@@ -314,12 +322,13 @@ def _report(cases, err):
             f"{np.mean(err > FB_TOL):.1%} of {len(err)} points above {FB_TOL}")
 
 
-def test_body_table_bruteforce():
+@pytest.mark.parametrize("grid", BODY_GRIDS)
+def test_body_table_bruteforce(grid):
     """The plugin's default body (the table) within 0.5 % of the brute-force reference
     over the issue's grid (issue 3, point 1, with the default options)."""
-    ref = _body_reference(_GRID)
-    err = _table_errors(_GRID, ref)
-    assert err.max() < FB_TOL, _report(_GRID, err)
+    ref = _body_reference(grid)
+    err = _table_errors(grid, ref)
+    assert err.max() < FB_TOL, _report(grid, err)
 
 
 @pytest.mark.slow
@@ -331,7 +340,7 @@ def test_body_table_bruteforce_full_product():
     assert err.max() < FB_TOL, _report(cases, err)
 
 
-@pytest.mark.parametrize("gaf", ["smith", "vcavity"])
+@pytest.mark.parametrize("gaf", ["smith", pytest.param("vcavity", marks=pytest.mark.slow)])
 def test_body_table_gradients_match_fd(gaf):
     """d Σ f_b / d(σ, γ, ni, Kd) through the table (AD, the path PRB uses) against central
     differences of the table path (each side rebuilds the table)."""
@@ -575,7 +584,8 @@ def test_ni1_smooth_matches_diffuse():
         assert np.max(rel_err(e1, e2)) < 1e-3
 
 
-@pytest.mark.parametrize("ni", [1.2, 1.33, 1.5])
+@pytest.mark.parametrize("ni", [pytest.param(1.2, marks=pytest.mark.slow),
+                                pytest.param(1.33, marks=pytest.mark.slow), 1.5])
 def test_flat_limit_closed_form(ni):
     """σ = 1e-3 against Kd (1 − F(θi))(1 − F(θo)) / (π ni² (1 − Kd r_i)), and the table of
     formulas.md §7.1 (Kd = 0.6, θi = 0, θo = 0/30/60/80/89°)."""
@@ -598,7 +608,7 @@ def test_flat_limit_closed_form(ni):
 
 
 # -------------------------------------------------------------- 3. reciprocity
-@pytest.mark.parametrize("gaf", GAFS)
+@pytest.mark.parametrize("gaf", [GAFS[0]] + [pytest.param(g, marks=pytest.mark.slow) for g in GAFS[1:]])
 def test_reciprocity(gaf):
     n = 1000
     rng = np.random.default_rng(5)
@@ -665,9 +675,10 @@ def _albedo(model_and_params, theta_i, n_h=192, n_phi=96, n_mu=64, n_o_phi=64):
     return spec, body
 
 
-@pytest.mark.parametrize("sigma,gamma,ni,gaf", [(0.2, 2.0, 1.5, "smith"), (0.5, 4.0, 2.0, "smith_separable"),
-                                               (0.9, 8.0, 1.33, "vcavity"), (0.05, 40.0, 1.5, "smith"),
-                                               (0.9, 1.6, 1.0, "vcavity")])
+@pytest.mark.parametrize(*tiered("sigma,gamma,ni,gaf", [(0.2, 2.0, 1.5, "smith"), (0.5, 4.0, 2.0, "smith_separable"),
+                                                        (0.9, 8.0, 1.33, "vcavity"), (0.05, 40.0, 1.5, "smith"),
+                                                        (0.9, 1.6, 1.0, "vcavity")],
+                                  fast=[(0.2, 2.0, 1.5, "smith"), (0.9, 1.6, 1.0, "vcavity")]))
 def test_albedo_at_most_one(sigma, gamma, ni, gaf):
     model = _opaque_model(sigma, gamma, ni, 1.0, gaf)
     for th in [0, 45, 70, 85]:
@@ -675,7 +686,8 @@ def test_albedo_at_most_one(sigma, gamma, ni, gaf):
         assert spec + body <= 1 + 1e-3, (th, spec, body)
 
 
-@pytest.mark.parametrize("ni", [1.0, 1.5, 2.0])
+@pytest.mark.parametrize("ni", [pytest.param(1.0, marks=pytest.mark.slow), 1.5,
+                                pytest.param(2.0, marks=pytest.mark.slow)])
 def test_white_furnace_smooth(ni):
     """Kd = 1, σ = 1e-3: every photon leaves (albedo 1 within 1 %); the specular part
     is F(θi) (integrated over half vectors, not assumed)."""
@@ -782,11 +794,11 @@ def test_robustness_gradients_finite(cfg):
     ({"ni": 0.9}, r"ni.*>= 1"),
     ({"kd": 1.2}, r"kd.*<= 1"),
     ({"kd": -0.1}, r"kd.*>= 0"),
-    ({"foo": 1.0}, r"unknown parameter.*foo"),
-    ({"gaf": "torrance"}, r"gaf.*must be one of"),
+    ({"foo": 1.0}, r"unknown.*foo"),
+    ({"gaf": "torrance"}, r"gaf.*torrance"),
     ({"body_samples": 0}, r"body_samples.*integer"),
     ({"body_samples": 2.5}, r"body_samples.*integer"),
-    ({"body": "tabel"}, r"body.*must be one of"),
+    ({"body": "tabel"}, r"body.*tabel"),
     ({"table_theta": 1}, r"table_theta.*integer"),
     ({"table_phi": 600}, r"table_phi.*integer"),
     ({"table_phi": 8.0}, r"table_phi.*integer"),

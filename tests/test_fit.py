@@ -8,6 +8,7 @@ import pytest
 pytest.importorskip("jax")
 pytest.importorskip("optimistix")
 
+from conftest import measured_data_file  # noqa: E402
 from ilstd.fit import FitResult, eval_brdf, fit_brdf  # noqa: E402
 
 BODY = 32          # the model and the fit use the same quadrature: exact recovery is possible
@@ -169,9 +170,7 @@ def test_measured_gamma_free_beats_fixed(material):
     import os
     import sys
     root = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..")
-    path = os.path.join(root, "..", "shared", "data", "rgl", material + ".bsdf")
-    if not os.path.exists(path):
-        pytest.skip(f"measured data not found at {path}")
+    path = str(measured_data_file(material))
     sys.path.insert(0, os.path.join(root, "examples"))
     from fit_measured import MATERIAL_OPTIONS, fit_material
     fits, _ = fit_material(path, stride=8, max_steps=60, log=None,
@@ -187,7 +186,7 @@ def test_measured_gamma_free_beats_fixed(material):
     assert fits["ggx"].params["gamma"] == 2.0 and fits["g100"].params["gamma"] == 100.0
 
 
-@pytest.mark.parametrize("loss", ["log_cos", "l2"])
+@pytest.mark.parametrize("loss", ["log_cos", pytest.param("l2", marks=pytest.mark.slow)])
 def test_jacobian_fast_path_matches_forward_ad_and_fd(dirs, loss):
     """The fit's Jacobian (forward AD for σ, γ, ni on the Kd-free pieces, analytic Kd columns,
     chain rule in NumPy) against forward AD through the whole residual and central differences;
@@ -216,6 +215,7 @@ def test_jacobian_fast_path_matches_forward_ad_and_fd(dirs, loss):
             assert np.linalg.norm(j1[:, k] - fd) < 2e-3 * np.linalg.norm(fd), (free[k], loss)
 
 
+@pytest.mark.slow
 def test_ni_max_bounds_ni(dirs):
     """``ni_max`` holds ni below it (here below the truth, so the bound is active) and the
     unbounded fit still recovers the truth's ni."""
