@@ -4,13 +4,14 @@ Every ``import`` and ``from ... import`` statement of every module in ``ilstd/``
 imports inside functions) is read with :mod:`ast`, resolved to an absolute module name,
 and checked against the dependency rules:
 
-- the shared numerics know nothing of the rest of ilstd;
-- the distributions and the optics (Fresnel) know nothing of the IL model, multiple
-  scattering, sampling, the plugin, fitting, the data loaders or the command line;
-- the IL model knows nothing of multiple scattering, the plugin, fitting or the command line;
-- no part of the library imports the command line;
-- the kernels (everything but the plugin, fitting, the command line and the preview) never
-  import the Mitsuba plugin or JAX.
+- the shared numerics and the parameter checks know nothing of the rest of ilstd;
+- the distributions and the optics (Fresnel) are leaves beside each other: they know nothing
+  of the IL model, sampling, multiple scattering, the plugin, fitting, the data readers or
+  the command line;
+- the IL model knows nothing of sampling, multiple scattering, the plugin, fitting or the
+  command line; sampling and multiple scattering know nothing of the plugin or fitting;
+- the data readers and the preview scene import nothing of ilstd;
+- no part of the library imports the command line, and only fitting imports JAX.
 """
 from __future__ import annotations
 
@@ -56,34 +57,53 @@ MODULES = {_module_name(p): _imports(p) for p in sorted(PACKAGE.rglob("*.py"))}
 
 
 def _in(module: str, room: str) -> bool:
+    """``module`` is ``room`` or inside it (``ilstd._bsdf`` stands for the ``ilstd._bsdf_*``
+    modules beside the plugin)."""
+    if room == "ilstd._bsdf":
+        return module.startswith("ilstd._bsdf")
     return module == room or module.startswith(room + ".")
 
 
 #: room -> rooms (or top-level packages) it must not import
+_ALL = ("ilstd._numerics", "ilstd._validate", "ilstd.distributions", "ilstd.fresnel", "ilstd.il",
+        "ilstd.sampling", "ilstd.multiscatter", "ilstd.bsdf", "ilstd._bsdf", "ilstd.data",
+        "ilstd.fit", "ilstd.preview", "ilstd.cli")
+
+
+def _except(*allowed):
+    """Every room of ilstd but ``allowed`` (which names the room itself too)."""
+    return tuple(r for r in _ALL if r not in allowed)
+
+
+_NO_JAX = ("jax", "optimistix")
+
+#: room -> what it must not import (docs/architecture.md, "Rooms")
 RULES = {
-    "ilstd._numerics": ("ilstd.distributions", "ilstd.fresnel", "ilstd.il", "ilstd.multiscatter",
-                        "ilstd.sampling", "ilstd.bsdf", "ilstd.fit", "ilstd.data", "ilstd.cli",
-                        "ilstd.preview", "mitsuba", "jax", "optimistix"),
-    "ilstd.distributions": ("ilstd.il", "ilstd.multiscatter", "ilstd.sampling", "ilstd.bsdf",
-                            "ilstd.fit", "ilstd.data", "ilstd.cli", "ilstd.preview", "jax",
-                            "optimistix"),
-    "ilstd.fresnel": ("ilstd.distributions", "ilstd.il", "ilstd.multiscatter", "ilstd.sampling",
-                      "ilstd.bsdf", "ilstd.fit", "ilstd.data", "ilstd.cli", "jax", "optimistix"),
-    "ilstd.il": ("ilstd.multiscatter", "ilstd.bsdf", "ilstd.fit", "ilstd.cli", "ilstd.preview",
-                 "jax", "optimistix"),
-    "ilstd.multiscatter": ("ilstd.bsdf", "ilstd.fit", "ilstd.cli", "ilstd.preview", "jax",
-                           "optimistix"),
-    "ilstd.sampling": ("ilstd.bsdf", "ilstd.fit", "ilstd.cli", "jax", "optimistix"),
-    "ilstd.data": ("ilstd.bsdf", "ilstd.fit", "ilstd.cli", "jax", "optimistix"),
-    "ilstd.fit": ("ilstd.cli", "ilstd.bsdf"),
-    "ilstd.bsdf": ("ilstd.cli", "ilstd.fit", "jax", "optimistix"),
+    "ilstd._numerics": _except("ilstd._numerics") + ("mitsuba",) + _NO_JAX,
+    "ilstd._validate": _except("ilstd._validate") + _NO_JAX,
+    "ilstd.distributions": _except("ilstd._numerics", "ilstd._validate", "ilstd.distributions")
+    + _NO_JAX,
+    "ilstd.fresnel": _except("ilstd._numerics", "ilstd._validate", "ilstd.fresnel") + _NO_JAX,
+    "ilstd.il": _except("ilstd._numerics", "ilstd._validate", "ilstd.distributions",
+                        "ilstd.fresnel", "ilstd.il") + _NO_JAX,
+    "ilstd.sampling": _except("ilstd._numerics", "ilstd.distributions", "ilstd.fresnel",
+                              "ilstd.il", "ilstd.sampling") + _NO_JAX,
+    "ilstd.multiscatter": _except("ilstd._numerics", "ilstd._validate", "ilstd.distributions",
+                                  "ilstd.fresnel", "ilstd.il", "ilstd.sampling",
+                                  "ilstd.multiscatter") + _NO_JAX,
+    "ilstd.bsdf": ("ilstd.fit", "ilstd.data", "ilstd.cli", "ilstd.preview") + _NO_JAX,
+    "ilstd._bsdf": ("ilstd.fit", "ilstd.data", "ilstd.cli", "ilstd.preview") + _NO_JAX,
+    "ilstd.data": _except("ilstd.data") + ("mitsuba", "drjit") + _NO_JAX,
+    "ilstd.fit": ("ilstd.multiscatter", "ilstd.sampling", "ilstd.bsdf", "ilstd._bsdf",
+                  "ilstd.preview", "ilstd.cli"),
+    "ilstd.preview": _except("ilstd.preview") + _NO_JAX,
 }
 
 
 def _cases():
     for module, imports in MODULES.items():
         for room, forbidden in RULES.items():
-            if _in(module, room) or (room == "ilstd.bsdf" and module.startswith("ilstd._bsdf")):
+            if _in(module, room):
                 yield module, imports, forbidden
 
 
@@ -102,9 +122,8 @@ def test_nothing_in_the_library_imports_the_command_line():
 
 def test_every_module_is_checked():
     """A new room must be given its rules here (and in docs/architecture.md)."""
-    rooms = tuple(RULES) + ("ilstd._bsdf", "ilstd.cli", "ilstd.preview", "ilstd._validate")
-    unruled = sorted(m for m in MODULES if m != "ilstd" and not any(
-        _in(m, r) or m.startswith(r) for r in rooms))
+    rooms = tuple(RULES) + ("ilstd.cli",)
+    unruled = sorted(m for m in MODULES if m != "ilstd" and not any(_in(m, r) for r in rooms))
     assert not unruled, f"modules without import rules: {unruled}"
 
 
