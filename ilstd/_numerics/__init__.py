@@ -4,5 +4,10 @@
 - :mod:`.fastmath`: float32 bit-split ``log2``/``exp2`` and the functions built on them;
 - :mod:`.special`: the incomplete beta function and its continued fractions;
 - :mod:`.chebyshev`: Chebyshev fits and Clenshaw evaluation;
-- :mod:`.newton`: safeguarded Newton iterations and the implicit-function derivative of roots.
+- :mod:`.newton`: safeguarded Newton iterations and the implicit-function derivative of roots;
+- :mod:`.quadrature`: Gauss–Legendre and Fibonacci-lattice node rules.
+
+Nothing is re-exported here: the rooms import the modules by name.
 """
+
+__all__: list[str] = []

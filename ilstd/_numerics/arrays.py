@@ -9,11 +9,18 @@ an exact derivative.
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import drjit as dr
 
-__all__ = ["float_t", "float64_t", "to_float", "to_float64", "log1p", "expm1",
-           "replace_grad", "safe_sqrt", "tiny", "is_double", "log1p_sq", "hypot"]
+__all__ = ["ArrayLike", "float_t", "float64_t", "to_float", "to_float64", "as_type", "log1p",
+           "expm1", "replace_grad", "safe_sqrt", "tiny", "is_double", "lgamma64", "log1p_sq",
+           "hypot"]
+
+#: The annotation of a kernel argument or result: a Python float or a Dr.Jit array of any
+#: backend, precision and depth (a scalar, or a 3-vector such as ``mi.Vector3f``).  Dr.Jit's
+#: types share no useful static base, so this is deliberately loose.
+ArrayLike = Any
 
 
 def float_t(*args):
@@ -124,8 +131,8 @@ def safe_sqrt(x):
 def lgamma64(t, x):
     """``log Γ(x)`` evaluated in float64 and cast back to ``t`` (with AD).
 
-    Γ-function constants (formulas.md §3.6, §9) lose all precision in float32
-    for large arguments, so they are always computed in double precision.
+    Γ-function constants (docs/theory/std.md#continued-fractions) lose all precision in
+    float32 for large arguments, so they are always computed in double precision.
     """
     if t is float:
         return math.lgamma(float(x))

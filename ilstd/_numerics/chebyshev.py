@@ -1,7 +1,7 @@
 """Per-γ Chebyshev interpolants of the smooth factors of STD's closed forms.
 
-With γ fixed, the continued fractions of the float32 kernels (Λ of formulas.md §3.4, the
-slope CDFs of §2.3) are smooth functions of one variable.  Such a function is sampled at the
+With γ fixed, the continued fractions of the float32 kernels (Λ of
+docs/theory/std.md#cancellation-free-form, the slope CDFs of docs/theory/std.md#marginal) are smooth functions of one variable.  Such a function is sampled at the
 Chebyshev points (first kind) of [0, 1], by the exact float64 formulas and with AD, and the
 samples are turned into coefficients by a constant matrix (:func:`coefficients`), so
 derivatives with respect to γ flow through the coefficients.  The per-lane cost is then

@@ -1,7 +1,7 @@
 """Cheap float32 ``log2`` and ``exp2`` for the hot STD kernels.
 
-STD's D and Λ each need one non-integer power (``x^(γ−2)``, ``w^(γ−1)``, formulas.md §2.1,
-§3.4).  Dr.Jit's ``exp``/``log`` handle every special case (NaN, ±∞, negative and subnormal
+STD's D and Λ each need one non-integer power (``x^(γ−2)``, ``w^(γ−1)``;
+docs/theory/std.md#overflow-free-evaluation, #cancellation-free-form).  Dr.Jit's ``exp``/``log`` handle every special case (NaN, ±∞, negative and subnormal
 arguments) and cost as much as all the rest of a GGX kernel (``benchmarks/bench_pow_floor.py``).
 The kernels here handle only what the callers pass, positive finite numbers, and do it with
 integer bit operations and one polynomial each:

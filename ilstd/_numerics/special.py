@@ -1,13 +1,14 @@
 """Special functions for the STD kernels: the incomplete beta function.
 
 Dr.Jit has no incomplete beta or hypergeometric function, and the closed forms
-of the Student-t Smith Λ (formulas.md §3.4, §3.6), of the t-distribution CDF and
-of the visible-slope CDF (§5.2) all reduce to one continued fraction,
+of the Student-t Smith Λ (docs/theory/std.md#cancellation-free-form), of the
+t-distribution CDF and of the visible-slope CDF (docs/theory/sampling.md#first-slope) all
+reduce to one continued fraction,
 
     H(A, B, x) = ₂F₁(A + B, 1; A + 1; x),
 
 evaluated with the modified Lentz algorithm of Numerical Recipes' ``betacf``
-(formulas.md §3.6).  The loop is unrolled in Python with a fixed number of
+(docs/theory/std.md#continued-fractions).  The loop is unrolled in Python with a fixed number of
 steps, so it vectorises, is differentiable in every argument and contains no
 per-lane branching.
 """
@@ -17,9 +18,10 @@ import drjit as dr
 
 from .arrays import as_type, float_t, is_double, lgamma64, tiny
 
-__all__ = ["betacf", "betainc", "log_beta", "DEFAULT_CF_STEPS", "betacf_coefficients", "betacf_wallis", "betacf_select"]
+__all__ = ["betacf", "betainc", "log_beta", "DEFAULT_CF_STEPS", "cf_steps", "betacf_coefficients",
+           "betacf_wallis", "betacf_select"]
 
-#: Continued-fraction steps.  formulas.md §3.6: 20 steps give ≤ 1.2e-5 relative
+#: Continued-fraction steps (docs/theory/std.md#continued-fractions): 20 steps give ≤ 1.2e-5 relative
 #: error in float32 up to γ = 100; float64 uses 30 (≤ 1e-7 at γ = 100).
 DEFAULT_CF_STEPS = {False: 20, True: 30}
 
@@ -35,7 +37,7 @@ def cf_steps(t, steps=None):
 
 
 def betacf(A, B, x, steps=None):
-    """Continued fraction ``H(A, B, x) = ₂F₁(A+B, 1; A+1; x)`` (formulas.md §3.6).
+    """Continued fraction ``H(A, B, x) = ₂F₁(A+B, 1; A+1; x)`` (docs/theory/std.md#continued-fractions).
 
     Converges fast for ``x < (A + 1) / (A + B + 2)``; also valid for B = −½.
     """
@@ -113,7 +115,7 @@ def betacf_coefficients(A, B, terms):
 
     ``d_1 = −(A+B)/(A+1)``, ``d_2k = k(B−k)/((A+2k−1)(A+2k))``,
     ``d_2k+1 = −(A+k)(A+B+k)/((A+2k)(A+2k+1))`` (the coefficients of Numerical
-    Recipes' ``betacf``, formulas.md §3.6); ``terms`` of them.  They depend on ``A``
+    Recipes' ``betacf``; docs/theory/std.md#continued-fractions); ``terms`` of them.  They depend on ``A``
     and ``B`` only: for width-1 (opaque) parameters LLVM computes them once per
     kernel, not per lane (measured: 40 of them cost what 40 literals do).
     """
@@ -129,7 +131,8 @@ def betacf_coefficients(A, B, terms):
 
 
 def betacf_wallis(coefs, x, tail=None):
-    """``H ≈ P_n/Q_n`` from the forward recurrence of the convergents (formulas.md §3.6).
+    """``H ≈ P_n/Q_n`` from the forward recurrence of the convergents
+    (docs/theory/std.md#continued-fractions).
 
     ``P_j = P_{j−1} + d_{j−1} x P_{j−2}`` (same for ``Q``), started at
     ``P = (0, 1)``, ``Q = (1, 1)``: two fused multiply-adds per level and a single
