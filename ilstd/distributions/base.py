@@ -1,4 +1,7 @@
-"""The shared machinery of every slope distribution (formulas.md §0–§5).
+"""The shared machinery of every slope distribution.
+
+The formulas are those of docs/theory/std.md (D, Λ), docs/theory/masking.md (G1, G2) and
+docs/theory/sampling.md (sampling ``D cos θm`` and the visible normals).
 
 A distribution is defined by a handful of one-dimensional pieces at *unit
 roughness*: the log slope density ``log P22(r²)``, the projected-area excess
@@ -9,8 +12,8 @@ and anisotropy enter once, here, by the linear slope stretch
 ``(x̃, ỹ) → (σu x̃, σv ỹ)`` (the design of Mitsuba's ``MicrofacetDistribution``
 and of dj_brdf).
 
-Conventions (formulas.md §0): local frame with the macro normal ``(0, 0, 1)``;
-``wi``/``wo`` point away from the surface; slopes ``x̃ = −m_x/m_z``.
+Conventions (docs/theory/conventions.md#frame, #slopes): local frame with the macro normal
+``(0, 0, 1)``; ``wi``/``wo`` point away from the surface; slopes ``x̃ = −m_x/m_z``.
 """
 from __future__ import annotations
 
@@ -19,7 +22,7 @@ import math
 import drjit as dr
 
 from .._numerics import fastmath as fm
-from .._numerics.arrays import float_t, is_double, log1p, replace_grad, tiny
+from .._numerics.arrays import ArrayLike, as_type, float_t, is_double, log1p, replace_grad, tiny
 from .._numerics.newton import NEWTON_STEPS, bracketed_step, implicit_step
 from .._validate import check_range, check_sigma_pair, check_width
 
@@ -42,9 +45,10 @@ class MicrofacetDistribution:
       a symbolic Mitsuba call, which were checked when the scene was loaded).
     """
 
-    name = "abstract"
+    name: str = "abstract"
 
-    def __init__(self, sigma=0.3, *, validate=True):
+    def __init__(self, sigma: ArrayLike | tuple[ArrayLike, ArrayLike] = 0.3, *,
+                 validate: bool = True) -> None:
         su, sv = check_sigma_pair(sigma)
         if validate:
             check_range("sigma_u" if su is not sv else "sigma", su, gt=0)
@@ -60,7 +64,7 @@ class MicrofacetDistribution:
             return f"sigma={_short(self.sigma_u)}"
         return f"sigma_u={_short(self.sigma_u)}, sigma_v={_short(self.sigma_v)}"
 
-    def __repr__(self):
+    def __repr__(self) -> str:
         return f"{type(self).__name__}({self._params_repr()})"
 
     def is_anisotropic(self) -> bool:
@@ -68,7 +72,7 @@ class MicrofacetDistribution:
         return self.sigma_u is not self.sigma_v
 
     @property
-    def tail_shape(self):
+    def tail_shape(self) -> ArrayLike:
         """The shape ``a`` of the radial tail of the slope distribution: the slope density
         falls off like that of a Student-t with ``2a + 1`` degrees of freedom,
         ``P22 ∝ (1 + r²/a)^(−(a + 1))`` (``a = γ − 1`` for STD, 1 for GGX, ``math.inf`` for
@@ -117,8 +121,9 @@ class MicrofacetDistribution:
     def _stretched_sin2(self, v):
         return dr.square(self.sigma_u * v.x) + dr.square(self.sigma_v * v.y)
 
-    def eval(self, m):
-        """The microfacet distribution ``D(m)`` (formulas.md §2.1; seed Eq. 5 for STD).
+    def eval(self, m: ArrayLike) -> ArrayLike:
+        """The microfacet distribution ``D(m)`` (docs/theory/std.md#slope-density;
+        Ribardière et al. 2017, Eq. 5 for STD).
 
         ``D(m) = P22(−m_x/(σu m_z), −m_y/(σv m_z)) / (σu σv m_z⁴)`` for ``m_z > 0``,
         evaluated in log space so that it stays finite (and consistent with what
@@ -139,21 +144,22 @@ class MicrofacetDistribution:
         log_r2 = dr.log(dr.maximum(rho2, tiny(t))) - 2 * log_cz
         return self._log_p22_log(log_r2) - dr.log(self.sigma_u * self.sigma_v) - 4 * log_cz
 
-    def projected_area(self, v):
-        """Cross section ``σ_t(ω) = ∫ ⟨ω, m⟩⁺ D(m) dω_m`` for either hemisphere (§3.1)."""
+    def projected_area(self, v: ArrayLike) -> ArrayLike:
+        """Cross section ``σ_t(ω) = ∫ ⟨ω, m⟩⁺ D(m) dω_m`` for either hemisphere
+        (docs/theory/std.md#smith-lambda)."""
         c = dr.abs(v.z)
         a = self._excess_sq(c, self._stretched_sin2(v))
         return dr.select(v.z > 0, c + a, a)
 
-    def smith_lambda(self, v):
-        """Smith's ``Λ(ω)`` (formulas.md §3), with ``Λ(−ω) = −1 − Λ(ω)`` below the horizon."""
+    def smith_lambda(self, v: ArrayLike) -> ArrayLike:
+        """Smith's ``Λ(ω)`` (docs/theory/std.md#smith-lambda), with ``Λ(−ω) = −1 − Λ(ω)`` below the horizon."""
         t = float_t(v)
         c = dr.abs(v.z)
         lam = self._excess_sq(c, self._stretched_sin2(v)) / dr.maximum(c, tiny(t))
         return dr.select(v.z >= 0, lam, -1 - lam)
 
-    def smith_g1(self, v, m):
-        """Smith masking ``G1(ω, m) = χ⁺(ω·m) / (1 + Λ(ω))`` (formulas.md §4).
+    def smith_g1(self, v: ArrayLike, m: ArrayLike) -> ArrayLike:
+        """Smith masking ``G1(ω, m) = χ⁺(ω·m) / (1 + Λ(ω))`` (docs/theory/masking.md#smith-g1).
 
         As in Mitsuba, ``|cos θ|`` is used, and 0 is returned where ``ω·m`` and
         ``ω·n`` disagree in sign (the back of a facet is never visible).
@@ -163,11 +169,12 @@ class MicrofacetDistribution:
         g = c / dr.maximum(c + self._excess_sq(c, self._stretched_sin2(v)), tiny(t))
         return dr.select(dr.dot(v, m) * v.z > 0, g, 0)
 
-    def G(self, wi, wo, m, correlated=True):
-        """Smith masking-shadowing ``G2(wi, wo, m)`` (formulas.md §4).
+    def G(self, wi: ArrayLike, wo: ArrayLike, m: ArrayLike, correlated: bool = True) -> ArrayLike:
+        """Smith masking-shadowing ``G2(wi, wo, m)``.
 
-        Height-correlated by default, ``1 / (1 + Λ(wi) + Λ(wo))``; separable
-        ``G1(wi) G1(wo)`` with ``correlated=False`` (Mitsuba's ``G``).
+        Height-correlated by default, ``1 / (1 + Λ(wi) + Λ(wo))``
+        (docs/theory/masking.md#height-correlated-g2); separable ``G1(wi) G1(wo)`` with
+        ``correlated=False`` (Mitsuba's ``G``; docs/theory/masking.md#separable-g2).
         """
         t = float_t(wi)
         ci, co = dr.abs(wi.z), dr.abs(wo.z)
@@ -180,11 +187,12 @@ class MicrofacetDistribution:
         vis = (dr.dot(wi, m) * wi.z > 0) & (dr.dot(wo, m) * wo.z > 0)
         return dr.select(vis, g, 0)
 
-    def pdf(self, wi, m, visible=True):
+    def pdf(self, wi: ArrayLike, m: ArrayLike, visible: bool = True) -> ArrayLike:
         """Density of :meth:`sample` in solid angle of ``m``.
 
-        ``visible=True``: ``D_wi(m) = ⟨wi, m⟩⁺ D(m) / σ_t(wi)`` (formulas.md §4), valid
-        for ``wi`` in either hemisphere.  ``visible=False``: ``D(m) cos θm`` (§5.1).
+        ``visible=True``: ``D_wi(m) = ⟨wi, m⟩⁺ D(m) / σ_t(wi)``
+        (docs/theory/sampling.md#visible-normals), valid for ``wi`` in either hemisphere.
+        ``visible=False``: ``D(m) cos θm`` (docs/theory/sampling.md#sampling-d-cos).
         """
         if not visible:
             return self.eval(m) * dr.maximum(m.z, 0)
@@ -205,12 +213,13 @@ class MicrofacetDistribution:
         return dr.select(ok, fm.exp(dr.minimum(log_q, _log_max(t))) * dot, 0)
 
     # -------------------------------------------------------------- sampling
-    def sample(self, wi, sample2, visible=True):
+    def sample(self, wi: ArrayLike, sample2: ArrayLike,
+               visible: bool = True) -> tuple[ArrayLike, ArrayLike]:
         """Sample a microfacet normal; returns ``(m, pdf)`` with ``pdf = pdf(wi, m)``.
 
         ``visible=False`` inverts the radial CDF of ``D(m) cos θm`` in closed form
-        (formulas.md §5.1).  ``visible=True`` draws the visible normals of ``wi``
-        deterministically from ``sample2`` (§5.2): stretch ``wi`` to unit
+        (docs/theory/sampling.md#sampling-d-cos).  ``visible=True`` draws the visible normals
+        of ``wi`` deterministically from ``sample2`` (docs/theory/sampling.md#visible-normals): stretch ``wi`` to unit
         roughness, draw the two slopes by inverse CDF, rotate and unstretch.
         Derivatives with respect to σ and γ flow through the sample position
         (reparameterisation by the implicit function theorem).
@@ -261,7 +270,8 @@ class MicrofacetDistribution:
         return dr.minimum(dr.sqrt(self._sample_r2(u)), _slope_max(t))
 
     def _visible_cdf_log(self, x, mu, log_phi):
-        """``(log C(x), log C'(x))`` of the visible-slope CDF ``C = (μ F2 − J)/Φ`` (§5.2)."""
+        """``(log C(x), log C'(x))`` of the visible-slope CDF ``C = (μ F2 − J)/Φ``
+        (docs/theory/sampling.md#first-slope)."""
         t = float_t(x)
         f2, j, p2 = self._marginal(x)
         log_c = dr.log(dr.maximum(mu * f2 - j, tiny(t))) - log_phi
@@ -269,15 +279,15 @@ class MicrofacetDistribution:
         return log_c, log_dc
 
     def _visible_setup(self, cos_s, sin_s):
-        """``(μ, σ_t, log Φ)`` of the unit-roughness direction ``(sin_s, 0, cos_s)`` (§5.2):
-        ``μ = cot θ`` (clamped), its projected area ``σ_t = c⁺ + A`` and
+        """``(μ, σ_t, log Φ)`` of the unit-roughness direction ``(sin_s, 0, cos_s)``
+        (docs/theory/sampling.md#first-slope): ``μ = cot θ`` (clamped), its projected area ``σ_t = c⁺ + A`` and
         ``log Φ = log(σ_t/sin θ)``, the normalisation of the visible-slope CDF.
 
         float32 JIT arrays take ``log Φ`` as one logarithm of the quotient, ``μ`` and ``σ_t/sin θ``
         with one reciprocal of ``sin θ``: ``σ_t`` (floored at 1e-37) is at most ``1 + A`` of a
         unit-roughness direction and ``sin θ`` is floored at ``1/μ_max`` = 1e-15, so the quotient
         is a normal float32 (1e-37 to ~1e16); others take the difference of two logarithms."""
-        return visible_setup(self._excess, cos_s, sin_s)
+        return _visible_setup_of(self._excess, cos_s, sin_s)
 
     def _visible_first_slope(self, mu, log_phi, log_u, u1, cos_s, steps=None, start=None):
         """Detached ``ξ* = asinh x̃*`` solving ``log C(x̃) = log u`` (safeguarded Newton).
@@ -322,11 +332,11 @@ class MicrofacetDistribution:
     def _visible_start(self, mu, u1, log_u, cos_s, t):
         """Newton's start for the first visible slope: ``(ξ₀, steps, clamp)``; by default
         :meth:`_visible_guess` of the closed-form GGX visible slope."""
-        return generic_visible_start(self._visible_guess, mu, u1, t), self._newton_steps(t), False
+        return _generic_visible_start(self._visible_guess, mu, u1, t), self._newton_steps(t), False
 
     def _sample_visible_slopes(self, cos_s, sin_s, u1, u2):
         """``(x̃, ỹ, σ_t)``: unit-roughness visible slopes for the direction
-        ``(sin_s, 0, cos_s)`` (§5.2), and its projected area computed on the way (reused
+        ``(sin_s, 0, cos_s)`` (docs/theory/sampling.md#visible-normals), and its projected area computed on the way (reused
         by :meth:`sample` for the pdf; ``None`` from samplers that do not compute it).
 
         Default: invert ``C(x) = (μ F2(x) − J(x)) / Φ(μ)`` for the first slope by a
@@ -357,9 +367,9 @@ class MicrofacetDistribution:
         return NEWTON_STEPS[is_double(t)]
 
     def _visible_residual(self, xi, mu, log_phi, log_u):
-        """``(log C(x) − log u, d/dξ log C)`` at ``x = sinh ξ`` (§5.2): the Newton residual
-        of :meth:`_sample_visible_slopes`, from :meth:`_visible_cdf_log`."""
-        return visible_residual(lambda x: self._visible_cdf_log(x, mu, log_phi), xi, log_u)
+        """``(log C(x) − log u, d/dξ log C)`` at ``x = sinh ξ`` (docs/theory/sampling.md#first-slope):
+        the Newton residual of :meth:`_sample_visible_slopes`, from :meth:`_visible_cdf_log`."""
+        return _residual_from_cdf(lambda x: self._visible_cdf_log(x, mu, log_phi), xi, log_u)
 
     def _visible_guess(self, x_ggx):
         """Newton's starting point, from the GGX visible slope ``x_ggx`` of the same sample."""
@@ -372,7 +382,7 @@ class MicrofacetDistribution:
         return (self.sigma_u, self.sigma_v)
 
 
-def visible_setup(excess, cos_s, sin_s):
+def _visible_setup_of(excess, cos_s, sin_s):
     """``(μ, σ_t, log Φ)`` of the unit-roughness direction ``(sin_s, 0, cos_s)`` given its
     excess ``excess(c, s) = cos θ · Λ`` (see :meth:`MicrofacetDistribution._visible_setup`)."""
     t = float_t(cos_s, sin_s)
@@ -391,7 +401,7 @@ def visible_setup(excess, cos_s, sin_s):
     return mu, area, log_phi
 
 
-def visible_residual(cdf_log, xi, log_u):
+def _residual_from_cdf(cdf_log, xi, log_u):
     """``(log C(x) − log u, d/dξ log C)`` at ``x = sinh ξ`` from ``cdf_log(x) = (log C, log C')``:
     ``d/dξ log C = C'/C · cosh ξ``, with ``log cosh ξ`` overflow-free."""
     log_c, log_dc = cdf_log(dr.sinh(xi))
@@ -400,7 +410,7 @@ def visible_residual(cdf_log, xi, log_u):
     return log_c - log_u, dr.exp(dr.minimum(log_dc - log_c + log_cosh, 80))
 
 
-def generic_visible_start(guess, mu, u1, t):
+def _generic_visible_start(guess, mu, u1, t):
     """Newton's generic start ``ξ₀ = asinh(guess(x_GGX))`` for the first visible slope, from the
     closed-form GGX visible slope of the same sample (clamped to the slope range of ``t``)."""
     xmax = _slope_max(t)
@@ -445,9 +455,40 @@ def _log1p_exp_neg(y):
     return log1p(dr.exp(-y))
 
 
-def softplus(y):
+def _softplus(y):
     """``log(1 + exp(y))`` without overflow: ``max(y, 0) + log1p(exp(−|y|))``."""
     return dr.maximum(y, 0) + log1p(dr.exp(-dr.abs(y)))
+
+
+def _log_x(m, su, sv, inv_a, need_log=True):
+    """``(log x, 1/b)`` with ``b = m_z² + ρ²/a``, ``x = m_z²/b``: the ratio of the
+    overflow-free D of STD (``STD.eval``, docs/theory/std.md#overflow-free-evaluation) and, with
+    ``inv_a = 1``, of GGX.
+
+    ``log x = log(1 − y)``, ``y = (ρ²/a)/b``, is what the exponent γ − 2 multiplies
+    (γ up to 1e6): for ``y < ½`` it is taken as ``log u + δ/u`` with ``u = fl(1 − y)``
+    and its exact rounding error ``δ = (1 − u) − y`` (``1/u ≈ 1 + y + y²``, enough at
+    that size of ``δ``); otherwise as ``log(m_z²/b)``, with ``m_z`` scaled by 2⁶⁴
+    below 1e-15 so that ``m_z²`` (``m_z`` floored at 1e-30 / 1e-200) does not underflow.
+    """
+    t = float_t(m)
+    dbl = is_double(t)
+    mz = dr.maximum(m.z, 1e-200 if dbl else 1e-30)
+    rho2a = (dr.square(m.x / su) + dr.square(m.y / sv)) * inv_a
+    inv_b = 1 / (mz * mz + rho2a)
+    if not need_log:
+        return None, inv_b
+    y = rho2a * inv_b
+    near1 = y < 0.5
+    tiny_z = mz < (1e-150 if dbl else 1e-15)
+    scale = 2.0 ** (400 if dbl else 64)
+    mzs = mz * dr.select(tiny_z, as_type(t, scale), as_type(t, 1.0))
+    u = dr.select(near1, 1 - y, dr.square(mzs) * inv_b)
+    delta = (1 - u) - y
+    big_l = dr.log(u)
+    off = dr.select(tiny_z, as_type(t, 2 * math.log(scale)), as_type(t, 0.0))
+    log_x_ = dr.select(near1, big_l + delta * dr.fma(y, 1 + y, 1), big_l - off)
+    return log_x_, inv_b
 
 
 def _ggx_visible_slope_x(mu, u):

@@ -1,4 +1,4 @@
-"""The GGX (Trowbridge–Reitz) distribution: STD at γ = 2 (formulas.md §2.4).
+"""The GGX (Trowbridge–Reitz) distribution: STD at γ = 2 (docs/theory/std.md#limits).
 
 Kept beside STD to validate its γ = 2 limit and to compare with Mitsuba's C++
 ``MicrofacetDistribution`` (α = σ).
@@ -9,9 +9,8 @@ import math
 
 import drjit as dr
 
-from .._numerics.arrays import float_t, is_double, log1p, log1p_sq, tiny
-from .base import MicrofacetDistribution, softplus
-from .std._reference import log_x
+from .._numerics.arrays import ArrayLike, float_t, is_double, log1p, log1p_sq, tiny
+from .base import MicrofacetDistribution, _log_x, _softplus
 
 __all__ = ["GGX"]
 
@@ -20,10 +19,10 @@ class GGX(MicrofacetDistribution):
     """GGX with roughness ``sigma`` (= Mitsuba's α), isotropic or ``(σu, σv)``.
 
     ``P22(r²) = 1/(π (1 + r²)²)``; ``Λ = (−1 + sqrt(1 + σ² tan²θ))/2``
-    (formulas.md §2.4); visible normals by Heitz's exact method (JCGT 2018).
+    (docs/theory/std.md#limits); visible normals by Heitz's exact method (JCGT 2018).
     """
 
-    name = "ggx"
+    name: str = "ggx"
 
     @property
     def tail_shape(self) -> float:
@@ -31,22 +30,22 @@ class GGX(MicrofacetDistribution):
         (STD at γ = 2)."""
         return 1.0
 
-    def eval(self, m):
-        """``D(m) = 1/(π σu σv b²)``, ``b = (m_x/σu)² + (m_y/σv)² + m_z²`` (formulas.md §2.4;
+    def eval(self, m: ArrayLike) -> ArrayLike:
+        """``D(m) = 1/(π σu σv b²)``, ``b = (m_x/σu)² + (m_y/σv)² + m_z²`` (docs/theory/std.md#limits;
         Mitsuba's rational form: no transcendental).  ``m_z`` is floored at 1e-30 / 1e-200
         as in the log-space reference (:meth:`MicrofacetDistribution._log_eval`)."""
-        _, inv_b = log_x(m, self.sigma_u, self.sigma_v, 1.0, need_log=False)
+        _, inv_b = _log_x(m, self.sigma_u, self.sigma_v, 1.0, need_log=False)
         return dr.select(m.z > 0, dr.square(inv_b) / (math.pi * self.sigma_u * self.sigma_v), 0)
 
     def _log_eval(self, m):
-        _, inv_b = log_x(m, self.sigma_u, self.sigma_v, 1.0, need_log=False)
+        _, inv_b = _log_x(m, self.sigma_u, self.sigma_v, 1.0, need_log=False)
         return 2 * dr.log(inv_b) - dr.log(math.pi * self.sigma_u * self.sigma_v)
 
     def _log_p22(self, r2):
         return -math.log(math.pi) - 2 * log1p(r2)
 
     def _log_p22_log(self, log_r2):
-        return -math.log(math.pi) - 2 * softplus(log_r2)
+        return -math.log(math.pi) - 2 * _softplus(log_r2)
 
     def _log_p22_r(self, r):
         return -math.log(math.pi) - 2 * log1p_sq(r)

@@ -1,6 +1,7 @@
 """The Student's t-distribution of slopes (STD) of Ribardière et al. (2017).
 
-``D(m) = 1/(π σu σv m_z⁴) · [1 + ((m_x/σu)² + (m_y/σv)²)/((γ − 1) m_z²)]^(−γ)`` (Eq. 5):
+``D(m) = 1/(π σu σv m_z⁴) · [1 + ((m_x/σu)² + (m_y/σv)²)/((γ − 1) m_z²)]^(−γ)``
+(Ribardière et al. 2017, Eq. 5):
 γ = 2 is GGX with α = σ, γ → ∞ Beckmann with α = σ.  The formulas, their stable forms and
 their limits are derived in docs/theory/std.md (D, Λ, the slope marginal) and
 docs/theory/sampling.md (visible-normal sampling).
@@ -22,7 +23,7 @@ one of the private modules: :mod:`._reference` (float64 and reference forms), :m
 and :mod:`._sampling_tables`.  Evaluation and sampling never build or change anything.
 
 - D and the visible pdf: float32 JIT ``_fast.log2_x`` (bit-split ``log2``/``exp2``);
-  otherwise ``_reference.log_x`` and ``exp``.
+  otherwise the log-space ratio of :mod:`ilstd.distributions.base` (``_log_x``) and ``exp``.
 - Λ: float64 ``_reference.excess`` (Lentz's continued fraction).  float32, γ ≤
   ``GAMMA_ASYMPTOTIC``: the shape's Λ fit where it was made (one γ, a JIT type, the shape
   built outside a symbolic scope), else ``_fast.excess`` (the Wallis recurrence); float32,

@@ -5,11 +5,11 @@ import math
 
 import drjit as dr
 
-from ..._numerics.arrays import float_t, is_double, log1p, log1p_sq, tiny
+from ..._numerics.arrays import ArrayLike, float_t, is_double, log1p, log1p_sq, tiny
 from ..._numerics.fastmath import exp2, fast_path
 from ..._numerics.newton import NEWTON_STEPS, atan_newton, implicit_step
 from ..._validate import check_range, check_width
-from ..base import MicrofacetDistribution, _short, _slope_max, softplus
+from ..base import MicrofacetDistribution, _log_x, _short, _slope_max, _softplus
 from . import _asymptotic, _fast, _lambda_fit, _reference
 from ._constants import GAMMA_ASYMPTOTIC, exact_constants
 from ._shape import STDShape
@@ -52,9 +52,10 @@ class STD(MicrofacetDistribution):
     Which kernel runs is documented in :mod:`ilstd.distributions.std`.
     """
 
-    name = "std"
+    name: str = "std"
 
-    def __init__(self, sigma=0.3, gamma=4.0, *, validate=True):
+    def __init__(self, sigma: ArrayLike | tuple[ArrayLike, ArrayLike] = 0.3,
+                 gamma: ArrayLike | STDShape = 4.0, *, validate: bool = True) -> None:
         super().__init__(sigma, validate=validate)
         t = float_t(self.sigma_u, self.sigma_v)
         if isinstance(gamma, STDShape):
@@ -76,7 +77,7 @@ class STD(MicrofacetDistribution):
         self._inv_sv = self._inv_su if self.sigma_v is self.sigma_u else 1 / self.sigma_v
 
     @property
-    def tail_shape(self):
+    def tail_shape(self) -> ArrayLike:
         """``a = γ − 1`` (a Dr.Jit value with AD where γ is one): the slopes' radial tail is
         that of a Student-t with ``2γ − 1`` degrees of freedom."""
         return self._k.a
@@ -97,15 +98,16 @@ class STD(MicrofacetDistribution):
         return (self.sigma_u, self.sigma_v, self.gamma)
 
     # ------------------------------------------------------------------ NDF
-    def eval(self, m):
-        """``D(m) = x^(γ−2) / (π σu σv b²)``, ``m_z > 0`` (Eq. 5 rewritten; docs/theory/std.md).
+    def eval(self, m: ArrayLike) -> ArrayLike:
+        """``D(m) = x^(γ−2) / (π σu σv b²)``, ``m_z > 0`` (Ribardière et al. 2017, Eq. 5,
+        rewritten; docs/theory/std.md#overflow-free-evaluation).
 
         With ``b = m_z² + ρ²/(γ − 1)``, ``ρ² = (m_x/σu)² + (m_y/σv)²`` and
         ``x = m_z²/b ∈ (0, 1]``, ``[1 + ρ²/((γ − 1) m_z²)]^(−γ)/m_z⁴ = x^γ/m_z⁴ = x^(γ−2)/b²``:
         one logarithm, one exponential, one division, and no slope ``ρ/m_z``, so values and
         derivatives stay finite down to ``m_z`` = 1e-30 (float32) / 1e-200 (float64).  float32
-        JIT: ``exp2((γ − 2) log2 x)`` by :func:`._fast.log2_x`; others:
-        :func:`._reference.log_x`.  The reference is the generic log-space form of the base
+        JIT: ``exp2((γ − 2) log2 x)`` by :func:`._fast.log2_x`; others: the log-space ratio
+        ``_log_x`` of :mod:`ilstd.distributions.base`.  The reference is the generic log-space form of the base
         class.
         """
         k = self._k
@@ -113,13 +115,13 @@ class STD(MicrofacetDistribution):
             log2_x, inv_b = _fast.log2_x(m, self._inv_su, self._inv_sv, k.inv_a)
             d = exp2((k.g - 2) * log2_x) * dr.square(inv_b) * self._inv_norm
         else:
-            log_x, inv_b = _reference.log_x(m, self.sigma_u, self.sigma_v, k.inv_a)
+            log_x, inv_b = _log_x(m, self.sigma_u, self.sigma_v, k.inv_a)
             d = dr.exp((k.g - 2) * log_x) * dr.square(inv_b) * self._inv_norm
         return dr.select(m.z > 0, d, 0)
 
     def _log_eval(self, m):
         """``log D = (γ − 2) log x + 2 log(1/b) − log(π σu σv)`` (see :meth:`eval`)."""
-        log_x, inv_b = _reference.log_x(m, self.sigma_u, self.sigma_v, self._k.inv_a)
+        log_x, inv_b = _log_x(m, self.sigma_u, self.sigma_v, self._k.inv_a)
         return (self._k.g - 2) * log_x + 2 * dr.log(inv_b) + dr.log(self._inv_norm)
 
     def _visible_pdf(self, wi, m, area, scale=1.0):
@@ -151,7 +153,7 @@ class STD(MicrofacetDistribution):
 
     def _log_p22_log(self, log_r2):
         """``log P22 = −log π − γ log(1 + r²/(γ − 1))`` from ``log r²`` (softplus form)."""
-        return -_LOG_PI - self._k.g * softplus(log_r2 - dr.log(self._k.a))
+        return -_LOG_PI - self._k.g * _softplus(log_r2 - dr.log(self._k.a))
 
     def _sample_r(self, u):
         """``r = sqrt((γ − 1) expm1(L))``, ``L = −ln(u)/(γ − 1)`` (docs/theory/sampling.md),

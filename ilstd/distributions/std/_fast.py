@@ -207,7 +207,8 @@ def t_residual(k, t):
 
 
 def log2_x(m, inv_su, inv_sv, inv_a):
-    """``(log2 x, 1/b)`` of :func:`._reference.log_x` for float32 JIT arrays, by
+    """``(log2 x, 1/b)`` of the reference ratio ``_log_x`` (:mod:`ilstd.distributions.base`)
+    for float32 JIT arrays, by
     :func:`~ilstd._numerics.fastmath.log2_1m`.
 
     ``y = (ρ²/a)/b`` and ``x = m_z²/b`` are two ratios with full relative precision, so

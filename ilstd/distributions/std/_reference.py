@@ -15,10 +15,10 @@ import drjit as dr
 
 from ..._numerics.arrays import as_type, expm1, float_t, is_double, log1p, log1p_sq, tiny
 from ..._numerics.special import betacf, betainc
-from ..base import _slope_max, visible_residual as _residual_from_cdf
+from ..base import _residual_from_cdf, _slope_max
 
 __all__ = ["excess", "marginal", "visible_cdf_log", "visible_residual", "t_residual", "sample_r",
-           "visible_guess", "cornish_fisher", "log_x"]
+           "visible_guess", "cornish_fisher"]
 
 _LOG_PI = math.log(math.pi)
 
@@ -162,35 +162,6 @@ def visible_guess(k, x_ggx):
     power = dr.exp(dr.log(dr.maximum(ax, 1)) / k.a)
     gauss = dr.sqrt(1 + dr.log(dr.maximum(ax * ax, 1)))
     return dr.select(ax > 1, dr.sign(x_ggx) * dr.maximum(power, gauss), x_ggx)
-
-
-def log_x(m, su, sv, inv_a, need_log=True):
-    """``(log x, 1/b)`` with ``b = m_z² + ρ²/a``, ``x = m_z²/b`` (:meth:`STD.eval`; ``a = 1``: GGX).
-
-    ``log x = log(1 − y)``, ``y = (ρ²/a)/b``, is what the exponent γ − 2 multiplies
-    (γ up to 1e6): for ``y < ½`` it is taken as ``log u + δ/u`` with ``u = fl(1 − y)``
-    and its exact rounding error ``δ = (1 − u) − y`` (``1/u ≈ 1 + y + y²``, enough at
-    that size of ``δ``); otherwise as ``log(m_z²/b)``, with ``m_z`` scaled by 2⁶⁴
-    below 1e-15 so that ``m_z²`` (``m_z`` floored at 1e-30 / 1e-200) does not underflow.
-    """
-    t = float_t(m)
-    dbl = is_double(t)
-    mz = dr.maximum(m.z, 1e-200 if dbl else 1e-30)
-    rho2a = (dr.square(m.x / su) + dr.square(m.y / sv)) * inv_a
-    inv_b = 1 / (mz * mz + rho2a)
-    if not need_log:
-        return None, inv_b
-    y = rho2a * inv_b
-    near1 = y < 0.5
-    tiny_z = mz < (1e-150 if dbl else 1e-15)
-    scale = 2.0 ** (400 if dbl else 64)
-    mzs = mz * dr.select(tiny_z, as_type(t, scale), as_type(t, 1.0))
-    u = dr.select(near1, 1 - y, dr.square(mzs) * inv_b)
-    delta = (1 - u) - y
-    big_l = dr.log(u)
-    off = dr.select(tiny_z, as_type(t, 2 * math.log(scale)), as_type(t, 0.0))
-    log_x_ = dr.select(near1, big_l + delta * dr.fma(y, 1 + y, 1), big_l - off)
-    return log_x_, inv_b
 
 
 def _t_weights(x, sa, t):

@@ -19,14 +19,15 @@ A table knows its float type; a lookup with another type raises ``TypeError``.
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import drjit as dr
 import numpy as np
 
 from ..._numerics import fastmath as fm
-from ..._numerics.arrays import as_type, float_t
+from ..._numerics.arrays import ArrayLike, as_type, float_t
 from ..._numerics.newton import atan_residual, bracketed_loop
-from ..base import _slope_max, generic_visible_start, visible_setup
+from ..base import _generic_visible_start, _slope_max, _visible_setup_of
 from . import _fast, _reference
 from ._constants import GAMMA_ASYMPTOTIC, std_constants
 from ._stencils import (cubic_stencil, grid_index, logit, piecewise_cubic_stencil, piecewise_nodes,
@@ -86,7 +87,7 @@ class _Table:
         self.float_type = t
         self._u = dr.uint32_array_t(t)
 
-    def check_type(self, t):
+    def check_type(self, t: type) -> None:
         """Raise ``TypeError`` unless ``t`` is the float type the table was built for."""
         if t is not self.float_type:
             raise TypeError(f"{type(self).__name__} built for {self.float_type.__name__} used with "
@@ -110,11 +111,11 @@ class SamplingTables(_Table):
     #: Newton steps of the first slope after the lookup (exact regime).
     newton_steps = 1
 
-    def __init__(self, float_type=None):
+    def __init__(self, float_type: type | None = None) -> None:
         t = float32_jit_type(float_type, "SamplingTables")
         _no_symbolic_scope("SamplingTables")
         super().__init__(t)
-        t64 = dr.float64_array_t(t)
+        t64: Any = dr.float64_array_t(t)
         with dr.suspend_grad():
             g0, g1, ng = _FS_G
             gg, cc, pp = (a.ravel() for a in np.meshgrid(np.linspace(g0, g1, ng), two_step_nodes(_FS_C),
@@ -128,10 +129,10 @@ class SamplingTables(_Table):
             self._tq = t(dr.asinh(z) / t64(ll))
             dr.eval(self._first, self._tq)
 
-    def __repr__(self):
+    def __repr__(self) -> str:
         return f"SamplingTables({self.float_type.__name__})"
 
-    def first_slope(self, g, eta, u1):
+    def first_slope(self, g: ArrayLike, eta: ArrayLike, u1: ArrayLike) -> ArrayLike:
         """Trilinear interpolation of ξ at (γ, η = asinh μ, u₁)."""
         t = float_t(eta, u1)
         self.check_type(t)
@@ -153,7 +154,7 @@ class SamplingTables(_Table):
             out = out + fg * acc
         return out
 
-    def t_quantile(self, nu, q):
+    def t_quantile(self, nu: ArrayLike, q: ArrayLike) -> ArrayLike:
         """The t quantile ``z(ν, q)``, ``q ≤ ½``: bicubic (4-point Lagrange in ``c = 1/ν``
         and in ``λ = −log 2q``) interpolation of ``ζ/λ``, ``ζ = asinh z``.
 
@@ -275,13 +276,13 @@ def solve_first_slopes(g, mu_n, p, t, steps=_BUILD_STEPS, tail_fit=None):
     t64 = type(g)
     k = std_constants(g, t64, "exact")
     cs, ss = t64(mu_n / np.sqrt(1 + mu_n * mu_n)), t64(1 / np.sqrt(1 + mu_n * mu_n))
-    mu, _, log_phi = visible_setup(lambda c, s: _reference.excess(k, c, s), cs, ss)
+    mu, _, log_phi = _visible_setup_of(lambda c, s: _reference.excess(k, c, s), cs, ss)
     log_u = t64(-np.log1p(np.exp(-p)))
     u = t64(1 / (1 + np.exp(-p)))
     xmax = _slope_max(t)                  # the float32 clamp
     lo = -dr.asinh(xmax) + 0 * mu
     hi = dr.asinh(dr.minimum(mu, xmax))
-    s = generic_visible_start(lambda x: _reference.visible_guess(k, x), mu, u, t64)
+    s = _generic_visible_start(lambda x: _reference.visible_guess(k, x), mu, u, t64)
     s = dr.clip(s, lo + 1e-3 * (hi - lo), hi - 1e-3 * (hi - lo))
     dr.eval(mu, log_phi, log_u, lo, hi, s)
     if tail_fit is None:
