@@ -1,4 +1,4 @@
-"""The Beckmann distribution: the γ → ∞ limit of STD with α = σ (formulas.md §2.4).
+"""The Beckmann distribution: the γ → ∞ limit of STD with α = σ (docs/theory/std.md#limits).
 
 Kept beside STD to validate its large-γ limit and to compare with Mitsuba's C++
 ``MicrofacetDistribution``.  Note that Mitsuba's Beckmann ``smith_g1`` is a
@@ -10,7 +10,7 @@ import math
 
 import drjit as dr
 
-from .._numerics.arrays import float_t, is_double, tiny
+from .._numerics.arrays import ArrayLike, float_t, is_double, tiny
 from .base import MicrofacetDistribution
 
 __all__ = ["Beckmann"]
@@ -26,10 +26,10 @@ class Beckmann(MicrofacetDistribution):
     """Beckmann with roughness ``sigma`` (= Mitsuba's α), isotropic or ``(σu, σv)``.
 
     ``P22(r²) = exp(−r²)/π``; ``Λ = (erf(μ) − 1)/2 + exp(−μ²)/(2√π μ)`` with
-    ``μ = 1/(σ tan θ)`` (formulas.md §2.4).
+    ``μ = 1/(σ tan θ)`` (docs/theory/std.md#limits).
     """
 
-    name = "beckmann"
+    name: str = "beckmann"
 
     @property
     def tail_shape(self) -> float:
@@ -39,8 +39,9 @@ class Beckmann(MicrofacetDistribution):
     def _log_p22(self, r2):
         return -math.log(math.pi) - r2
 
-    def eval(self, m):
-        """``D(m) = exp(−r²)/(π σu σv m_z⁴)``, ``r² = ((m_x/σu)² + (m_y/σv)²)/m_z²`` (§2.4).
+    def eval(self, m: ArrayLike) -> ArrayLike:
+        """``D(m) = exp(−r²)/(π σu σv m_z⁴)``, ``r² = ((m_x/σu)² + (m_y/σv)²)/m_z²``
+        (docs/theory/std.md#limits).
 
         The operations follow Mitsuba's C++ Beckmann ``eval`` (one division by
         ``m_z²``, no logarithms): float32 rounding of ``e^{−r²}`` grows like
@@ -72,7 +73,7 @@ class Beckmann(MicrofacetDistribution):
         t = float_t(c, s)
         big = 1e150 if is_double(t) else 1e7
         mu = dr.minimum(c / dr.maximum(s, tiny(t)), big)
-        # cos θ · Λ = (s e^{−μ²}/√π − c erfc(μ)) / 2  (formulas.md §2.4).  For μ ≥ 2 the two
+        # cos θ · Λ = (s e^{−μ²}/√π − c erfc(μ)) / 2  (docs/theory/std.md#limits).  For μ ≥ 2 the two
         # terms cancel (relative precision lost like μ²): with erfc(μ) = e^{−μ²}/(√π K),
         # K = μ + r, r = ½/(μ + 1/(μ + (3/2)/(μ + …))) (Laplace's continued fraction),
         # cos θ · Λ = s e^{−μ²}/(2√π) · r/K, free of cancellation.

@@ -1,7 +1,8 @@
 """STD's float32 Smith Λ by a per-γ Chebyshev fit.
 
-The excess ``A = cos θ · Λ`` is evaluated in the cancellation-free form of formulas.md §3.4
-(§3.6 for the overflow-free variables): with ``c = cos θ``, ``s² = σ_ω² sin²θ``, ``a = γ − 1``,
+The excess ``A = cos θ · Λ`` is evaluated in the cancellation-free form of
+docs/theory/std.md#cancellation-free-form (docs/theory/std.md#continued-fractions for the
+overflow-free variables): with ``c = cos θ``, ``s² = σ_ω² sin²θ``, ``a = γ − 1``,
 ``den = c² + a s²``, ``w = a s²/den``, ``v = c²/den`` and ``C = Γ(γ − ½)/(4√π Γ(γ))``,
 
     A = C · w^(γ−1) · √den · B(w),      B(w) = 2/(2γ − 3) + (w/γ) ₂F₁(1, γ − ½; γ + 1; w).
@@ -34,7 +35,8 @@ by it, adds up to ~3e-7 ``|(γ − 1) log w|`` where Λ is exponentially small
 The coefficients depend on γ only.  :func:`fit` computes them once per
 :class:`~ilstd.distributions.STDShape` (at its construction, outside any symbolic scope): the node values in float64 from the reference machinery (Lentz's
 continued fraction :func:`~ilstd._numerics.special.betacf`, 30 to 120 steps by γ (``NODE_CF_STEPS``: the
-float64 default of 30 is only 1e-6 accurate at γ = 1000); the two branches of formulas.md §3.6), then the
+float64 default of 30 is only 1e-6 accurate at γ = 1000); the two branches of
+docs/theory/std.md#continued-fractions), then the
 coefficients as a constant matrix times the node vector in Dr.Jit operations, so derivatives
 with respect to γ flow through them; ``C`` is folded in, and the results are float32,
 evaluated and opaque (a new γ recompiles no kernel).  :func:`excess` is the per-lane kernel
@@ -118,7 +120,8 @@ def fit(t, g):
     float or a width-1 array, possibly carrying a gradient), or None where γ is outside
     (1.5, ``GAMMA_ASYMPTOTIC``] (the callers check the regime too).
 
-    Node values ``(B(y_j) − B₀)/w_k(y_j)`` in float64 with AD: branch A of formulas.md §3.6
+    Node values ``(B(y_j) − B₀)/w_k(y_j)`` in float64 with AD: branch A of
+    docs/theory/std.md#continued-fractions
     (``w ≤ w_s = (γ + 1)/(γ + 1.5)``) as ``(w/γ) H(γ, −½, w)`` directly (no ``w^(γ−1)``, which
     underflows at large γ), branch B as ``B − B₀ = 2 − √v w^(1−γ)/(2C) + 4 a v H(½, a, v)``
     (``A_B/(C w^(γ−1) √den) − B₀``; ``4a/(2γ − 3) − B₀ = 2``).

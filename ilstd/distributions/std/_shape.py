@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import drjit as dr
 
-from ..._numerics.arrays import float_t
+from ..._numerics.arrays import ArrayLike, float_t
 from ..._validate import check_range
 from . import _lambda_fit
 from ._constants import std_constants
@@ -36,7 +36,8 @@ class STDShape:
     render, where nothing can be built.
     """
 
-    def __init__(self, gamma, float_type=None, *, tables: SamplingTables | None = None, validate=True):
+    def __init__(self, gamma: ArrayLike, float_type: type | None = None, *,
+                 tables: SamplingTables | None = None, validate: bool = True) -> None:
         if validate:
             check_range("gamma", gamma, gt=1.5)
         t = float_t(gamma) if float_type is None else \
@@ -50,9 +51,9 @@ class STDShape:
         self._lambda_fit = None
         if k.regime == "exact" and _lambda_fit.can_fit(t, gamma):
             self._lambda_fit = _lambda_fit.fit(t, k.g)
-        self._own_tables = None
+        self._own_tables: ShapeTables | None = None
 
-    def __repr__(self):
+    def __repr__(self) -> str:
         from ..base import _short
         return f"STDShape(gamma={_short(self.gamma)}, float_type={getattr(self.float_type, '__name__', '?')})"
 
@@ -73,21 +74,21 @@ class STDShape:
             self._own_tables = ShapeTables(self.constants, self.float_type)
         return self._own_tables is not None
 
-    def lambda_fit(self, t):
+    def lambda_fit(self, t: type) -> _lambda_fit.LambdaFit | None:
         """The float32 Λ fit for kernels of type ``t``, or None where none was made."""
         if self._lambda_fit is None:
             return None
         self._check_type(t)
         return self._lambda_fit
 
-    def own_tables(self, t):
+    def own_tables(self, t: type) -> ShapeTables | None:
         """This γ's :class:`._sampling_tables.ShapeTables` for kernels of type ``t``, or None."""
         if self._own_tables is None:
             return None
         self._own_tables.check_type(t)
         return self._own_tables
 
-    def sampling_tables(self, t):
+    def sampling_tables(self, t: type) -> ShapeTables | SamplingTables | None:
         """The tables float32 visible sampling of type ``t`` starts from: this γ's own, else
         the shared :class:`SamplingTables`, else None (no table: Newton from generic starts)."""
         own = self.own_tables(t)
