@@ -30,7 +30,7 @@ def exact_first_slope(dr, t64, gamma, eta, p, steps=60):
     """``(ξ, ∂ξ/∂p)`` of the exact float64 inversion (safeguarded Newton from the generic start)."""
     import numpy as np
     import mitsuba as mi
-    from ilstd.distributions.base import visible_setup
+    from ilstd.distributions.base import _visible_setup_of as visible_setup
     from ilstd.distributions.std import _reference
     from ilstd.distributions.std._constants import std_constants
     from ilstd.distributions.std._sampling_tables import solve_first_slopes
