@@ -42,8 +42,8 @@
      - integer
      - Quadrature nodes of the body rule: per table entry when the table is
        built (default 480, the 0.5 % rule), per eval otherwise (default 180;
-       480 for 0.5 % accuracy).  See the README for the accuracy and speed
-       trade-off.
+       480 for 0.5 % accuracy).  See docs/accuracy.md and docs/performance.md for
+       the accuracy and speed trade-off.
    * - ``table_theta``, ``table_phi``
      - integer
      - Table nodes per θ axis and on φ ∈ [0, π] (defaults 96 and 96; 2 … 512).
@@ -192,7 +192,7 @@ def _define_class():
 
         def _gamma_is_two(self):
             """True when γ is a uniform, exact 2.0 that carries no gradient (checked at load
-            and on every update): STD is then exactly GGX (formulas.md §2.4), and the
+            and on every update): STD is then exactly GGX (docs/theory/std.md#limits), and the
             closed-form GGX kernels (rational D, algebraic Λ, Heitz's visible normals) are
             used instead of the general STD ones (continued-fraction Λ, Newton sampler).
             Not with ``multiscatter`` (its walk keeps the STD kernels)."""

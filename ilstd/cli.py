@@ -2,7 +2,7 @@
 
     ilstd render --sigma 0.2 --gamma 4 --ni 1.5 --kd 0.6 0.3 0.1 --out preview.png
     ilstd plot   --sigma 0.3 --gamma 2 --theta-i 0 30 60 --out lobes.png
-    ilstd fit    ../shared/data/rgl/cg_sunflower_rgb.bsdf --out-json fit.json --out-png fit.png
+    ilstd fit    cg_sunflower_rgb.bsdf --out-json fit.json --out-png fit.png
 
 Argument errors print one line (``ilstd: error: ...``) and exit with status 2.
 """

@@ -1,11 +1,13 @@
 """Dielectric Fresnel reflectance and the diffuse reflectances of a flat interface.
 
 - :func:`fresnel_dielectric`: exact unpolarised reflectance, from either side,
-  with total internal reflection (formulas.md §6.1, Walter et al. 2007 Eq. 22).
+  with total internal reflection (docs/theory/fresnel.md#dielectric-reflectance,
+  Walter et al. 2007, Eq. 22).
 - :func:`diffuse_reflectance_external` ``r_e`` and
   :func:`diffuse_reflectance_internal` ``r_i``: the cosine-weighted hemispherical
-  averages ``2 ∫₀¹ F(μ) μ dμ`` lit from outside and from inside (§6.2, §6.3),
-  as closed forms evaluated in float64 and differentiable in the index.
+  averages ``2 ∫₀¹ F(μ) μ dμ`` lit from outside and from inside
+  (docs/theory/fresnel.md#external, #internal), as closed forms evaluated in float64
+  and differentiable in the index.
 
 Every function takes Python floats or Dr.Jit arrays (LLVM or CUDA, float32 or
 float64, with or without AD) and returns the type of its arguments.
@@ -23,9 +25,9 @@ __all__ = ["fresnel_dielectric", "diffuse_reflectance_external", "diffuse_reflec
 def fresnel_dielectric(cos_theta_i, eta):
     """Unpolarised Fresnel reflectance ``F(cos θi, η)`` of a smooth dielectric.
 
-    formulas.md §6.1 (Walter et al. 2007, Eq. 22).  ``eta = n_inside / n_outside``
-    (Mitsuba's convention).  A negative ``cos_theta_i`` means that the light
-    arrives from inside, where the relative index is ``1/eta``.  With
+    docs/theory/fresnel.md#dielectric-reflectance (Walter et al. 2007, Eq. 22).
+    ``eta = n_inside / n_outside`` (Mitsuba's convention).  A negative ``cos_theta_i``
+    means that the light arrives from inside, where the relative index is ``1/eta``.  With
     ``c = |cos θi|``, ``e`` the relative index on the side of arrival and
     ``g² = e² − 1 + c²``:
 
@@ -70,8 +72,9 @@ def fresnel_dielectric(cos_theta_i, eta):
 # closed form's rounding error are both ~1e-15 relative.
 _SERIES_BELOW = 0.1
 
-# r_e(1 + d) = Σ_k d^k (p_k + q_k ln(d/2)), k = 1..16: the series of §6.2 at n = 1
-# (derived with sympy; checked against 40-digit evaluations of the closed form).
+# r_e(1 + d) = Σ_k d^k (p_k + q_k ln(d/2)), k = 1..16: the series of r_e about n = 1
+# (docs/theory/fresnel.md#external; derived with sympy, checked against 40-digit
+# evaluations of the closed form).
 _SERIES = (
     (1, 1 / 3, 0.0),
     (2, 19 / 24, 1 / 2),
@@ -93,7 +96,7 @@ _SERIES = (
 
 
 def _re_closed_form(n):
-    """Stern's closed form of r_e (formulas.md §6.2), for n > 1."""
+    """Stern's closed form of r_e (docs/theory/fresnel.md#external), for n > 1."""
     n2 = n * n
     n4 = n2 * n2
     return (0.5 + (n - 1) * (3 * n + 1) / (6 * dr.square(n + 1))
@@ -136,7 +139,7 @@ def diffuse_reflectance_external(eta):
     """``r_e(η)``: reflectance of a flat interface under Lambertian light from outside.
 
     ``r_e = 2 ∫₀¹ F(μ; η) μ dμ``, by the closed form of Stern (1964)
-    (formulas.md §6.2), evaluated in float64.  It is 0 at ``η = 1``; below
+    (docs/theory/fresnel.md#external), evaluated in float64.  It is 0 at ``η = 1``; below
     ``η = 1.1``, where the closed form's terms cancel, the function uses its
     expansion ``d/3 + d²(ln(d/2)/2 + 19/24) + …`` in ``d = η − 1`` instead, so
     it is accurate to ~1e-15 relative and differentiable everywhere
@@ -155,9 +158,9 @@ def diffuse_reflectance_external(eta):
 def diffuse_reflectance_internal(eta):
     """``r_i(η)``: the same under Lambertian light inside the medium of index η.
 
-    formulas.md §6.3: ``1 − r_i = (1 − r_e)/η²`` (the n² law of radiance), i.e.
-    ``r_i = 2 ∫₀¹ F(μ; 1/η) μ dμ``.  Evaluated as ``((η² − 1) + r_e)/η²`` in
-    float64, so ``r_i(1) = 0`` exactly.
+    docs/theory/fresnel.md#internal: ``1 − r_i = (1 − r_e)/η²`` (the n² law of radiance),
+    i.e. ``r_i = 2 ∫₀¹ F(μ; 1/η) μ dμ``.  Evaluated as ``((η² − 1) + r_e)/η²`` in float64,
+    so ``r_i(1) = 0`` exactly.
 
     **Arguments:** ``eta`` ≥ 1, a Python float or a Dr.Jit array.
 

@@ -1,7 +1,8 @@
-"""Sampling the IL BRDF: lobe selection, the two lobes, and the mixture pdf (seed §3).
+"""Sampling the IL BRDF: lobe selection, the two lobes, and the mixture pdf
+(docs/theory/sampling.md#lobe-selection).
 
 1. The lobe is chosen with probability proportional to cheap, smooth estimates
-   of the directional specular and body reflectances (formulas.md §7.3, the
+   of the directional specular and body reflectances (docs/theory/sampling.md#lobe-selection, the
    direction-dependent variant):
 
        R_s(θi) = F(cos θi),   R_b(θi) = (1 − F(cos θi)) K̄d (1 − r_i)/(1 − K̄d r_i),

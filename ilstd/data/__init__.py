@@ -1,7 +1,8 @@
 """Measured reflectance data (NumPy only; no Dr.Jit needed to read).
 
 * :func:`load_rgl` -- samples of an isotropic RGB RGL ``.bsdf`` measurement at its measured
-  nodes (``.wi``, ``.wo``, ``.f``), see :mod:`ilstd.data.rgl` and ``../shared/data/README.md``;
+  nodes (``.wi``, ``.wo``, ``.f``), see :mod:`ilstd.data.rgl` (Dupuy & Jakob 2018; a Mitsuba
+  ``tensor_file``);
 * :func:`read_rgl_tables` -- its validated raw tables;
 * :func:`read_tensor_file` -- the raw fields of any Mitsuba ``tensor_file``.
 """

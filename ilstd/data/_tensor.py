@@ -1,6 +1,6 @@
 """Reader for Mitsuba's ``tensor_file`` container (NumPy only).
 
-The layout (``../shared/data/README.md``, "The file format"), all little-endian:
+The layout (Mitsuba's ``tensor_file`` format), all little-endian:
 
 * magic ``b"tensor_file\\0"`` (12 bytes), then ``uint8`` major and minor version (1, 0);
 * ``uint32`` field count; per field: ``uint16`` name length + UTF-8 name, ``uint16`` ndim,

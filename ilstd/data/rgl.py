@@ -1,13 +1,16 @@
 """Measured isotropic RGB BRDFs from the RGL material database (Mitsuba ``.bsdf`` files).
 
-The files and their layout are described in ``../shared/data/README.md`` (a Mitsuba
-``tensor_file``; Dupuy & Jakob, *An Adaptive Parameterization for Efficient Material Acquisition
-and Rendering*, ACM TOG 37(6), 2018 -- cite it wherever results on this data are shown).
+Each file is a Mitsuba ``tensor_file`` (:func:`~ilstd.data.read_tensor_file`): per incidence
+elevation, an ``n × n`` grid of RGB samples in a warped space of the half vector, with the
+per-slice tables of the warp, the NDF and the projected area that undo its Jacobian (Dupuy &
+Jakob, *An Adaptive Parameterization for Efficient Material Acquisition and Rendering*, ACM TOG
+37(6), 2018 -- cite it wherever results on this data are shown;
+docs/theory/fitting.md#measured-data).
 
 :func:`load_rgl` returns the measurement **at its measured nodes, with no interpolation of the
-measured values**, following the recipe of that README. For every incidence slice ``j`` (elevation
-``θi = theta_i[j]``, azimuth ``φi = 0``, so ``wi = (sin θi, 0, cos θi)``) and grid node ``(a, b)``
-of the ``n × n`` sample grid:
+measured values**, as Mitsuba's ``measured`` plugin evaluates them. For every incidence slice
+``j`` (elevation ``θi = theta_i[j]``, azimuth ``φi = 0``, so ``wi = (sin θi, 0, cos θi)``) and
+grid node ``(a, b)`` of the ``n × n`` sample grid:
 
 1. the point ``(a/(n-1), b/(n-1))`` is pushed through the forward warp of the slice's VNDF table
    (a piecewise-bilinear density over (u_φ rows, u_θ columns); marginal over rows, then
@@ -19,7 +22,7 @@ of the ``n × n`` sample grid:
    tables at ``u_m`` and at ``(sqrt(θi/(π/2)), (φi+π)/(2π))``, as Mitsuba's ``measured`` plugin
    does. ``f`` is that value divided by ``cos θo``.
 
-What is left out (see the README's caveats):
+What is left out:
 
 * the degenerate grazing slice ``θi ≈ 90°`` (always);
 * the ``θi = 0`` slice unless ``include_normal=True`` (contaminated near the mirror/retro
@@ -33,8 +36,8 @@ What is left out (see the README's caveats):
   for its sign (this is what matches Mitsuba's ``measured`` plugin value for value).
 
 Sample counts with the defaults: 21,888 (cg_sunflower, 64² grid), 5,540 (colodur_napoli_4f),
-5,384 (paper_white); with ``include_normal=True``: 25,216, 6,468 and 6,216 (the figures the data
-README quotes include the θi = 0 slice). Evaluated at the same (wi, wo), Mitsuba's ``measured``
+5,384 (paper_white); with ``include_normal=True`` (the θi = 0 slice included): 25,216, 6,468
+and 6,216. Evaluated at the same (wi, wo), Mitsuba's ``measured``
 plugin agrees with these values to a median relative error of ~2e-7 (``tests/test_data.py``);
 the largest differences (up to a few %, sunflower only) sit at the u_θm = 0 column, where the
 plugin's float32 recomputation of θm from (wi, wo) is ill-conditioned. At exactly ``θi = 0`` the
@@ -205,7 +208,7 @@ def load_rgl(path: str | os.PathLike, *, theta_i_range: tuple[float, float] | No
     Parameters
     ----------
     path:
-        The ``.bsdf`` file (e.g. ``../shared/data/rgl/paper_white_rgb.bsdf``).
+        The ``.bsdf`` file (e.g. ``paper_white_rgb.bsdf`` of the RGL material database).
     theta_i_range:
         Optional inclusive ``(lo, hi)`` range of incident elevations **in radians**; only slices
         inside it are used (after the slices below are dropped).

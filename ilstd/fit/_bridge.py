@@ -3,7 +3,7 @@
 The value comes from one Dr.Jit evaluation of the model, the Jacobian from Dr.Jit
 forward-mode AD (one ``dr.forward_from`` per nonlinear parameter σ, γ, ni over the same
 recorded graph; the Kd columns are analytic, :meth:`~ilstd.fit._model.Model.value_and_jacobian`),
-so JAX never sees the physics (``../shared/mitsuba-notes.md`` §4).  Parameter values
+so JAX never sees the physics (docs/theory/fitting.md#solver-bridge).  Parameter values
 enter Dr.Jit through ``dr.opaque``, so new values reuse the compiled kernels.
 """
 from __future__ import annotations

@@ -155,7 +155,7 @@ def fit_brdf(wi, wo, f, *, init=None, fixed=None, solver="lm", loss="log_cos", g
     - ``loss``: ``"log_cos"`` (``log(1 + f cos θo)`` residuals) or ``"l2"`` (``f_model − f``).
     - ``body_samples``: quadrature nodes of the body term during the fit.
     - ``ni_max``: optional upper bound of a free ni (ni = 1 + (ni_max − 1)(1 + sin p)/2), for
-      materials whose data cannot identify ni (README, "Fitting measured BRDFs": paper).
+      materials whose data cannot identify ni (docs/fitting-results.md#paper-and-ni).
     - ``x64``: run the solver in float64 JAX (the Dr.Jit model stays float32). This turns on
       ``jax_enable_x64`` globally (pure_callback results are cast by the callback thread's
       global setting, so a local ``jax.enable_x64`` context is not enough).

@@ -3,9 +3,9 @@
 The model and the evaluation of its body integral are kept apart:
 
 - ``_model.py``: :class:`InterfacedLambertian`, the model.  It owns the specular
-  term ``f_s`` (seed Eq. 2), the masking option and the body term's factorisation
-  ``f_b = body_factor · B(i, o)`` (seed Eq. 1 and 4); it evaluates nothing of ``B``
-  itself but calls its *body evaluator*.
+  term ``f_s`` (Ribardière et al. 2017, MAM, Eq. 2), the masking option and the body
+  term's factorisation ``f_b = body_factor · B(i, o)`` (MAM, Eq. 1 and 4); it evaluates
+  nothing of ``B`` itself but calls its *body evaluator*.
 - A body evaluator is any object with ``integral(model, wi, wo) -> B(i, o)``:
 
   - ``_body_quadrature.py``: ``PolarBodyRule``, the deterministic polar product rule

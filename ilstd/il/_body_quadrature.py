@@ -1,13 +1,13 @@
 """The polar product rule of the IL body integral: the reference body evaluator.
 
 The body term of the IL model factors as ``f_b = body_factor · B(i, o)`` with
-(seed Eq. 1 and 4, docs/theory/il.md)
+(Ribardière et al. 2017, MAM, Eq. 1 and 4; docs/theory/interfaced-lambertian.md#macro-brdf)
 
     B(i, o) = (1/(cos θi cos θo)) ∫ T(i·m) T(o·m) ⟨i, m⟩⁺ ⟨o, m⟩⁺ D(m) G(i, o, m) dω_m,
 
 ``T = 1 − F``.  :class:`PolarBodyRule` evaluates ``B`` by a fixed, deterministic
 product rule over ``m`` in polar coordinates ``(r, φ)`` of the unit-roughness slope
-plane (formulas.md §7.2):
+plane (docs/theory/interfaced-lambertian.md#macro-brdf):
 
 * with slopes ``s = (σu r cos φ, σv r sin φ)``, ``D(m) dω_m = P22 r dr dφ / m_z`` and
   ``(i·m)(o·m) D dω_m = P22(r) r dr dφ · (i·m)(o·m)/m_z``; the radius is parameterised
@@ -62,7 +62,7 @@ def body_rule(n: int) -> tuple[int, int]:
 
     The rule evaluates ``5 n_t`` radii (five panels) times ``2 n_φ`` angles (two
     arc pieces), i.e. ``10 n_t n_φ ≤ max(n, 10)`` nodes.  The angular count
-    matters most at grazing angles, so ``n_t`` stays small (docs/theory/il.md).
+    matters most at grazing angles, so ``n_t`` stays small (docs/accuracy.md#body-quadrature).
     """
     n = max(int(n), 10)
     n_t = 1 if n < 60 else 2 if n < 120 else 3 if n < 480 else 4
@@ -239,7 +239,9 @@ def allowed_arc(phi_v, k, c):
 
 
 class RadialMap:
-    """The radial variable ``t`` of the body rule (formulas.md §2.2, §5.1).
+    """The radial variable ``t`` of the body rule.
+
+    See docs/theory/std.md#slope-statistics and docs/theory/sampling.md#sampling-d-cos.
 
     ``a`` is the tail shape of the slope distribution (``tail_shape``: γ − 1 for STD,
     1 for GGX, ∞ for Beckmann), ``e = a − 1/2``: tail probability

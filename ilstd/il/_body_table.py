@@ -1,19 +1,20 @@
 """Tabulated body term of the IL model for uniform, isotropic parameters.
 
-The body term (seed Eq. 1, formulas.md §7.2) factors as
+The body term (Ribardière et al. 2017, MAM, Eq. 1; docs/theory/interfaced-lambertian.md#macro-brdf)
+factors as
 
     f_b(i, o) = Kd / (π ni² (1 − Kd r_i)) · B(i, o; σ, γ, ni),
     B(i, o) = (1/(cos θi cos θo)) ∫ T(i·m) T(o·m) ⟨i, m⟩⁺ ⟨o, m⟩⁺ D(m) G(i, o, m) dω_m,
 
-``T = 1 − F`` (seed Eq. 4; :meth:`ilstd.il.InterfacedLambertian.body_integral`
-is ``B``).  For an isotropic distribution ``B`` depends on the directions only
-through ``(θi, θo, φ)``, ``φ = |φo − φi| ∈ [0, π]``, and it is reciprocal,
-``B(θi, θo, φ) = B(θo, θi, φ)``.  :class:`BodyTable` tabulates the smooth ratio
+``T = 1 − F`` (Ribardière et al. 2017, MAM, Eq. 4;
+:meth:`ilstd.il.InterfacedLambertian.body_integral` is ``B``).  For an isotropic distribution
+``B`` depends on the directions only through ``(θi, θo, φ)``, ``φ = |φo − φi| ∈ [0, π]``,
+and it is reciprocal, ``B(θi, θo, φ) = B(θo, θi, φ)``.  :class:`BodyTable` tabulates the smooth ratio
 
     R(θi, θo, φ) = B(i, o) / (T(cos θi) T(cos θo))
 
-(``R → 1`` in the flat limit σ → 0, formulas.md §7.1, so the table is exact
-there; ``R = B`` for ``ni = 1``) on a regular grid in ``(θi, θo, φ)``, computed
+(``R → 1`` in the flat limit σ → 0, docs/theory/interfaced-lambertian.md#limits, so the table
+is exact there; ``R = B`` for ``ni = 1``) on a regular grid in ``(θi, θo, φ)``, computed
 by the deterministic polar rule (:class:`~ilstd.il._body_quadrature.PolarBodyRule`)
 with ``body_samples`` nodes (≥ 480 for the 0.5 % accuracy of that rule), and
 interpolates it at eval — linearly on the two triangles of each (θi, θo) cell split
@@ -52,7 +53,8 @@ from ._body_quadrature import PolarBodyRule
 __all__ = ["BodyTable", "DEFAULT_TABLE_THETA", "DEFAULT_TABLE_PHI", "DEFAULT_BUILD_SAMPLES",
            "DEFAULT_JAC_THETA", "DEFAULT_JAC_PHI", "THETA_MAX_DEG"]
 
-#: Default grid: θ nodes per direction and φ nodes on [0, π] (docs/theory/il.md).
+#: Default grid: θ nodes per direction and φ nodes on [0, π]
+#: (docs/theory/interfaced-lambertian.md#body-table, docs/accuracy.md#body-table).
 DEFAULT_TABLE_THETA = 96
 DEFAULT_TABLE_PHI = 96
 #: Grid of the Jacobian columns (∂ log R/∂σ, γ, ni), interpolated onto the table's nodes

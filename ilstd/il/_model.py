@@ -1,11 +1,13 @@
-"""The interfaced Lambertian (IL) microfacet BRDF, ``f = f_s + f_b`` (seed §2.1).
+"""The interfaced Lambertian (IL) microfacet BRDF, ``f = f_s + f_b``
+(Ribardière et al. 2017, MAM; docs/theory/interfaced-lambertian.md).
 
 Each microfacet is a Lambertian substrate of albedo ``Kd`` under a flat
-dielectric interface of relative index ``ni`` (seed Eq. 3–4, formulas.md §7):
+dielectric interface of relative index ``ni`` (Ribardière et al. 2017, MAM, Eq. 3–4;
+docs/theory/interfaced-lambertian.md#microfacet-brdf):
 
-    f_s(i, o) = F(i·h) D(h) G(i, o, h) / (4 |i·n| |o·n|)                       (seed Eq. 2)
-    f_b^μ(i, o, m) = Kd T(i·m) T(o·m) / (π ni² (1 − Kd r_i)),  T = 1 − F       (seed Eq. 4)
-    f_b(i, o) = ∫ (i·m)⁺/|i·n| f_b^μ (o·m)⁺/|o·n| D(m) G(i, o, m) dω_m          (seed Eq. 1)
+    f_s(i, o) = F(i·h) D(h) G(i, o, h) / (4 |i·n| |o·n|)                       (Eq. 2)
+    f_b^μ(i, o, m) = Kd T(i·m) T(o·m) / (π ni² (1 − Kd r_i)),  T = 1 − F       (Eq. 4)
+    f_b(i, o) = ∫ (i·m)⁺/|i·n| f_b^μ (o·m)⁺/|o·n| D(m) G(i, o, m) dω_m          (Eq. 1)
 
 so that ``f_b = body_factor · B(i, o)`` with ``body_factor = Kd/(π ni² (1 − Kd r_i))``
 and the integral ``B`` (:meth:`InterfacedLambertian.body_integral`).  ``B`` has no
@@ -29,12 +31,13 @@ __all__ = ["InterfacedLambertian", "GAF_OPTIONS", "DEFAULT_BODY_SAMPLES", "flat_
 #: Masking-shadowing options: Smith height-correlated, Smith separable, V-cavity.
 GAF_OPTIONS = ("smith", "smith_separable", "vcavity")
 
-#: Default quadrature node count of the body term (docs/theory/il.md, accuracy table).
+#: Default quadrature node count of the body term (docs/accuracy.md#body-quadrature).
 DEFAULT_BODY_SAMPLES = 180
 
 
 def flat_body(cos_i, cos_o, ni, kd, r_i=None):
-    """Body BRDF of a flat IL surface (σ → 0, formulas.md §7.1):
+    """Body BRDF of a flat IL surface (σ → 0,
+    docs/theory/interfaced-lambertian.md#limits):
 
         Kd (1 − F(θi)) (1 − F(θo)) / (π ni² (1 − Kd r_i)).
     """
@@ -101,11 +104,13 @@ class InterfacedLambertian:
         return self.distribution.G(wi, wo, m, correlated=(self.gaf == "smith"))
 
     def body_factor(self):
-        """``Kd / (π ni² (1 − Kd r_i))``: the substrate and its internal bounces (seed Eq. 4)."""
+        """``Kd / (π ni² (1 − Kd r_i))``: the substrate and its internal bounces
+        (Ribardière et al. 2017, MAM, Eq. 4)."""
         return self.kd / (1 - self.kd * self.r_i) / (math.pi * self.ni * self.ni)
 
     def specular(self, wi, wo):
-        """``f_s`` (seed Eq. 2): ``F(i·h) D(h) G(i, o, h) / (4 cos θi cos θo)``."""
+        """``f_s``: ``F(i·h) D(h) G(i, o, h) / (4 cos θi cos θo)`` (Ribardière et al. 2017, MAM,
+        Eq. 2)."""
         t = float_t(wi)
         ci, co = wi.z, wo.z
         h = dr.normalize(wi + wo)
@@ -116,7 +121,7 @@ class InterfacedLambertian:
 
     def body_integral(self, wi, wo):
         """``B(i, o) = (1/(cos θi cos θo)) ∫ T(i·m) T(o·m) ⟨i, m⟩⁺ ⟨o, m⟩⁺ D(m) G(i, o, m) dω_m``
-        (seed Eq. 1 and 4), ``T = 1 − F``, by the body evaluator.
+        (Ribardière et al. 2017, MAM, Eq. 1 and 4), ``T = 1 − F``, by the body evaluator.
 
         ``f_b = body_factor() · body_integral()``.  The default evaluator,
         :class:`~ilstd.il._body_quadrature.PolarBodyRule`, is a fixed product rule in

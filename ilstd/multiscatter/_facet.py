@@ -1,9 +1,12 @@
-"""Scattering at one IL microfacet, shared by the random walks (formulas.md §8.3).
+"""Scattering at one IL microfacet, shared by the random walks.
+
+See docs/theory/multiple-scattering.md#facet-phase-function.
 
 An IL facet of normal ``m`` hit from the direction ``ω`` (pointing away from it)
 reflects specularly with probability ``F(ω·m)`` (the weight is unchanged), else the
 light enters the substrate and leaves cosine-distributed about ``m`` with the weight
-factor ``Kd T(o·m) / (ni² (1 − Kd r_i))`` (seed Eq. 4, ``T = 1 − F``).
+factor ``Kd T(o·m) / (ni² (1 − Kd r_i))`` (Ribardière et al. 2017, MAM, Eq. 4,
+``T = 1 − F``).
 """
 from __future__ import annotations
 
@@ -29,7 +32,8 @@ def tangent_frame(m):
 
 
 def facet_body(model, omega, wo, m):
-    """``f_b^μ(ω, wo, m) ⟨wo, m⟩⁺`` of one IL facet (seed Eq. 4, formulas.md §7.1)."""
+    """``f_b^μ(ω, wo, m) ⟨wo, m⟩⁺`` of one IL facet (Ribardière et al. 2017, MAM, Eq. 4;
+    docs/theory/interfaced-lambertian.md#microfacet-brdf)."""
     c_om = dr.dot(wo, m)
     c_wm = dr.dot(omega, m)
     body = (1 - fresnel_dielectric(c_wm, model.ni)) * (1 - fresnel_dielectric(c_om, model.ni)) * \

@@ -1,4 +1,6 @@
-"""The stochastic Smith random walk on an IL microsurface (formulas.md §8.2–8.3).
+"""The stochastic Smith random walk on an IL microsurface.
+
+See docs/theory/multiple-scattering.md#smith-random-walk.
 
 The walk of Heitz, Hanika, d'Eon and Dachsbacher (2016) on an STD (or any
 :class:`~ilstd.distributions.MicrofacetDistribution`) microsurface with uniform
@@ -51,7 +53,7 @@ class RandomWalkIL(Walk):
 
     # ------------------------------------------------------------ pieces
     def _height(self, wr, hr, u):
-        """One free flight (formulas.md §8.2): ``(new height, escaped)``."""
+        """One free flight: ``(new height, escaped)`` (docs/theory/multiple-scattering.md#heights)."""
         dist = self.model.distribution
         t = type(hr)
         lam = dist.smith_lambda(wr)

@@ -1,4 +1,6 @@
-"""Multiple bounces inside symmetric V-grooves with IL facets (formulas.md §8.4).
+"""Multiple bounces inside symmetric V-grooves with IL facets.
+
+See docs/theory/multiple-scattering.md#v-groove-walk.
 
 The V-cavity (Torrance–Sparrow) counterpart of the Smith random walk, evaluated by
 Monte Carlo in the cross-section of one groove; see :class:`VGrooveWalkIL`.
@@ -19,7 +21,7 @@ __all__ = ["VGrooveWalkIL"]
 class VGrooveWalkIL(Walk):
     """Multiple bounces inside symmetric V-grooves (Torrance–Sparrow V-cavities) with IL facets.
 
-    Meneveaux et al. (2017), cited by the seed (§3), treat the inter-reflections
+    Meneveaux et al. (2017), cited by Ribardière et al. 2017 (MAM), treat the inter-reflections
     of IL microfacets in V-cavities; this walk derives the same geometry and
     evaluates it by Monte Carlo:
 
