@@ -6,12 +6,13 @@ needs a few per bounce, so it derives them from a *key* hashed from the bits of
 the inputs (the sample numbers, or the two directions for a deterministic
 ``eval``, as pbrt-v4's ``CoatedDiffuse`` does) and a *counter*:
 
-    u_k = to_unit(pcg_hash(key ^ c_k)),   c_k = pcg_hash(k + 0x9E3779B9)  (a Python int),
+    u_k = to_unit(pcg_hash(pcg_hash(key ^ c_k))),   c_k = pcg_hash(k + 0x9E3779B9),
 
-with the PCG-RXS-M-XS 32-bit output permutation of Jarzynski & Olano (JCGT
-2020, "Hash Functions for GPU Rendering") applied twice.  Everything is a pure
-function of ``(key, k)``: no state is carried between lanes or calls, so the
-generator is usable inside symbolic Mitsuba calls and unrolled loops.
+with ``pcg_hash`` the PCG-RXS-M-XS 32-bit output permutation of Jarzynski & Olano
+(JCGT 2020, "Hash Functions for GPU Rendering") and the counter ``k`` a Python int
+(:class:`CounterRNG`) or a per-lane ``UInt32`` array (:func:`uniform_at`, the form the
+walks carry through ``dr.while_loop``).  Everything is a pure function of ``(key, k)``: no state is carried between lanes or calls, so the
+generator is usable inside symbolic Mitsuba calls and symbolic loops.
 """
 from __future__ import annotations
 
