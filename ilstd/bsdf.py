@@ -85,7 +85,7 @@ from ._bsdf_props import GAMMA_MIN as _GAMMA_MIN, SIGMA_MIN as _SIGMA_MIN
 from ._bsdf_props import BODY_OPTIONS as BODY_OPTIONS
 from ._bsdf_props import is_constant_zero as _is_constant_zero, read_properties
 
-__all__ = ["bsdf_class", "register", "PLUGIN_NAME"]
+__all__ = ["bsdf_class", "register", "PLUGIN_NAME", "BODY_OPTIONS"]
 
 PLUGIN_NAME = "ilstd"
 

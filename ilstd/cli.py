@@ -25,7 +25,7 @@ class _Parser(argparse.ArgumentParser):
                   if " " in self.prog else f"ilstd: error: {message} (see 'ilstd --help')\n")
 
 
-class CommandError(Exception):
+class _CommandError(Exception):
     """An error in the arguments found after parsing (reported as one line)."""
 
 
@@ -54,17 +54,17 @@ def _material_args(p):
 
 def _check_material(args):
     if args.sigma <= 0:
-        raise CommandError(f"--sigma must be > 0, got {args.sigma:g}")
+        raise _CommandError(f"--sigma must be > 0, got {args.sigma:g}")
     if args.gamma <= 1.5:
-        raise CommandError(f"--gamma must be > 1.5, got {args.gamma:g}")
+        raise _CommandError(f"--gamma must be > 1.5, got {args.gamma:g}")
     if args.ni < 1:
-        raise CommandError(f"--ni must be >= 1, got {args.ni:g}")
+        raise _CommandError(f"--ni must be >= 1, got {args.ni:g}")
     if len(args.kd) not in (1, 3):
-        raise CommandError(f"--kd takes 1 or 3 values, got {len(args.kd)}")
+        raise _CommandError(f"--kd takes 1 or 3 values, got {len(args.kd)}")
     if any(not 0 <= k <= 1 for k in args.kd):
-        raise CommandError(f"--kd values must be in [0, 1], got {args.kd}")
+        raise _CommandError(f"--kd values must be in [0, 1], got {args.kd}")
     if args.body_samples is not None and not 1 <= args.body_samples <= 4096:
-        raise CommandError(f"--body-samples must be in [1, 4096], got {args.body_samples}")
+        raise _CommandError(f"--body-samples must be in [1, 4096], got {args.body_samples}")
 
 
 def _plugin_dict(args):
@@ -79,7 +79,7 @@ def _plugin_dict(args):
 def _set_variant(name):
     import mitsuba as mi
     if name not in mi.variants():
-        raise CommandError(f"unknown variant {name!r}; available: {', '.join(mi.variants())}")
+        raise _CommandError(f"unknown variant {name!r}; available: {', '.join(mi.variants())}")
     mi.set_variant(name)
     from . import register
     register()
@@ -92,13 +92,13 @@ def _out_dir(path):
 
 
 # ----------------------------------------------------------------- render
-def cmd_render(args):
+def _cmd_render(args):
     _check_material(args)
     if args.spp < 1 or args.resolution < 8:
-        raise CommandError("--spp must be >= 1 and --resolution >= 8")
+        raise _CommandError("--spp must be >= 1 and --resolution >= 8")
     ext = os.path.splitext(args.out)[1].lower()
     if ext not in (".png", ".exr"):
-        raise CommandError(f"--out must end in .png or .exr, got {args.out!r}")
+        raise _CommandError(f"--out must end in .png or .exr, got {args.out!r}")
     mi = _set_variant(args.variant)
     from .preview import preview_scene
     scene = mi.load_dict(preview_scene(_plugin_dict(args), args.resolution, args.spp))
@@ -112,7 +112,7 @@ def cmd_render(args):
 
 
 # ------------------------------------------------------------------- plot
-def inplane_lobes(args, thetas_i, n=361):
+def _inplane_lobes(args, thetas_i, n=361):
     """f_r in the plane of incidence for each θi; returns (θo in degrees, list of RGB arrays).
 
     Negative θo are on the side of the light (backscattering), positive ones on
@@ -139,17 +139,17 @@ def inplane_lobes(args, thetas_i, n=361):
     return theta_o, lobes
 
 
-def cmd_plot(args):
+def _cmd_plot(args):
     _check_material(args)
     if any(not 0 <= t < 90 for t in args.theta_i):
-        raise CommandError(f"--theta-i values must be in [0, 90), got {args.theta_i}")
+        raise _CommandError(f"--theta-i values must be in [0, 90), got {args.theta_i}")
     if os.path.splitext(args.out)[1].lower() != ".png":
-        raise CommandError(f"--out must end in .png, got {args.out!r}")
+        raise _CommandError(f"--out must end in .png, got {args.out!r}")
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     import numpy as np
-    theta_o, lobes = inplane_lobes(args, args.theta_i)
+    theta_o, lobes = _inplane_lobes(args, args.theta_i)
     if args.polar:
         fig, ax = plt.subplots(subplot_kw={"projection": "polar"}, figsize=(6, 4))
         ax.set_thetamin(-90)
@@ -176,15 +176,15 @@ def cmd_plot(args):
 
 
 # -------------------------------------------------------------------- fit
-def cmd_fit(args):
+def _cmd_fit(args):
     if not os.path.isfile(args.file):
-        raise CommandError(f"no such file: {args.file}")
+        raise _CommandError(f"no such file: {args.file}")
     if args.fix_gamma is not None and args.fix_gamma <= 1.5:
-        raise CommandError(f"--fix-gamma/--gamma must be > 1.5, got {args.fix_gamma:g}")
+        raise _CommandError(f"--fix-gamma/--gamma must be > 1.5, got {args.fix_gamma:g}")
     if args.max_steps is not None and args.max_steps < 1:
-        raise CommandError(f"--max-steps must be >= 1, got {args.max_steps}")
+        raise _CommandError(f"--max-steps must be >= 1, got {args.max_steps}")
     if args.ni_max is not None and not args.ni_max > 1:
-        raise CommandError(f"--ni-max must be > 1, got {args.ni_max:g}")
+        raise _CommandError(f"--ni-max must be > 1, got {args.ni_max:g}")
     from tqdm import tqdm
     with tqdm(total=3, desc="ilstd fit", unit="stage", file=sys.stderr) as bar:
         bar.set_postfix_str("reading")
@@ -192,7 +192,7 @@ def cmd_fit(args):
         try:
             data = load_rgl(args.file)
         except ValueError as e:
-            raise CommandError(f"{args.file}: {e}")
+            raise _CommandError(f"{args.file}: {e}")
         bar.update(1)
         bar.set_postfix_str(f"fitting {len(data)} samples")
         _set_variant(args.variant)
@@ -265,7 +265,7 @@ def build_parser():
     r.add_argument("--seed", type=int, default=0)
     r.add_argument("--variant", default="llvm_ad_rgb")
     r.add_argument("--out", default="ilstd_preview.png", help="output .png or .exr")
-    r.set_defaults(func=cmd_render)
+    r.set_defaults(func=_cmd_render)
     p = sub.add_parser("plot", help="plot in-plane BRDF lobes to PNG")
     _material_args(p)
     p.add_argument("--theta-i", type=float, nargs="+", default=[0.0, 30.0, 60.0, 75.0])
@@ -273,7 +273,7 @@ def build_parser():
     p.add_argument("--log", action="store_true", help="logarithmic f_r axis")
     p.add_argument("--variant", default="llvm_ad_rgb")
     p.add_argument("--out", default="ilstd_lobes.png")
-    p.set_defaults(func=cmd_plot)
+    p.set_defaults(func=_cmd_plot)
     f = sub.add_parser("fit", help="fit σ, γ, ni, Kd to a measured RGL .bsdf file")
     f.add_argument("file", help="an RGL tensor_file .bsdf (isotropic, RGB)")
     f.add_argument("--fix-gamma", "--gamma", dest="fix_gamma", type=float, default=None,
@@ -288,7 +288,7 @@ def build_parser():
     f.add_argument("--variant", default="llvm_ad_rgb")
     f.add_argument("--out-json", default="ilstd_fit.json")
     f.add_argument("--out-png", default="ilstd_fit.png")
-    f.set_defaults(func=cmd_fit)
+    f.set_defaults(func=_cmd_fit)
     return ap
 
 
@@ -301,7 +301,7 @@ def main(argv=None):
         return 2
     try:
         args.func(args)
-    except CommandError as e:
+    except _CommandError as e:
         print(f"ilstd: error: {e}", file=sys.stderr)
         return 2
     except (ValueError, RuntimeError, OSError) as e:

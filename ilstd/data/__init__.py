@@ -6,7 +6,9 @@
 * :func:`read_rgl_tables` -- its validated raw tables;
 * :func:`read_tensor_file` -- the raw fields of any Mitsuba ``tensor_file``.
 """
-from ._tensor import read_tensor_file
-from .rgl import MeasuredBRDF, load_rgl, read_rgl_tables
+from ._tensor import read_tensor_file as read_tensor_file
+from .rgl import MeasuredBRDF as MeasuredBRDF
+from .rgl import load_rgl as load_rgl
+from .rgl import read_rgl_tables as read_rgl_tables
 
 __all__ = ["MeasuredBRDF", "load_rgl", "read_rgl_tables", "read_tensor_file"]

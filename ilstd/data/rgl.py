@@ -59,7 +59,7 @@ import numpy as np
 from ._tensor import read_tensor_file
 from ._warp import bilinear_lookup, sample_bilinear
 
-__all__ = ["MeasuredBRDF", "load_rgl", "read_rgl_tables"]
+__all__ = ["MeasuredBRDF", "load_rgl", "read_rgl_tables", "GRAZING_LIMIT"]
 
 #: slices with θi above this (radians) are treated as the degenerate grazing slice
 GRAZING_LIMIT = np.pi / 2 - 1e-4

@@ -15,10 +15,16 @@
 The walks are detached from AD; use the compensation for gradients.  Nothing here
 knows the Mitsuba plugin: its ``multiscatter`` option lives beside the plugin.
 """
-from ._compensation import EnergyCompensation, albedo_grid, energy_compensation, single_albedo
-from ._rng import key_from_directions, key_from_samples
-from ._smith import C1, RandomWalkIL, invC1
-from ._vgroove import VGrooveWalkIL
+from ._compensation import EnergyCompensation as EnergyCompensation
+from ._compensation import albedo_grid as albedo_grid
+from ._compensation import energy_compensation as energy_compensation
+from ._compensation import single_albedo as single_albedo
+from ._rng import key_from_directions as key_from_directions
+from ._rng import key_from_samples as key_from_samples
+from ._smith import C1 as C1
+from ._smith import RandomWalkIL as RandomWalkIL
+from ._smith import invC1 as invC1
+from ._vgroove import VGrooveWalkIL as VGrooveWalkIL
 
 __all__ = ["RandomWalkIL", "VGrooveWalkIL", "EnergyCompensation", "energy_compensation",
            "single_albedo", "albedo_grid", "C1", "invC1", "key_from_samples",
