@@ -11,6 +11,8 @@ both point away from the surface; Mitsuba's ``eval`` includes ``cos θo``.
 already selected; a failure to register is reported as a ``RuntimeWarning`` that
 names the exception.
 """
+from __future__ import annotations
+
 import warnings
 
 from . import distributions as distributions
@@ -23,7 +25,7 @@ __all__ = ["distributions", "fresnel", "il", "InterfacedLambertian", "register"]
 __version__ = "0.1.0"
 
 
-def register():
+def register() -> None:
     """Register the Mitsuba BSDF ``ilstd`` for the active variant.
 
     ``import ilstd`` does this once if a variant is already selected; call it

@@ -89,10 +89,10 @@ __all__ = ["bsdf_class", "register", "PLUGIN_NAME", "BODY_OPTIONS"]
 
 PLUGIN_NAME = "ilstd"
 
-_CLASSES = {}
+_CLASSES: dict[str, type] = {}
 
 
-def bsdf_class():
+def bsdf_class() -> type:
     """The ``mi.BSDF`` subclass for the active variant (Mitsuba types are per variant)."""
     variant = mi.variant()
     if variant is None:
@@ -302,7 +302,7 @@ def _define_class():
     return ILSTDBSDF
 
 
-def register():
+def register() -> None:
     """Register the ``ilstd`` BSDF for the active Mitsuba variant (call after ``mi.set_variant``)."""
     cls = bsdf_class()
     mi.register_bsdf(PLUGIN_NAME, lambda props: cls(props))

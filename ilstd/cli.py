@@ -13,6 +13,7 @@ import json
 import math
 import os
 import sys
+from collections.abc import Sequence
 
 __all__ = ["main", "build_parser"]
 
@@ -253,7 +254,7 @@ def _plot_fit_slices(data, res, out):
 
 
 # ------------------------------------------------------------------- main
-def build_parser():
+def build_parser() -> argparse.ArgumentParser:
     """The ``argparse`` parser of the ``ilstd`` command (subcommands render, plot, fit)."""
     ap = _Parser(prog="ilstd", description="Interfaced Lambertian microfacets with the STD: "
                  "render a preview, plot lobes, fit measured data.")
@@ -292,7 +293,7 @@ def build_parser():
     return ap
 
 
-def main(argv=None):
+def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``ilstd`` console script; returns the exit status."""
     ap = build_parser()
     args = ap.parse_args(argv)

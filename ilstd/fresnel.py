@@ -14,6 +14,8 @@ float64, with or without AD) and returns the type of its arguments.
 """
 from __future__ import annotations
 
+from typing import Any
+
 import drjit as dr
 
 from ._numerics.arrays import float64_t, float_t, tiny, to_float
@@ -21,8 +23,11 @@ from ._validate import check_range
 
 __all__ = ["fresnel_dielectric", "diffuse_reflectance_external", "diffuse_reflectance_internal"]
 
+#: A Dr.Jit array (any backend and precision, with or without AD) or a Python float.
+_Array = Any
 
-def fresnel_dielectric(cos_theta_i, eta):
+
+def fresnel_dielectric(cos_theta_i: _Array, eta: _Array) -> _Array:
     """Unpolarised Fresnel reflectance ``F(cos θi, η)`` of a smooth dielectric.
 
     docs/theory/fresnel.md#dielectric-reflectance (Walter et al. 2007, Eq. 22).
@@ -135,7 +140,7 @@ def _back(t, value):
     return float(value) if t is float else to_float(t, value)
 
 
-def diffuse_reflectance_external(eta):
+def diffuse_reflectance_external(eta: _Array) -> _Array:
     """``r_e(η)``: reflectance of a flat interface under Lambertian light from outside.
 
     ``r_e = 2 ∫₀¹ F(μ; η) μ dμ``, by the closed form of Stern (1964)
@@ -155,7 +160,7 @@ def diffuse_reflectance_external(eta):
     return _back(t, _re64(n))
 
 
-def diffuse_reflectance_internal(eta):
+def diffuse_reflectance_internal(eta: _Array) -> _Array:
     """``r_i(η)``: the same under Lambertian light inside the medium of index η.
 
     docs/theory/fresnel.md#internal: ``1 − r_i = (1 − r_e)/η²`` (the n² law of radiance),

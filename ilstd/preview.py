@@ -12,7 +12,7 @@ import numpy as np
 __all__ = ["environment", "preview_scene"]
 
 
-def environment(width=64):
+def environment(width: int = 64) -> np.ndarray:
     """Procedural RGB environment map (float32, ``width/2 × width × 3``)."""
     h = width // 2
     theta = (np.arange(h) + 0.5) / h * np.pi
@@ -28,7 +28,8 @@ def environment(width=64):
     return (sky + ground + spot).astype(np.float32)
 
 
-def preview_scene(bsdf, resolution=96, spp=64, integrator="path", max_depth=6, floor=True):
+def preview_scene(bsdf: dict, resolution: int | tuple[int, int] = 96, spp: int = 64,
+                  integrator: str = "path", max_depth: int = 6, floor: bool = True) -> dict:
     """Scene dict with ``bsdf`` (a plugin dict) on a unit sphere.
 
     ``resolution`` is an int (square) or ``(width, height)``.

@@ -19,17 +19,24 @@
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import drjit as dr
 
 from ._numerics.arrays import float_t, tiny
+from .distributions import MicrofacetDistribution
 from .fresnel import fresnel_dielectric
+from .il import InterfacedLambertian
 
 __all__ = ["specular_probability", "sample_cosine_hemisphere", "reflect", "specular_pdf",
            "body_pdf", "mixture_pdf", "sample_direction"]
 
+#: A Dr.Jit array (any backend and precision, with or without AD) or a Python float.
+_Array = Any
 
-def specular_probability(model, wi, kd_mean, has_specular=True, has_body=True):
+
+def specular_probability(model: InterfacedLambertian, wi: _Array, kd_mean: _Array,
+                         has_specular: bool = True, has_body: bool = True) -> _Array:
     """``P_s = R_s / (R_s + R_b)`` of the lobe-selection step (module docstring)."""
     if not has_body:
         return 1.0
@@ -45,19 +52,19 @@ def specular_probability(model, wi, kd_mean, has_specular=True, has_body=True):
     return dr.select(total > 0, r_s / dr.maximum(total, tiny(t)), 0.5)
 
 
-def reflect(wi, m):
+def reflect(wi: _Array, m: _Array) -> _Array:
     """Mirror ``wi`` about ``m``: ``2 (wi·m) m − wi``."""
     return 2 * dr.dot(wi, m) * m - wi
 
 
-def sample_cosine_hemisphere(sample2, vec_t):
+def sample_cosine_hemisphere(sample2: _Array, vec_t: type) -> _Array:
     """Malley's method: ``r = √u1``, ``φ = 2π u2``; density ``cos θ / π``."""
     r = dr.sqrt(sample2.x)
     s, c = dr.sincos(2 * math.pi * sample2.y)
     return vec_t(r * c, r * s, dr.sqrt(dr.maximum(1 - sample2.x, 0)))
 
 
-def specular_pdf(distribution, wi, wo):
+def specular_pdf(distribution: MicrofacetDistribution, wi: _Array, wo: _Array) -> _Array:
     """Solid-angle density of ``wo`` for the specular lobe: ``D(h) / (4 σ_t(wi))``."""
     t = float_t(wi)
     h = dr.normalize(wi + wo)
@@ -66,12 +73,12 @@ def specular_pdf(distribution, wi, wo):
     return dr.select((dr.dot(wi, h) > 0) & (wo.z > 0) & (wi.z > 0), val, 0)
 
 
-def body_pdf(wo):
+def body_pdf(wo: _Array) -> _Array:
     """Cosine-weighted hemisphere density ``cos θo / π``."""
     return dr.maximum(wo.z, 0) / math.pi
 
 
-def mixture_pdf(model, wi, wo, p_spec):
+def mixture_pdf(model: InterfacedLambertian, wi: _Array, wo: _Array, p_spec: _Array) -> _Array:
     """The exact pdf of :func:`sample_direction`, zero below the horizon."""
     pdf = (1 - p_spec) * body_pdf(wo) if not _is_one(p_spec) else 0.0
     if not _is_zero(p_spec):
@@ -79,7 +86,8 @@ def mixture_pdf(model, wi, wo, p_spec):
     return dr.select((wo.z > 0) & (wi.z > 0), pdf, 0)
 
 
-def sample_direction(model, wi, sample1, sample2, p_spec):
+def sample_direction(model: InterfacedLambertian, wi: _Array, sample1: _Array, sample2: _Array,
+                     p_spec: _Array) -> _Array:
     """Draw ``wo``; returns ``(wo, is_specular)``."""
     vec_t = type(wi)
     pick_s = sample1 < p_spec

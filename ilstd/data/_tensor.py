@@ -22,7 +22,7 @@ MAGIC = b"tensor_file\0"
 VERSION = (1, 0)
 
 #: dtype codes of the format (Mitsuba's ``Struct::Type``)
-DTYPES = {
+DTYPES: dict[int, np.dtype] = {
     1: np.dtype("u1"), 2: np.dtype("i1"), 3: np.dtype("<u2"), 4: np.dtype("<i2"),
     5: np.dtype("<u4"), 6: np.dtype("<i4"), 7: np.dtype("<u8"), 8: np.dtype("<i8"),
     9: np.dtype("<f2"), 10: np.dtype("<f4"), 11: np.dtype("<f8"),

@@ -16,6 +16,7 @@ the mathematics rather than translated:
 from __future__ import annotations
 
 import numpy as np
+import numpy.typing as npt
 
 __all__ = ["bilinear_lookup", "sample_bilinear"]
 
@@ -29,7 +30,7 @@ def _cell(u: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
     return i, s - i
 
 
-def bilinear_lookup(table: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+def bilinear_lookup(table: np.ndarray, x: npt.ArrayLike, y: npt.ArrayLike) -> np.ndarray:
     """Bilinearly interpolate ``table[y, x]`` (shape ``(h, w)``) at ``x, y ∈ [0, 1]`` (clamped)."""
     t = np.asarray(table, dtype=np.float64)
     h, w = t.shape

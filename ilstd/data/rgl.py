@@ -178,8 +178,8 @@ def _slice_nodes(tables: dict, j: int) -> tuple[np.ndarray, np.ndarray, np.ndarr
     n = tables["rgb"].shape[-1]
     theta_i = tables["theta_i"][j]
     phi_i = 0.0
-    b, a = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
-    a, b = a.ravel(), b.ravel()
+    bb, aa = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
+    a, b = aa.ravel(), bb.ravel()
 
     u_theta, u_phi = sample_bilinear(tables["vndf"][j], a / (n - 1), b / (n - 1))
     theta_m = u_theta ** 2 * (np.pi / 2)

@@ -18,9 +18,11 @@ on all samples at once, in ``drjit.llvm.ad`` float32, from a list of width-1 ``F
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import drjit as dr
 import numpy as np
+import numpy.typing as npt
 from drjit.llvm.ad import Array3f, Float
 
 from ..distributions import STD
@@ -113,14 +115,15 @@ def make_brdf(sigma, gamma, ni, kd, *, gaf="smith", body_samples=32):
     return InterfacedLambertian(dist, ni, kd, gaf=gaf, body_samples=body_samples, validate=False)
 
 
-def eval_brdf(wi, wo, sigma, gamma, ni, kd, *, gaf="smith", body_samples=32):
+def eval_brdf(wi: npt.ArrayLike, wo: npt.ArrayLike, sigma: float, gamma: float, ni: float,
+              kd: Sequence[float], *, gaf: str = "smith", body_samples: int = 32) -> np.ndarray:
     """NumPy convenience: f_r (N×3, no cosine) of IL-STD at NumPy directions ``wi``, ``wo``."""
     wi_d = Array3f(*[Float(np.ascontiguousarray(c, dtype=np.float32)) for c in np.asarray(wi).T])
     wo_d = Array3f(*[Float(np.ascontiguousarray(c, dtype=np.float32)) for c in np.asarray(wo).T])
-    args = [dr.opaque(Float, float(v)) for v in (sigma, gamma, ni)]
+    sigma_d, gamma_d, ni_d = (dr.opaque(Float, float(v)) for v in (sigma, gamma, ni))
     kd_d = Array3f(*[dr.opaque(Float, float(k)) for k in kd])
     with dr.suspend_grad():
-        f = make_brdf(*args, kd_d, gaf=gaf, body_samples=body_samples).eval(wi_d, wo_d)
+        f = make_brdf(sigma_d, gamma_d, ni_d, kd_d, gaf=gaf, body_samples=body_samples).eval(wi_d, wo_d)
         return np.asarray(f.numpy(), dtype=np.float64).T.reshape(-1, 3)
 
 

@@ -4,8 +4,10 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
+from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 
 from ..il import DEFAULT_BODY_SAMPLES, GAF_OPTIONS  # noqa: F401  (re-exported default)
 from ._model import GAMMA_MIN, LOSSES, PARAM_NAMES, Model, to_physical, to_unconstrained
@@ -38,25 +40,26 @@ class FitResult:
       ``time_s``.
     """
 
-    params: dict
+    params: dict[str, Any]
     loss: float
-    loss_per_channel: tuple
+    loss_per_channel: tuple[float, ...]
     steps: int
     status: str
     message: str
-    history: tuple
+    history: tuple[float, ...]
     solver: str
     loss_kind: str
-    init: dict
-    fixed: tuple
+    init: dict[str, Any]
+    fixed: tuple[str, ...]
     time_s: float
 
     @property
     def success(self) -> bool:
+        """``status == "successful"``."""
         return self.status == "successful"
 
 
-def _check_dirs(name, a):
+def _check_dirs(name: str, a: npt.ArrayLike) -> np.ndarray:
     a = np.asarray(a, dtype=np.float64)
     if a.ndim != 2 or a.shape[1] != 3 or a.shape[0] == 0:
         raise ValueError(f"{name!r} must have shape (N, 3) with N > 0, got {a.shape}")
@@ -102,7 +105,7 @@ def _check_physical(name, v):
         raise ValueError(f"{name!r} must be in [0, 1], got {v!r}")
 
 
-def initial_guess(wi, wo, f):
+def initial_guess(wi: np.ndarray, wo: np.ndarray, f: np.ndarray) -> dict[str, float]:
     """A simple, robust starting point from the data.
 
     Kd per channel: the median of ``π f`` over samples far from the mirror direction
@@ -135,9 +138,13 @@ def initial_guess(wi, wo, f):
             "kd_g": float(kd[1]), "kd_b": float(kd[2])}
 
 
-def fit_brdf(wi, wo, f, *, init=None, fixed=None, solver="lm", loss="log_cos", gaf="smith",
-             body_samples=FIT_BODY_SAMPLES, max_steps=None, rtol=1e-6, atol=1e-6,
-             x64=False, lr=0.05, lr_decay=1e-2, ni_max=None) -> FitResult:
+def fit_brdf(wi: npt.ArrayLike, wo: npt.ArrayLike, f: npt.ArrayLike, *,
+             init: dict[str, Any] | None = None, fixed: dict[str, Any] | None = None,
+             solver: str = "lm", loss: str = "log_cos", gaf: str = "smith",
+             body_samples: int = FIT_BODY_SAMPLES, max_steps: int | None = None,
+             rtol: float = 1e-6, atol: float = 1e-6, x64: bool = False,
+             lr: float | dict[str, float] = 0.05, lr_decay: float = 1e-2,
+             ni_max: float | None = None) -> FitResult:
     """Fit σ, γ, ni and Kd (RGB) of IL-STD to BRDF samples.
 
     - ``wi``, ``wo``: N×3 unit directions in the local frame; ``f``: N×3 RGB f_r (no cosine).
@@ -165,12 +172,12 @@ def fit_brdf(wi, wo, f, *, init=None, fixed=None, solver="lm", loss="log_cos", g
 
     from ._bridge import make_residual_fn
 
-    wi = _check_dirs("wi", wi)
-    wo = _check_dirs("wo", wo)
-    f = _check_dirs("f", f)
-    if not (wi.shape[0] == wo.shape[0] == f.shape[0]):
+    wi_a = _check_dirs("wi", wi)
+    wo_a = _check_dirs("wo", wo)
+    f_a = _check_dirs("f", f)
+    if not (wi_a.shape[0] == wo_a.shape[0] == f_a.shape[0]):
         raise ValueError(f"wi, wo and f must have the same length, got "
-                         f"{wi.shape[0]}, {wo.shape[0]}, {f.shape[0]}")
+                         f"{wi_a.shape[0]}, {wo_a.shape[0]}, {f_a.shape[0]}")
     if solver not in SOLVERS:
         raise ValueError(f"'solver' must be one of {SOLVERS}, got {solver!r}")
     if loss not in LOSSES:
@@ -190,7 +197,7 @@ def fit_brdf(wi, wo, f, *, init=None, fixed=None, solver="lm", loss="log_cos", g
     init_v = _split_public(init, "init")
     for k, v in {**init_v, **fixed_v}.items():
         _check_physical(k, v)
-    start = initial_guess(wi, wo, f)
+    start = initial_guess(wi_a, wo_a, f_a)
     start.update(init_v)
     start.update(fixed_v)
     free = tuple(n for n in PARAM_NAMES if n not in fixed_v)
@@ -210,30 +217,31 @@ def fit_brdf(wi, wo, f, *, init=None, fixed=None, solver="lm", loss="log_cos", g
 
     lr_v = _check_lr(lr, lr_decay) if solver == "adam" else None
 
-    model = Model(wi, wo, f, free=free, fixed=fixed_v, loss=loss, gaf=gaf,
+    model = Model(wi_a, wo_a, f_a, free=free, fixed=fixed_v, loss=loss, gaf=gaf,
                   body_samples=body_samples, ni_max=ni_max)
-    history = []
+    history: list[float] = []
     t0 = time.perf_counter()
     if solver == "adam":
-        y0 = [to_unconstrained(n, start[n], ni_max) for n in free]
-        y, status, steps = _adam(model, free, y0, lr_v, lr_decay, max_steps, rtol, history)
+        p0 = [to_unconstrained(n, start[n], ni_max) for n in free]
+        y, status, steps = _adam(model, free, p0, lr_v, lr_decay, max_steps, rtol, history)
         return _finish(model, free, fixed_v, y, status, steps, history, solver, loss, start, t0)
-    if x64 and not jax.config.jax_enable_x64:
+    if x64 and not getattr(jax.config, "jax_enable_x64"):
         jax.config.update("jax_enable_x64", True)
     with jax.enable_x64(bool(x64)):
         import jax.numpy as jnp
         dt = np.float64 if x64 else np.float32
         r_fn = make_residual_fn(model, on_eval=history.append, dtype=dt)
         y0 = jnp.asarray(np.array([to_unconstrained(n, start[n], ni_max) for n in free], dtype=dt))
-        opts = dict(max_steps=max_steps, throw=False)
+        sol: optx.Solution
         if solver == "lm":
             sol = optx.least_squares(lambda y, _: r_fn(y), optx.LevenbergMarquardt(rtol, atol),
-                                     y0, **opts)
+                                     y0, max_steps=max_steps, throw=False)
         elif solver == "dogleg":
-            sol = optx.least_squares(lambda y, _: r_fn(y), optx.Dogleg(rtol, atol), y0, **opts)
+            sol = optx.least_squares(lambda y, _: r_fn(y), optx.Dogleg(rtol, atol), y0,
+                                     max_steps=max_steps, throw=False)
         else:
             sol = optx.minimise(lambda y, _: 0.5 * jnp.sum(r_fn(y) ** 2), optx.BFGS(rtol, atol),
-                                y0, **opts)
+                                y0, max_steps=max_steps, throw=False)
         y = np.asarray(sol.value, dtype=np.float64)
         status = _result_name(optx, sol.result)
         steps = int(sol.stats.get("num_steps", -1))

@@ -17,16 +17,20 @@ product rule :class:`~ilstd.il._body_quadrature.PolarBodyRule`.
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import drjit as dr
 
 from .._numerics.arrays import float_t, tiny
 from .._validate import check_range
-from ..distributions import vcavity_G
+from ..distributions import MicrofacetDistribution, vcavity_G
 from ..fresnel import diffuse_reflectance_internal, fresnel_dielectric
 from ._body_quadrature import PolarBodyRule
 
 __all__ = ["InterfacedLambertian", "GAF_OPTIONS", "DEFAULT_BODY_SAMPLES", "flat_body"]
+
+#: A Dr.Jit array (any backend and precision, with or without AD) or a Python float.
+_Array = Any
 
 #: Masking-shadowing options: Smith height-correlated, Smith separable, V-cavity.
 GAF_OPTIONS = ("smith", "smith_separable", "vcavity")
@@ -35,7 +39,8 @@ GAF_OPTIONS = ("smith", "smith_separable", "vcavity")
 DEFAULT_BODY_SAMPLES = 180
 
 
-def flat_body(cos_i, cos_o, ni, kd, r_i=None):
+def flat_body(cos_i: _Array, cos_o: _Array, ni: _Array, kd: _Array,
+              r_i: _Array | None = None) -> _Array:
     """Body BRDF of a flat IL surface (σ → 0,
     docs/theory/interfaced-lambertian.md#limits):
 
@@ -70,8 +75,9 @@ class InterfacedLambertian:
     by ``cos θo``.
     """
 
-    def __init__(self, distribution, ni=1.5, kd=0.5, *, gaf="smith",
-                 body_samples=DEFAULT_BODY_SAMPLES, body=None, r_i=None, validate=True):
+    def __init__(self, distribution: MicrofacetDistribution, ni: _Array = 1.5, kd: _Array = 0.5, *,
+                 gaf: str = "smith", body_samples: int = DEFAULT_BODY_SAMPLES, body: Any = None,
+                 r_i: _Array | None = None, validate: bool = True) -> None:
         if gaf not in GAF_OPTIONS:
             raise ValueError(f"'gaf' must be one of {GAF_OPTIONS}, got {gaf!r}")
         if not isinstance(body_samples, int) or isinstance(body_samples, bool) or body_samples < 1:
@@ -96,19 +102,19 @@ class InterfacedLambertian:
                 f"gaf={self.gaf!r}, body_samples={self.body_samples})")
 
     # ------------------------------------------------------------ pieces
-    def masking(self, wi, wo, m):
+    def masking(self, wi: _Array, wo: _Array, m: _Array) -> _Array:
         """``G(i, o, m)`` of the ``gaf`` option: Smith (height-correlated or separable,
         of the distribution) or the V-cavity masking."""
         if self.gaf == "vcavity":
             return vcavity_G(wi, wo, m)
         return self.distribution.G(wi, wo, m, correlated=(self.gaf == "smith"))
 
-    def body_factor(self):
+    def body_factor(self) -> _Array:
         """``Kd / (π ni² (1 − Kd r_i))``: the substrate and its internal bounces
         (Ribardière et al. 2017, MAM, Eq. 4)."""
         return self.kd / (1 - self.kd * self.r_i) / (math.pi * self.ni * self.ni)
 
-    def specular(self, wi, wo):
+    def specular(self, wi: _Array, wo: _Array) -> _Array:
         """``f_s``: ``F(i·h) D(h) G(i, o, h) / (4 cos θi cos θo)`` (Ribardière et al. 2017, MAM,
         Eq. 2)."""
         t = float_t(wi)
@@ -119,7 +125,7 @@ class InterfacedLambertian:
             dr.maximum(4 * ci * co, tiny(t))
         return dr.select((ci > 0) & (co > 0), val, 0)
 
-    def body_integral(self, wi, wo):
+    def body_integral(self, wi: _Array, wo: _Array) -> _Array:
         """``B(i, o) = (1/(cos θi cos θo)) ∫ T(i·m) T(o·m) ⟨i, m⟩⁺ ⟨o, m⟩⁺ D(m) G(i, o, m) dω_m``
         (Ribardière et al. 2017, MAM, Eq. 1 and 4), ``T = 1 − F``, by the body evaluator.
 
@@ -130,10 +136,10 @@ class InterfacedLambertian:
         """
         return self.body_evaluator.integral(self, wi, wo)
 
-    def body(self, wi, wo):
+    def body(self, wi: _Array, wo: _Array) -> _Array:
         """``f_b``: the body term, an RGB (or scalar) value like ``kd``."""
         return self.body_factor() * self.body_integral(wi, wo)
 
-    def eval(self, wi, wo):
+    def eval(self, wi: _Array, wo: _Array) -> _Array:
         """``f = f_s + f_b`` (without the cosine)."""
         return self.body(wi, wo) + self.specular(wi, wo)

@@ -22,6 +22,8 @@ bounces in which each bounce keeps ``ρ̄`` of the energy and a fraction
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
+from typing import Any
 
 import drjit as dr
 
@@ -34,6 +36,9 @@ from ._facet import array2_t
 
 __all__ = ["EnergyCompensation", "energy_compensation", "albedo_grid", "single_albedo"]
 
+#: A Dr.Jit array (any backend and precision, with or without AD) or a Python float.
+_Array = Any
+
 
 #: First node of the albedo table: θ = 0.81°.  The IL kernels' σ-derivative is NaN
 #: for float32 ``μ ≥ 0.99999`` (θ ≲ 0.26°); above this node the table is held constant
@@ -43,7 +48,7 @@ _MU_TOP = 0.9999
 _GRAZING_NODES_DEG = (75.0, 78.0, 81.0, 84.0, 86.0, 88.0, 89.5)
 
 
-def albedo_grid(n=12):
+def albedo_grid(n: int = 12) -> tuple[list[float], list[float]]:
     """Nodes ``μ_j`` (decreasing) of the albedo table and the weights of ``E_avg``.
 
     ``μ_0 = 0.9999`` and ``μ_j = 1 − (j/n)⁴`` for ``2 ≤ j < n`` put nodes close to normal incidence,
@@ -81,7 +86,8 @@ def _array_types(model):
     return m.Float, m.Array3f
 
 
-def single_albedo(model, mu, *, n_spec=24, n_body=12):
+def single_albedo(model: InterfacedLambertian, mu: Sequence[float], *, n_spec: int = 24,
+                  n_body: int = 12) -> list:
     """Single-scattering directional albedo ``E(μ) = ∫ f(i, o) cos θo dωo`` of ``model``
     at the Python cosines ``mu``, by deterministic quadrature:
 
@@ -156,7 +162,8 @@ class EnergyCompensation:
     gradients of :meth:`eval` are exact derivatives of the deterministic lobe.
     """
 
-    def __init__(self, model, *, n_mu=12, n_spec=24, n_body=12):
+    def __init__(self, model: InterfacedLambertian, *, n_mu: int = 12, n_spec: int = 24,
+                 n_body: int = 12) -> None:
         self.model = model
         self.white = InterfacedLambertian(model.distribution, model.ni, 1.0, gaf=model.gaf,
                                           body_samples=model.body_samples, r_i=model.r_i,
@@ -173,11 +180,11 @@ class EnergyCompensation:
             e_avg = e_avg + cj * ej
         self._table = (e, e_avg)
 
-    def table(self):
+    def table(self) -> tuple:
         """``(E₁ at the μ nodes, E₁,avg)``, built with the object."""
         return self._table
 
-    def E1(self, mu):
+    def E1(self, mu: _Array) -> _Array:
         """White single-scattering albedo ``E₁(μ)`` interpolated at an array ``mu``."""
         e, _ = self.table()
         xs = self.mu_nodes
@@ -186,7 +193,7 @@ class EnergyCompensation:
             res = res + (e[j] - e[j + 1]) * dr.clip((mu - xs[j + 1]) * (1 / (xs[j] - xs[j + 1])), 0, 1)
         return dr.clip(res, 0, 1)
 
-    def rho_ms(self, kd=None):
+    def rho_ms(self, kd: _Array | None = None) -> _Array:
         """Coloured factor ``ρ̄² E_avg / (1 − ρ̄ (1 − E_avg))`` (1 for ``Kd = 1``).
 
         ``kd`` overrides the model's albedo (e.g. a texture value per lane)."""
@@ -198,19 +205,20 @@ class EnergyCompensation:
         rho = r_e + (1 - r_e) * kk
         return rho * rho * e_avg / (1 - rho * (1 - e_avg))
 
-    def eval(self, wi, wo, kd=None):
+    def eval(self, wi: _Array, wo: _Array, kd: _Array | None = None) -> _Array:
         """``f_ms(wi, wo) · cos θo`` (zero below the horizon); ``kd`` as in :meth:`rho_ms`."""
         _, e_avg = self.table()
         ci, co = wi.z, wo.z
         val = (1 - self.E1(ci)) * (1 - self.E1(co)) / (math.pi * dr.maximum(1 - e_avg, 1e-6)) * co
         return dr.select((ci > 0) & (co > 0), val * self.rho_ms(kd), 0)
 
-    def albedo(self, mu, kd=None):
+    def albedo(self, mu: _Array, kd: _Array | None = None) -> _Array:
         """Directional albedo of ``f_ms`` alone: ``(1 − E₁(μ)) ρ_ms`` (exact for the GL table)."""
         return (1 - self.E1(mu)) * self.rho_ms(kd)
 
 
-def energy_compensation(sigma, gamma, ni, kd, wi, wo, **kw):
+def energy_compensation(sigma: _Array, gamma: _Array, ni: _Array, kd: _Array, wi: _Array,
+                        wo: _Array, **kw: int) -> _Array:
     """Functional form of :class:`EnergyCompensation` for the STD: ``f_ms · cos θo``."""
     model = InterfacedLambertian(STD(sigma, gamma, validate=False), ni, kd, validate=False)
     return EnergyCompensation(model, **kw).eval(wi, wo)

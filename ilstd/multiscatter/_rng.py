@@ -16,9 +16,14 @@ generator is usable inside symbolic Mitsuba calls and symbolic loops.
 """
 from __future__ import annotations
 
+from typing import Any
+
 import drjit as dr
 
 __all__ = ["pcg_hash", "hash_floats", "CounterRNG", "uniform_at", "key_from_samples", "key_from_directions"]
+
+#: A Dr.Jit array (any backend and precision, with or without AD) or a Python float.
+_Array = Any
 
 _M32 = 0xFFFFFFFF
 
@@ -107,11 +112,11 @@ def uniform_at(key, counter, t):
     return (u if t is f32 else t(u)), counter + u_t(1)
 
 
-def key_from_samples(sample1, sample2, seed=0):
+def key_from_samples(sample1: _Array, sample2: _Array, seed: int = 0) -> _Array:
     """``UInt32`` walk key from Mitsuba's ``sample1`` (Float) and ``sample2`` (Point2f)."""
     return hash_floats(sample1, sample2.x, sample2.y, seed=seed)
 
 
-def key_from_directions(wi, wo, seed=1):
+def key_from_directions(wi: _Array, wo: _Array, seed: int = 1) -> _Array:
     """``UInt32`` key from the bits of ``(wi, wo)``: deterministic per direction pair."""
     return hash_floats(wi.x, wi.y, wi.z, wo.x, wo.y, wo.z, seed=seed)

@@ -23,6 +23,8 @@ keyed from the sample numbers or from the bits of ``(wi, wo)``.
 """
 from __future__ import annotations
 
+from typing import Any
+
 import drjit as dr
 
 from .._numerics.arrays import tiny
@@ -33,13 +35,16 @@ from ._walk import Walk
 
 __all__ = ["RandomWalkIL", "C1", "invC1"]
 
+#: A Dr.Jit array (any backend and precision, with or without AD) or a Python float.
+_Array = Any
 
-def C1(h):
+
+def C1(h: _Array) -> _Array:
     """Uniform height CDF of Heitz et al. (2016): ``clamp((h + 1)/2, 0, 1)``."""
     return dr.clip(0.5 * (h + 1), 0, 1)
 
 
-def invC1(u):
+def invC1(u: _Array) -> _Array:
     """Its inverse ``clamp(2u − 1, −1, 1)``."""
     return dr.clip(2 * u - 1, -1, 1)
 

@@ -1,13 +1,19 @@
 """What the random walks share: their arguments, their loop and their types."""
 from __future__ import annotations
 
+from typing import Any
+
 import drjit as dr
 
 from .._numerics.arrays import float_t
+from ..il import InterfacedLambertian
 from ._facet import spectrum_type
 from ._rng import key_from_directions
 
 __all__ = ["Walk"]
+
+#: A Dr.Jit array (any backend and precision, with or without AD) or a Python float.
+_Array = Any
 
 
 class Walk:
@@ -33,7 +39,8 @@ class Walk:
     gradients.
     """
 
-    def __init__(self, model, max_bounces=64, *, wavefront=False):
+    def __init__(self, model: InterfacedLambertian, max_bounces: int = 64, *,
+                 wavefront: bool = False) -> None:
         if isinstance(max_bounces, bool) or not isinstance(max_bounces, int) or max_bounces < 1:
             raise ValueError(f"'max_bounces' must be a positive integer, got {max_bounces!r}")
         self.model = model
@@ -50,7 +57,7 @@ class Walk:
         t = float_t(wi)
         return t, spectrum_type(self.model, t), dr.uint32_array_t(t)
 
-    def sample(self, wi, key, *, return_order=False):
+    def sample(self, wi: _Array, key: _Array, *, return_order: bool = False) -> tuple:
         """Follow one walk from ``wi`` (``wi.z > 0``), detached from AD.
 
         ``key``: a ``UInt32`` array (e.g. :func:`~ilstd.multiscatter.key_from_samples`).
@@ -68,7 +75,8 @@ class Walk:
             return wo, weight, order
         return wo, weight
 
-    def eval(self, wi, wo, key=None, *, min_order=1, max_order=None):
+    def eval(self, wi: _Array, wo: _Array, key: _Array | None = None, *, min_order: int = 1,
+             max_order: int | None = None) -> _Array:
         """Estimate of ``f(wi, wo) cos θo`` by next-event estimation at every collision
         (detached; unbiased for the Smith walk, the body-connected part for the V-groove
         walk, see its class docstring).
