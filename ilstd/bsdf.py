@@ -42,8 +42,8 @@
      - integer
      - Quadrature nodes of the body rule: per table entry when the table is
        built (default 480, the 0.5 % rule), per eval otherwise (default 180;
-       480 for 0.5 % accuracy).  See the README for the accuracy and speed
-       trade-off.
+       480 for 0.5 % accuracy).  See docs/accuracy.md and docs/performance.md for
+       the accuracy and speed trade-off.
    * - ``table_theta``, ``table_phi``
      - integer
      - Table nodes per θ axis and on φ ∈ [0, π] (defaults 96 and 96; 2 … 512).
@@ -85,14 +85,14 @@ from ._bsdf_props import GAMMA_MIN as _GAMMA_MIN, SIGMA_MIN as _SIGMA_MIN
 from ._bsdf_props import BODY_OPTIONS as BODY_OPTIONS
 from ._bsdf_props import is_constant_zero as _is_constant_zero, read_properties
 
-__all__ = ["bsdf_class", "register", "PLUGIN_NAME"]
+__all__ = ["bsdf_class", "register", "PLUGIN_NAME", "BODY_OPTIONS"]
 
 PLUGIN_NAME = "ilstd"
 
-_CLASSES = {}
+_CLASSES: dict[str, type] = {}
 
 
-def bsdf_class():
+def bsdf_class() -> type:
     """The ``mi.BSDF`` subclass for the active variant (Mitsuba types are per variant)."""
     variant = mi.variant()
     if variant is None:
@@ -192,7 +192,7 @@ def _define_class():
 
         def _gamma_is_two(self):
             """True when γ is a uniform, exact 2.0 that carries no gradient (checked at load
-            and on every update): STD is then exactly GGX (formulas.md §2.4), and the
+            and on every update): STD is then exactly GGX (docs/theory/std.md#limits), and the
             closed-form GGX kernels (rational D, algebraic Λ, Heitz's visible normals) are
             used instead of the general STD ones (continued-fraction Λ, Newton sampler).
             Not with ``multiscatter`` (its walk keeps the STD kernels)."""
@@ -302,7 +302,7 @@ def _define_class():
     return ILSTDBSDF
 
 
-def register():
+def register() -> None:
     """Register the ``ilstd`` BSDF for the active Mitsuba variant (call after ``mi.set_variant``)."""
     cls = bsdf_class()
     mi.register_bsdf(PLUGIN_NAME, lambda props: cls(props))

@@ -6,18 +6,24 @@ needs a few per bounce, so it derives them from a *key* hashed from the bits of
 the inputs (the sample numbers, or the two directions for a deterministic
 ``eval``, as pbrt-v4's ``CoatedDiffuse`` does) and a *counter*:
 
-    u_k = to_unit(pcg_hash(key ^ c_k)),   c_k = pcg_hash(k + 0x9E3779B9)  (a Python int),
+    u_k = to_unit(pcg_hash(pcg_hash(key ^ c_k))),   c_k = pcg_hash(k + 0x9E3779B9),
 
-with the PCG-RXS-M-XS 32-bit output permutation of Jarzynski & Olano (JCGT
-2020, "Hash Functions for GPU Rendering") applied twice.  Everything is a pure
-function of ``(key, k)``: no state is carried between lanes or calls, so the
-generator is usable inside symbolic Mitsuba calls and unrolled loops.
+with ``pcg_hash`` the PCG-RXS-M-XS 32-bit output permutation of Jarzynski & Olano
+(JCGT 2020, "Hash Functions for GPU Rendering") and the counter ``k`` a Python int
+(:class:`CounterRNG`) or a per-lane ``UInt32`` array (:func:`uniform_at`, the form the
+walks carry through ``dr.while_loop``).  Everything is a pure function of ``(key, k)``: no state is carried between lanes or calls, so the
+generator is usable inside symbolic Mitsuba calls and symbolic loops.
 """
 from __future__ import annotations
+
+from typing import Any
 
 import drjit as dr
 
 __all__ = ["pcg_hash", "hash_floats", "CounterRNG", "uniform_at", "key_from_samples", "key_from_directions"]
+
+#: A Dr.Jit array (any backend and precision, with or without AD) or a Python float.
+_Array = Any
 
 _M32 = 0xFFFFFFFF
 
@@ -106,11 +112,11 @@ def uniform_at(key, counter, t):
     return (u if t is f32 else t(u)), counter + u_t(1)
 
 
-def key_from_samples(sample1, sample2, seed=0):
+def key_from_samples(sample1: _Array, sample2: _Array, seed: int = 0) -> _Array:
     """``UInt32`` walk key from Mitsuba's ``sample1`` (Float) and ``sample2`` (Point2f)."""
     return hash_floats(sample1, sample2.x, sample2.y, seed=seed)
 
 
-def key_from_directions(wi, wo, seed=1):
+def key_from_directions(wi: _Array, wo: _Array, seed: int = 1) -> _Array:
     """``UInt32`` key from the bits of ``(wi, wo)``: deterministic per direction pair."""
     return hash_floats(wi.x, wi.y, wi.z, wo.x, wo.y, wo.z, seed=seed)

@@ -1,4 +1,6 @@
-"""The stochastic Smith random walk on an IL microsurface (formulas.md §8.2–8.3).
+"""The stochastic Smith random walk on an IL microsurface.
+
+See docs/theory/multiple-scattering.md#smith-random-walk.
 
 The walk of Heitz, Hanika, d'Eon and Dachsbacher (2016) on an STD (or any
 :class:`~ilstd.distributions.MicrofacetDistribution`) microsurface with uniform
@@ -21,6 +23,8 @@ keyed from the sample numbers or from the bits of ``(wi, wo)``.
 """
 from __future__ import annotations
 
+from typing import Any
+
 import drjit as dr
 
 from .._numerics.arrays import tiny
@@ -31,13 +35,16 @@ from ._walk import Walk
 
 __all__ = ["RandomWalkIL", "C1", "invC1"]
 
+#: A Dr.Jit array (any backend and precision, with or without AD) or a Python float.
+_Array = Any
 
-def C1(h):
+
+def C1(h: _Array) -> _Array:
     """Uniform height CDF of Heitz et al. (2016): ``clamp((h + 1)/2, 0, 1)``."""
     return dr.clip(0.5 * (h + 1), 0, 1)
 
 
-def invC1(u):
+def invC1(u: _Array) -> _Array:
     """Its inverse ``clamp(2u − 1, −1, 1)``."""
     return dr.clip(2 * u - 1, -1, 1)
 
@@ -51,7 +58,7 @@ class RandomWalkIL(Walk):
 
     # ------------------------------------------------------------ pieces
     def _height(self, wr, hr, u):
-        """One free flight (formulas.md §8.2): ``(new height, escaped)``."""
+        """One free flight: ``(new height, escaped)`` (docs/theory/multiple-scattering.md#heights)."""
         dist = self.model.distribution
         t = type(hr)
         lam = dist.smith_lambda(wr)
