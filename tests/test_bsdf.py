@@ -226,7 +226,8 @@ _GRID = default_grid()
 #: every gaf among them), each at 3 of the direction pairs, all 12 pairs in rotation.
 _GRID_FAST = [_GRID[k * len(DIRS) + (k + 4 * j) % len(DIRS)] for k in range(0, len(_GRID) // len(DIRS), 7)
               for j in range(3)]
-#: The body grids: the whole grid (slow: the brute-force reference takes minutes) and its share.
+#: The table test's grids: the whole grid (slow: its brute-force reference and one table per
+#: configuration take minutes) and the share.
 BODY_GRIDS = [pytest.param(_GRID, id="grid", marks=pytest.mark.slow), pytest.param(_GRID_FAST, id="fast-share")]
 
 #: All σ×γ×ni×Kd(>0)×gaf at 4 direction pairs (the slow full-product tests).
@@ -244,13 +245,15 @@ def _body_errors(cases, ref, body_samples):
     return err
 
 
-@pytest.mark.parametrize("grid", BODY_GRIDS)
-def test_body_bruteforce(grid):
-    """fb within 0.5 % of the reference at BODY_SAMPLES_ACCURATE nodes (issue 3, point 1)."""
-    ref = _body_reference(grid)
-    err = _body_errors(grid, ref, BODY_SAMPLES_ACCURATE)
+@pytest.mark.slow
+def test_body_bruteforce():
+    """fb within 0.5 % of the reference at BODY_SAMPLES_ACCURATE nodes (issue 3, point 1).
+    (Slow: the kernels of that many nodes take minutes to compile; the fast tier checks the
+    default body, the table, against the same reference in test_body_table_bruteforce.)"""
+    ref = _body_reference(_GRID)
+    err = _body_errors(_GRID, ref, BODY_SAMPLES_ACCURATE)
     j = int(np.argmax(err))
-    c = grid[j]
+    c = _GRID[j]
     assert err[j] < FB_TOL, (f"max fb error {err[j]:.3g} at sigma={c[0]} gamma={c[1]} ni={c[2]} kd={c[3]} "
                              f"gaf={c[6]} theta_i={math.degrees(math.acos(c[4][2])):.0f} "
                              f"theta_o={math.degrees(math.acos(c[5][2])):.0f}; "
@@ -462,7 +465,8 @@ def test_kd0_gamma2_matches_roughconductor(sigma, ni):
     assert np.max(rel_err(fs[big], e2[big])) < FS_TOL
 
 
-@pytest.mark.parametrize("kd,gaf", [(0.0, "smith"), (0.6, "smith_separable"), (0.6, "vcavity")])
+@pytest.mark.parametrize(*tiered("kd,gaf", [(0.0, "smith"), (0.6, "smith_separable"), (0.6, "vcavity")],
+                                  fast=[(0.0, "smith"), (0.6, "smith_separable")]))
 def test_gamma2_closed_form_kernels_match_std(kd, gaf):
     """γ = 2 exactly (no gradient) runs the closed-form GGX kernels; eval and pdf equal those
     of the general STD kernels (γ one float32 ulp above 2) within 1e-4, and a gradient on γ
