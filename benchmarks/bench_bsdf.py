@@ -1,6 +1,6 @@
 """Benchmark of the ``ilstd`` Mitsuba plugin against Mitsuba's C++ ``roughplastic`` (GGX).
 
-Issue 3, "Benchmarks": one scene (``benchmarks/scene.py``: a sphere on a floor,
+One scene (``benchmarks/scene.py``: a sphere on a floor,
 both with the material under test, a procedural sky envmap and a point light),
 256×256 at 64 spp, ``path`` (max_depth 6), llvm_ad_rgb.  All cases run in the same
 process, one after the other:

@@ -1,4 +1,4 @@
-"""Benchmark (issue 4, point 3): LM fit of 6 parameters to cg_sunflower, ilstd vs SciPy.
+"""Benchmark: LM fit of 6 parameters to cg_sunflower, ilstd vs SciPy.
 
 * ilstd: ``ilstd.fit.fit_brdf`` (optimistix Levenberg–Marquardt over the Dr.Jit model,
   forward-mode AD Jacobian), all samples of ``cg_sunflower_rgb.bsdf``, log-cosine loss.

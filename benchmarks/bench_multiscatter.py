@@ -1,4 +1,4 @@
-"""Benchmark of multiple scattering in the ``ilstd`` plugin (issue 5, "Benchmark").
+"""Benchmark of multiple scattering in the ``ilstd`` plugin.
 
 Render time of ``multiscatter='walk'`` and ``multiscatter='compensate'`` against
 single scattering (``'none'``), in the same run, on the benchmark scene of the IL

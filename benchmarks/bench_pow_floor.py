@@ -4,7 +4,7 @@ STD's D is GGX's rational kernel plus one power (``ilstd.distributions.STD.eval`
 times, in one process and interleaved, on 2^22 cosine-distributed normals (llvm_ad_rgb,
 opaque parameters):
 
-- Mitsuba's C++ GGX ``MicrofacetDistribution.eval`` (the reference of issue 2's goal);
+- Mitsuba's C++ GGX ``MicrofacetDistribution.eval`` (the reference of the speed goal);
 - GGX's D as a plain Dr.Jit kernel with the power done by Dr.Jit's ``exp``/``log``;
 - the same with a *cost-only* power: exponent split by bit operations and a Horner
   polynomial of degree 3, 5 or 7 for each of log2 and exp2, with placeholder coefficients

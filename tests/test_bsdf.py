@@ -1,4 +1,4 @@
-"""The IL BSDF (issue 3): brute-force agreement, Mitsuba oracles, reciprocity,
+"""The IL BSDF: brute-force agreement, Mitsuba oracles, reciprocity,
 energy, robustness, load-time validation and a textured render.
 
 Oracles, all independent of ``ilstd``'s implementation:
@@ -248,7 +248,7 @@ def _body_errors(cases, ref, body_samples):
 
 @pytest.mark.slow
 def test_body_bruteforce():
-    """fb within 0.5 % of the reference at BODY_SAMPLES_ACCURATE nodes (issue 3, point 1).
+    """fb within 0.5 % of the reference at BODY_SAMPLES_ACCURATE nodes.
     (Slow: the kernels of that many nodes take minutes to compile; the fast tier checks the
     default body, the table, against the same reference in test_body_table_bruteforce.)"""
     ref = _body_reference(_GRID)
@@ -280,7 +280,7 @@ def test_body_bruteforce_full_product():
     assert err.max() < FB_TOL, f"max fb error {err.max():.3g}; {np.mean(err > FB_TOL):.1%} above"
 
 
-# ------------------------------------------------- 1b. the plugin's body table (issue 3)
+# ------------------------------------------------- 1b. the plugin's body table
 def _plugin_body(cases, gaf, **extra):
     """f_b of the plugin (default ``body='table'``) for cases [(σ, γ, ni, kd, i, o)]: the
     diffuse component only (ctx.component = 1), divided by cos θo.  One plugin per gaf,
@@ -328,7 +328,7 @@ def _report(cases, err):
 @pytest.mark.parametrize("grid", BODY_GRIDS)
 def test_body_table_bruteforce(grid):
     """The plugin's default body (the table) within 0.5 % of the brute-force reference
-    over the issue's grid (issue 3, point 1, with the default options)."""
+    over the 1200-point grid, with the default options."""
     ref = _body_reference(grid)
     err = _table_errors(grid, ref)
     assert err.max() < FB_TOL, _report(grid, err)

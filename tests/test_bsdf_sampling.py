@@ -1,4 +1,4 @@
-"""Sampling of the Mitsuba plugin ``ilstd`` (issue 3, "What it must show" point 5).
+"""Sampling of the Mitsuba plugin ``ilstd``: χ², pdf and weight consistency.
 
 * chi² goodness of fit of ``sample`` against ``pdf`` with ``mitsuba.chi2``
   (``BSDFAdapter('ilstd', dict, wi=...)``, ``SphericalDomain``, ``sample_dim=3``,

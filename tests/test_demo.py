@@ -1,4 +1,4 @@
-"""`make demo`'s main job (examples/demo.py) in its quick mode (issue 2 and issue 6).
+"""`make demo`'s main job (examples/demo.py) in its quick mode.
 
 Checks that every figure is written, is a real, non-blank image, and that the
 plotted curves differ between parameter values as the paper says they should.
@@ -123,7 +123,7 @@ def test_demo_rejects_bad_arguments():
 
 @pytest.mark.slow
 def test_rendered_figures_differ_between_parameters(demo_run):
-    """Issue 6: the renders are not blank and change with σ, γ, ni and the GAF."""
+    """The renders are not blank and change with σ, γ, ni and the GAF."""
     _, _, _, results = demo_run
     imgs = results["fig1_fig4_spheres"].images
     for img in imgs.values():
@@ -145,7 +145,7 @@ def test_rendered_figures_differ_between_parameters(demo_run):
 
 @pytest.mark.slow
 def test_multiple_scattering_figure(demo_run):
-    """Figure 6 (issue 5 point 6): the renders exist and are not blank, and multiple
+    """Figure 6: the renders exist and are not blank, and multiple
     bounces make the rough Lambertian sphere brighter than single scattering."""
     _, out, index, results = demo_run
     fig = results["fig6_multiple_scattering"]

@@ -157,9 +157,6 @@ def test_links_are_found():
 _OUTSIDE = re.compile(r"\.\./shared|formulas\.md")
 
 
-@pytest.mark.xfail(strict=False, reason="the docstrings of ilstd/ still cite the project's "
-                                        "formula sheet outside the repository; replaced by "
-                                        "citations of docs/theory/ in a later sweep")
 def test_nothing_references_outside_the_repository():
     files = [os.path.join(ROOT, "README.md")]
     for top in ("ilstd", "docs"):

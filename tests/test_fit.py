@@ -1,4 +1,4 @@
-"""ilstd.fit: recovery of synthetic IL-STD parameters (issue 4, point 1: seeds 0–9, noise-free
+"""ilstd.fit: recovery of synthetic IL-STD parameters (seeds 0–9, noise-free
 within 1e-3, 1 % noise within 5 %), fixed γ, other solvers, bad inputs."""
 import math
 
@@ -70,7 +70,7 @@ def test_recovery_noise_free(dirs, seed):
 @pytest.mark.slow
 @pytest.mark.parametrize("seed", range(N_TOTAL))
 def test_recovery_noisy(dirs, seed):
-    """1 % multiplicative Gaussian noise: every parameter within 5 % (issue 4, point 1)."""
+    """1 % multiplicative Gaussian noise: every parameter within 5 %."""
     wi, wo = dirs
     truth = random_params(np.random.default_rng(seed))
     noise = np.random.default_rng(100 + seed).standard_normal((wi.shape[0], 3))

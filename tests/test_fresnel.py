@@ -1,4 +1,4 @@
-"""Fresnel reflectance and the diffuse reflectances of a flat interface (issue 2, point 6).
+"""Fresnel reflectance and the diffuse reflectances of a flat interface.
 
 Oracles, all independent of ``ilstd.fresnel``:
 

@@ -1,4 +1,4 @@
-"""Inverse rendering (issue 4, point 4): σ, γ, ni and Kd of a sphere from rendered images.
+"""Inverse rendering: σ, γ, ni and Kd of a sphere from rendered images.
 
 ``examples/inverse_rendering.py``: ``mi.ad.Adam`` + ``prb``, one sphere under a point light seen
 from three phase angles (10°, 90°, 150°; one ``batch`` sensor), 3 × 24×24 pixels at 4 spp with a

@@ -1,5 +1,5 @@
 """Tests of ilstd.multiscatter: the Smith random walk on IL microfacets and the
-Kulla-Conty energy compensation (issue 5).
+Kulla-Conty energy compensation.
 
 All parameters are passed as per-lane or opaque arrays, so that the walk's
 kernels are compiled once per process (and then come from Dr.Jit's cache).
@@ -212,7 +212,7 @@ EC_GRID = [(s, g, ni) for s in (0.1, 0.5, 1.0) for g in (1.6, 2.0, 8.0) for ni i
 
 @pytest.mark.slow
 def test_compensation_albedo_matches_walk(furnace):
-    """Issue 5 point 5: the albedo of the plugin with multiscatter='compensate' (single
+    """The albedo of the plugin with multiscatter='compensate' (single
     scattering + f_ms) matches the walk's within 2 % over the point-1 grid (Kd = 1).
 
     The plugin's albedo is the mean of its sample weights (its sampler is the single-scattering
@@ -242,7 +242,7 @@ def test_compensation_coloured_kd():
     assert abs(total - total_ref) < 0.03 * total_ref, (single, total, total_ref)
 
 
-# ------------------------------------------------------- the plugin options (issue 5)
+# ------------------------------------------------------- the plugin options
 import mitsuba as mi  # noqa: E402
 import ilstd  # noqa: E402,F401  (registers 'ilstd')
 
@@ -306,7 +306,7 @@ def _plugin_furnace(configs, n):
 
 
 def test_plugin_walk_white_furnace_subset():
-    """Issue 5 point 1 through the plugin's sample: Kd = 1 ⇒ mean weight 1 within 1 %."""
+    """The walk through the plugin's sample: Kd = 1 ⇒ mean weight 1 within 1 %."""
     for c, (a, e) in zip(FURNACE_SUBSET, _plugin_furnace(FURNACE_SUBSET, 20000)):
         assert abs(a - 1) < 0.01, (c, a, e)
 
@@ -359,7 +359,7 @@ def test_plugin_walk_reciprocity():
 
 @pytest.mark.slow
 def test_plugin_walk_sample_histogram_matches_eval():
-    """Issue 5 point 4 through the plugin: weighted histogram of sample() against ∫_bin eval."""
+    """The walk through the plugin: weighted histogram of sample() against ∫_bin eval."""
     cfg = dict(sigma=0.6, gamma=4.0, ni=1.5, kd=0.8, multiscatter="walk")
     bsdf, th, n, nb = _plugin(**cfg), 50.0, 100000, 4
     bs, w, _ = _plugin_sample(bsdf, th, n, seed=5)
@@ -406,7 +406,7 @@ def test_plugin_no_nan_in_render():
 
 @pytest.mark.slow
 def test_plugin_compensate_gradients_match_finite_differences():
-    """Issue 5 point 5 through the plugin: forward-mode AD against central differences
+    """The compensation through the plugin: forward-mode AD against central differences
     (within 3 %) of f_ms = eval(compensate) − eval(none) at one direction pair, (a) in σ alone
     (it moves the table's visible-normal nodes) and (b) along the joint direction
     δ = (σ, γ, ni, Kd_r) = (5e-3, 2e-2, 5e-3, 5e-3), which checks γ, ni and Kd together with

@@ -1,4 +1,4 @@
-"""Gradients through a render (issue 3, "What it must show" point 6).
+"""Gradients through a render: AD against central differences of rendered images.
 
 Scene (``benchmarks/scene.py``): a unit sphere on a floor, both with the
 material under test, a procedural bitmap sky envmap and a point light; 32×32,
