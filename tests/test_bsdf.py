@@ -88,6 +88,7 @@ def kernel(cases, gaf, body_samples=DEFAULT_BODY_SAMPLES, per_lane_gamma=False):
     return fs, fb
 
 
+@pytest.mark.slow
 def test_per_lane_gamma():
     """γ may vary per lane (a γ texture does this in the plugin): same values as grouped."""
     cases = [(0.3, g, 1.5, 0.5, *dir_pair(30, 60, 0)) for g in (1.6, 2.0, 4.0, 40.0)]
@@ -466,7 +467,7 @@ def test_kd0_gamma2_matches_roughconductor(sigma, ni):
 
 
 @pytest.mark.parametrize(*tiered("kd,gaf", [(0.0, "smith"), (0.6, "smith_separable"), (0.6, "vcavity")],
-                                  fast=[(0.0, "smith"), (0.6, "smith_separable")]))
+                                  fast=[(0.0, "smith")]))
 def test_gamma2_closed_form_kernels_match_std(kd, gaf):
     """γ = 2 exactly (no gradient) runs the closed-form GGX kernels; eval and pdf equal those
     of the general STD kernels (γ one float32 ulp above 2) within 1e-4, and a gradient on γ
@@ -572,8 +573,8 @@ def test_ni1_smooth_matches_diffuse():
         assert np.max(rel_err(e1, e2)) < 1e-3
 
 
-@pytest.mark.parametrize("ni", [pytest.param(1.2, marks=pytest.mark.slow),
-                                pytest.param(1.33, marks=pytest.mark.slow), 1.5])
+@pytest.mark.slow
+@pytest.mark.parametrize("ni", [1.2, 1.33, 1.5])
 def test_flat_limit_closed_form(ni):
     """σ = 1e-3 against Kd (1 − F(θi))(1 − F(θo)) / (π ni² (1 − Kd r_i)), and the table of
     formulas.md §7.1 (Kd = 0.6, θi = 0, θo = 0/30/60/80/89°)."""
@@ -666,7 +667,7 @@ def _albedo(model_and_params, theta_i, n_h=192, n_phi=96, n_mu=64, n_o_phi=64):
 @pytest.mark.parametrize(*tiered("sigma,gamma,ni,gaf", [(0.2, 2.0, 1.5, "smith"), (0.5, 4.0, 2.0, "smith_separable"),
                                                         (0.9, 8.0, 1.33, "vcavity"), (0.05, 40.0, 1.5, "smith"),
                                                         (0.9, 1.6, 1.0, "vcavity")],
-                                  fast=[(0.2, 2.0, 1.5, "smith"), (0.9, 1.6, 1.0, "vcavity")]))
+                                  fast=[(0.2, 2.0, 1.5, "smith")]))
 def test_albedo_at_most_one(sigma, gamma, ni, gaf):
     model = _opaque_model(sigma, gamma, ni, 1.0, gaf)
     for th in [0, 45, 70, 85]:

@@ -173,7 +173,7 @@ def _wi_grid(T, n, rng):
     return T.Array3f(T.Float(s * np.cos(phi)), T.Float(s * np.sin(phi)), T.Float(c))
 
 
-@pytest.mark.parametrize(*tiered('gamma', [1.6, 2.0, 4.0, 30.0, 200.0, 1000.0], fast=[1.6, 1000.0]))
+@pytest.mark.parametrize(*tiered('gamma', [1.6, 2.0, 4.0, 30.0, 200.0, 1000.0], fast=[1.6]))
 def test_table_sampler_matches_reference(gamma):
     """float32 visible sampling from the tables (std.prepare_tables) agrees with the Newton
     reference from generic starts and with the float64 sampler, to the tolerance of

@@ -70,7 +70,7 @@ def hemisphere_nodes(scale, n_s=3000, n_phi=64):
     return m, w
 
 
-@pytest.mark.parametrize(*tiered('sigma,gamma', NORM_CASES, fast=[(0.01, 1.55), (0.5, 4.0), (1.5, 200.0)]))
+@pytest.mark.parametrize(*tiered('sigma,gamma', NORM_CASES, fast=[(0.01, 1.55), (0.5, 4.0)]))
 def test_normalisation_isotropic(sigma, gamma):
     m, w = hemisphere_nodes(sigma, n_phi=4)
     d = STDo(F64, sigma, gamma)
@@ -78,8 +78,9 @@ def test_normalisation_isotropic(sigma, gamma):
     assert abs(np.sum(D * m[2] * w) - 1) < 1e-4
 
 
-@pytest.mark.parametrize(*tiered('sigma,gamma', [((0.01, 0.05), 1.55), ((0.5, 0.1), 4.0), ((1.5, 0.3), 200.0),
-                                                  ((0.2, 1.0), 2.0)], fast=[((0.01, 0.05), 1.55)]))
+@pytest.mark.slow
+@pytest.mark.parametrize('sigma,gamma', [((0.01, 0.05), 1.55), ((0.5, 0.1), 4.0), ((1.5, 0.3), 200.0),
+                                         ((0.2, 1.0), 2.0)])
 def test_normalisation_anisotropic(sigma, gamma):
     m, w = hemisphere_nodes(math.sqrt(sigma[0] * sigma[1]), n_s=4000, n_phi=256)
     for d in (STDo(F64, sigma, gamma), GGXo(F64, sigma), Beckmanno(F64, sigma)):

@@ -186,7 +186,8 @@ def test_measured_gamma_free_beats_fixed(material):
     assert fits["ggx"].params["gamma"] == 2.0 and fits["g100"].params["gamma"] == 100.0
 
 
-@pytest.mark.parametrize("loss", ["log_cos", pytest.param("l2", marks=pytest.mark.slow)])
+@pytest.mark.slow
+@pytest.mark.parametrize("loss", ["log_cos", "l2"])
 def test_jacobian_fast_path_matches_forward_ad_and_fd(dirs, loss):
     """The fit's Jacobian (forward AD for σ, γ, ni on the Kd-free pieces, analytic Kd columns,
     chain rule in NumPy) against forward AD through the whole residual and central differences;
