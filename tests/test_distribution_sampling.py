@@ -192,7 +192,7 @@ class _NewtonSTD(STD):
         return None
 
 
-@pytest.mark.parametrize(*tiered('gamma', [1.6, 2.0, 4.0, 30.0, 200.0, 1000.0], fast=[1.6, 1000.0]))
+@pytest.mark.parametrize(*tiered('gamma', [1.6, 2.0, 4.0, 30.0, 200.0, 1000.0], fast=[1.6]))
 def test_table_sampler_matches_reference(gamma):
     """float32 visible sampling from the tables of one γ (STD.prepare_sampling) agrees with the
     Newton reference from generic starts (with the same residuals) and with the float64 sampler, to
