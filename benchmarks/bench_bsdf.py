@@ -23,7 +23,7 @@ process, one after the other:
   render, backward, disable, ``params.update()``); for ilstd also with a small σ step
   before each pass (an optimiser step: the body table is rebuilt with its Jacobian).
 
-Method (mitsuba-notes §2): every case is loaded and warmed up by one untimed render (it
+Method: every case is loaded and warmed up by one untimed render (it
 compiles the kernels), then the cases are timed round-robin, ``--reps`` rounds, with
 ``dr.sync_thread()`` after ``dr.eval``; we report the median and the min (and every
 time).  Parameters are opaque (the plugin makes them so; wi/wo come from arrays), and

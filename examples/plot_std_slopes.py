@@ -3,13 +3,13 @@
 P22(x̃, ỹ), the density of microfacet slopes, against the slope magnitude
 ``r = tan θm`` for σ = 0.1 and σ = 0.5 and γ ∈ {2, 4, 8, 49}, with Beckmann
 (the limit γ → ∞, α = σ) dashed.  The curves are evaluated through ilstd's
-kernels: ``P22 = D(m) cos⁴θm`` (formulas.md §2.1–2.2) with ``D`` from
+kernels: ``P22 = D(m) cos⁴θm`` (docs/theory/std.md#slope-statistics) with ``D`` from
 :class:`ilstd.distributions.STD` and :class:`ilstd.distributions.Beckmann`.
 
 What it shows: all curves share the peak region, and γ controls the tail. Small
 γ gives heavy (power-law, ∝ r^(−2γ)) tails; as γ grows the tail falls towards
 Beckmann's Gaussian, but even at γ = 49 it stays several times above Beckmann
-far out (formulas.md §2.4).
+far out (docs/theory/std.md#limits).
 
 Run alone: ``python examples/plot_std_slopes.py [out.png]``.
 """
@@ -42,7 +42,7 @@ def p22_along_slope(dist, r):
     """P22 at slopes ``(r, 0)`` for the ilstd distribution ``dist`` (float64, LLVM).
 
     ``m = normalize(−r, 0, 1)`` has ``tan θm = r`` and ``cos⁴θm = 1/(1 + r²)²``,
-    so ``P22 = D(m) cos⁴θm`` (formulas.md §2.2).
+    so ``P22 = D(m) cos⁴θm`` (docs/theory/std.md#slope-statistics).
     """
     import drjit as dr
     from drjit.llvm import Array3f64, Float64

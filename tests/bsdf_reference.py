@@ -74,7 +74,7 @@ def std_D(m, sigma, gamma):
 
 
 def std_lambda(cos_t, sigma, gamma):
-    """Smith Λ of STD (formulas.md §3.1 definition, integrated in closed form):
+    """Smith Λ of STD (the definition of docs/theory/std.md#smith-lambda, integrated in closed form):
 
         Λ = t w^(γ−3/2) K1 a/(2γ−3) − ½ I_w(γ−1, ½),   t = σ tanθ, a = γ−1,
         w = a t²/(1 + a t²),  K1 = Γ(γ−½)/(Γ(γ−1) √(π a)).
@@ -104,7 +104,7 @@ def std_lambda_quad(cos_t, sigma, gamma):
 
 
 def G2(i, o, m, sigma, gamma, gaf):
-    """Masking-shadowing G(i, o, m) with the χ⁺ factors (formulas.md §4)."""
+    """Masking-shadowing G(i, o, m) with the χ⁺ factors (docs/theory/masking.md)."""
     ci, co = i[..., 2], o[..., 2]
     im = np.sum(i * m, axis=-1)
     om = np.sum(o * m, axis=-1)

@@ -261,7 +261,7 @@ _CODES = {dt: code for code, dt in DTYPES.items()}
 
 
 def write_tensor_file(path: Path, fields: dict[str, np.ndarray], version=(1, 0)) -> None:
-    """Minimal writer of the format in ../shared/data/README.md (for corrupted test copies)."""
+    """Minimal writer of Mitsuba's tensor_file format (for corrupted test copies)."""
     header = bytearray(MAGIC + bytes(version) + struct.pack("<I", len(fields)))
     descriptors = []
     for name, arr in fields.items():

@@ -87,7 +87,7 @@ def test_slope_curves_differ_between_gamma(demo_slopes):
             r, p = curves[(sigma, gamma)]
             assert np.all(np.isfinite(p)) and np.all(p > 0)
             assert np.all(np.diff(p) < 0)                     # decreasing in the slope
-            # the peak is P22(0) = 1/(π σ²) for every γ (formulas.md §2.1)
+            # the peak is P22(0) = 1/(π σ²) for every γ (docs/theory/std.md#slope-density)
             assert p[0] == pytest.approx(1 / (math.pi * sigma ** 2), rel=1e-12)
             tails.append(p[-1])
         # heavier tails for smaller γ, all above Beckmann, several-fold even at γ = 49

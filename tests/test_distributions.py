@@ -1,7 +1,7 @@
 """Distributions: normalisation, Smith Λ, limits, Mitsuba agreement, robustness, validation.
 
 Every reference is computed here, independently of the implementation:
-quadrature in numpy/scipy (float64), the formulas.md §3.8 50-digit table, or
+quadrature in numpy/scipy (float64), a 50-digit reference table of Λ, or
 Mitsuba's C++ ``MicrofacetDistribution``.
 """
 import math
@@ -90,7 +90,7 @@ def test_normalisation_anisotropic(sigma, gamma):
 
 # ----------------------------------------------------------------- 2. Smith Λ
 def p2_log(q, gamma):
-    """log of the unit-roughness 1-D marginal slope density P2 (formulas.md §2.3)."""
+    """log of the unit-roughness 1-D marginal slope density P2 (docs/theory/std.md#marginal)."""
     a = gamma - 1
     log_k1 = special.gammaln(gamma - 0.5) - special.gammaln(gamma - 1) - 0.5 * np.log(np.pi * a)
     return log_k1 + (0.5 - gamma) * np.log1p(q * q / a)
@@ -708,7 +708,7 @@ def test_fast_visible_sampling_matches_float64():
 
 @pytest.mark.parametrize(*tiered('gamma', [1.5 + 1e-3, 1.6, 2.0, 4.0, 30.0, 200.0], fast=[1.5 + 1e-3, 200.0]))
 def test_conditional_slope_is_student_t_quantile(gamma):
-    """ỹ | x̃ = √((γ − 1 + x̃²)/ν) · T⁻¹_ν(u), ν = 2γ − 1 (formulas.md §5.2), vs scipy."""
+    """ỹ | x̃ = √((γ − 1 + x̃²)/ν) · T⁻¹_ν(u), ν = 2γ − 1 (docs/theory/sampling.md#visible-normals), vs scipy."""
     from scipy import stats
     u = np.linspace(2e-7, 1 - 2e-7, 5001).astype(np.float32).astype(np.float64)
     nu = 2 * gamma - 1

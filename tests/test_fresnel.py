@@ -5,7 +5,7 @@ Oracles, all independent of ``ilstd.fresnel``:
 - ``F``: a per-polarisation (s and p amplitude) computation in NumPy with Snell's law,
   and Mitsuba's C++ ``mi.fresnel``;
 - ``r_e``, ``r_i``: 1-D adaptive quadrature (scipy) of the definition ``2 ∫₀¹ F(μ) μ dμ``;
-- the table of formulas.md §6.3;
+- an independent reference table of r_i;
 - derivatives: central differences of the same functions in float64.
 """
 from __future__ import annotations
@@ -104,7 +104,7 @@ def test_fresnel_total_internal_reflection_from_inside():
 
 
 def test_fresnel_reciprocity_across_the_interface():
-    # T = 1 − F is the same on both sides for Snell-conjugate angles (formulas.md §6.1).
+    # T = 1 − F is the same on both sides for Snell-conjugate angles (docs/theory/fresnel.md).
     eta = 1.5
     ci = np.linspace(0.01, 1, 40)
     ct = np.sqrt(1 - (1 - ci ** 2) / eta ** 2)
@@ -135,7 +135,7 @@ def test_fresnel_edge_values():
 
 
 # -------------------------------------------------------------- r_e and r_i
-TABLE = [  # formulas.md §6.3
+TABLE = [  # independent reference values of r_i (docs/theory/fresnel.md#internal)
     (1.2, 0.044280266235, 0.336305740441),
     (1.33, 0.065930849299, 0.471949148793),
     (1.4, 0.076811545577, 0.528985482437),
@@ -184,7 +184,7 @@ def test_near_unit_index_is_smooth_and_monotone():
     d = np.geomspace(1e-12, 0.5, 2000)
     re = diffuse_reflectance_external(Float64(1 + d)).numpy()
     assert np.all(re > 0) and np.all(np.diff(re) > 0)
-    # leading behaviour r_e ≈ d/3 (formulas.md §6.2 expanded at n = 1)
+    # leading behaviour r_e ≈ d/3 (docs/theory/fresnel.md#external, expanded at n = 1)
     d_exact = (1 + d) - 1            # the index actually represented
     np.testing.assert_allclose(re[d < 1e-9], d_exact[d < 1e-9] / 3, rtol=1e-7)
     # continuity across the switch between the series and the closed form

@@ -20,7 +20,7 @@ from ilstd.multiscatter import EnergyCompensation, RandomWalkIL, single_albedo
 
 BOUNCES = 64   # gamma = 1.6, sigma = 1 loses 8.6 % of the paths after 16 collisions, 0.08 % after 64
 
-# formulas.md §8.3 validation table: sigma, gamma, n, kd, theta_i, total, single (walk)
+# independent validation table of the walk: sigma, gamma, n, kd, theta_i, total, single (walk)
 TABLE = [(0.5, 3.0, 1.0, 1.0, 45, 1.0000, 0.8569),
          (0.8, 2.0, 1.5, 1.0, 60, 1.0004, 0.6143),
          (0.5, 8.0, 1.5, 1.0, 30, 0.9996, 0.8994),
@@ -98,7 +98,7 @@ def test_white_furnace(furnace):
 
 @pytest.mark.slow
 def test_table_single_and_total():
-    """formulas.md §8.3 table: total and first-order albedo within MC error."""
+    """The independent validation table: total and first-order albedo within MC error."""
     n = 40000
     _, w, order = _sample_grid([c[:5] for c in TABLE], n, seed=3)
     for c, wr, orow in zip(TABLE, w, order):
@@ -290,7 +290,7 @@ def test_plugin_multiscatter_options():
     _plugin(sigma=tex(), multiscatter="walk")                                  # textures: fine for the walk
 
 
-# σ, γ, ni, θi: a representative subset of the issue's point-1 grid (the full grid is below, slow)
+# σ, γ, ni, θi: a representative subset of the white-furnace grid (the full grid is below, slow)
 FURNACE_SUBSET = [(1.0, 1.6, 1.5, 80.0), (0.5, 2.0, 1.0, 60.0), (0.1, 8.0, 1.5, 0.0), (1.0, 8.0, 1.0, 80.0)]
 
 

@@ -17,7 +17,7 @@ The standard error of the FD estimate across seeds is checked to be < 1 %.
 
 The same measurement for Mitsuba's C++ ``roughplastic`` (GGX, d/dα) is recorded
 but not asserted: its AD drops the α-dependence of its transmittance tables
-(mitsuba-notes §1.3), so it comes out several times too small.
+(a known trap of Python BSDFs in Mitsuba 3), so it comes out several times too small.
 
 Run as a script for the table: ``python tests/test_render_gradients.py``.
 """
