@@ -122,3 +122,16 @@ def pytest_collection_modifyitems(config, items):
             if item.nodeid == node or item.nodeid.startswith(node + "["):
                 item.add_marker(pytest.mark.xfail(reason=why, strict=False))
                 break
+
+
+def public_modules():
+    """``ilstd`` and every submodule none of whose path components starts with '_' (the
+    public modules, for the docstring and annotation checks)."""
+    import pkgutil
+
+    import ilstd
+    names = ["ilstd"]
+    for info in pkgutil.walk_packages(ilstd.__path__, "ilstd."):
+        if not any(part.startswith("_") for part in info.name.split(".")):
+            names.append(info.name)
+    return sorted(names)

@@ -12,13 +12,14 @@ from __future__ import annotations
 import importlib
 import inspect
 import os
-import pkgutil
 import re
 import shutil
 import subprocess
 import sys
 
 import pytest
+
+from conftest import public_modules
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 DOCS = os.path.join(ROOT, "docs")
@@ -27,17 +28,7 @@ CHROMIUM = next((p for p in ("/usr/bin/chromium", shutil.which("chromium"),
 ON_CI = os.environ.get("CI", "").lower() in ("1", "true", "yes")
 
 
-def _public_modules():
-    """ilstd and every importable submodule none of whose path components starts with '_'."""
-    import ilstd
-    names = ["ilstd"]
-    for info in pkgutil.walk_packages(ilstd.__path__, "ilstd."):
-        if not any(part.startswith("_") for part in info.name.split(".")):
-            names.append(info.name)
-    return sorted(names)
-
-
-@pytest.mark.parametrize("name", _public_modules())
+@pytest.mark.parametrize("name", public_modules())
 def test_public_api_has_docstrings(name):
     mod = importlib.import_module(name)
     assert mod.__doc__ and len(mod.__doc__.strip()) > 20, f"{name} has no module docstring"

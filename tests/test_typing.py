@@ -9,23 +9,14 @@ from __future__ import annotations
 import importlib
 import inspect
 import os
-import pkgutil
 import subprocess
 import sys
 
 import pytest
 
-import ilstd
+from conftest import public_modules
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-
-
-def _public_modules():
-    names = ["ilstd"]
-    for info in pkgutil.walk_packages(ilstd.__path__, "ilstd."):
-        if not any(part.startswith("_") for part in info.name.split(".")):
-            names.append(info.name)
-    return sorted(names)
 
 
 def _callables(module):
@@ -51,7 +42,7 @@ def _missing_annotations(fn):
     return missing
 
 
-@pytest.mark.parametrize("name", _public_modules())
+@pytest.mark.parametrize("name", public_modules())
 def test_public_api_is_annotated(name):
     import mitsuba as mi
     if name == "ilstd.bsdf":
