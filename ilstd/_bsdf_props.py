@@ -13,7 +13,7 @@ import drjit as dr
 import mitsuba as mi
 
 from ._bsdf_multiscatter import PLUGIN_KEYS, PluginMultiscatter, plugin_options
-from .il import DEFAULT_BODY_SAMPLES, GAF_OPTIONS
+from .il import GAF_OPTIONS
 from .il._body_table import DEFAULT_BUILD_SAMPLES, DEFAULT_TABLE_PHI, DEFAULT_TABLE_THETA
 
 __all__ = ["PluginProperties", "read_properties", "is_constant_zero", "KNOWN_KEYS",
@@ -21,6 +21,11 @@ __all__ = ["PluginProperties", "read_properties", "is_constant_zero", "KNOWN_KEY
 
 #: Body-term evaluation options (plugin parameter ``body``).
 BODY_OPTIONS = ("table", "quadrature")
+
+#: Nodes of the body rule when the plugin evaluates it per eval (``body='quadrature'`` and
+#: the fallback for textured or anisotropic σ): inside a render's loop the rule is unrolled
+#: into the kernel, so it uses fewer nodes than the 0.5 % rule (docs/accuracy.md#body-quadrature).
+RENDER_BODY_SAMPLES = 180
 #: Every property name the plugin reads.
 KNOWN_KEYS = frozenset({"sigma", "sigma_u", "sigma_v", "gamma", "ni", "kd", "gaf", "body_samples",
                         "body", "table_theta", "table_phi"}) | PLUGIN_KEYS
@@ -96,7 +101,7 @@ def read_properties(props) -> PluginProperties:
     # the table needs uniform isotropic σ, γ and JIT arrays (not scalar_* variants)
     use_table = body == "table" and not anisotropic and not textured and dr.is_jit_v(mi.Float)
     body_samples = _read_int(props, "body_samples", DEFAULT_BUILD_SAMPLES if use_table
-                             else DEFAULT_BODY_SAMPLES, 1, 4096)
+                             else RENDER_BODY_SAMPLES, 1, 4096)
     table_theta = _read_int(props, "table_theta", DEFAULT_TABLE_THETA, 2, 512)
     table_phi = _read_int(props, "table_phi", DEFAULT_TABLE_PHI, 2, 512)
     multiscatter = plugin_options(props, gaf=gaf, textured=textured)

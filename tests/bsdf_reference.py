@@ -29,7 +29,7 @@ import numpy as np
 from scipy import integrate, special
 
 __all__ = ["fresnel", "r_internal", "std_D", "std_lambda", "std_lambda_quad", "G2",
-           "specular", "body", "brdf", "direction", "flat_body", "body_integral_of"]
+           "specular", "body", "brdf", "brdf_rgb", "direction", "flat_body", "body_integral_of"]
 
 
 # ---------------------------------------------------------------------- Fresnel
@@ -225,7 +225,7 @@ def _body_h(i, o, sigma, gamma, ni, gaf):
         im = np.sum(m * i, axis=-1)
         om = np.sum(m * o, axis=-1)
         tt = (1 - fresnel(np.maximum(im, 0), ni)) * (1 - fresnel(np.maximum(om, 0), ni))
-        g = G2(np.broadcast_to(i, m.shape), np.broadcast_to(o, m.shape), m, sigma, gamma, gaf)
+        g = G2(i, o, m, sigma, gamma, gaf)   # i, o broadcast against m
         return tt * np.maximum(im, 0) * np.maximum(om, 0) * g / (i[2] * o[2])
     return h
 
@@ -241,6 +241,20 @@ def body(i, o, sigma, gamma, ni, kd, gaf="smith", **quad):
 
 def brdf(i, o, sigma, gamma, ni, kd, gaf="smith"):
     return specular(i, o, sigma, gamma, ni, gaf) + body(i, o, sigma, gamma, ni, kd, gaf)
+
+
+def brdf_rgb(wi, wo, sigma, gamma, ni, kd, gaf="smith"):
+    """``f`` (N × 3, no cosine) at the direction pairs ``wi``, ``wo`` (N × 3) for an RGB
+    ``kd``: one body integral per pair, shared by the channels."""
+    kd = np.asarray(kd, float)
+    fac = kd / (math.pi * ni * ni * (1 - kd * r_internal(ni)))
+    out = np.zeros((len(wi), 3))
+    for n, (i, o) in enumerate(zip(np.asarray(wi, float), np.asarray(wo, float))):
+        if i[2] <= 0 or o[2] <= 0:
+            continue
+        b = body_integral_of(_body_h(i, o, sigma, gamma, ni, gaf), i, o, sigma, gamma)
+        out[n] = specular(i, o, sigma, gamma, ni, gaf) + fac * b
+    return out
 
 
 def flat_body(cos_i, cos_o, ni, kd):

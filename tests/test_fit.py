@@ -1,5 +1,7 @@
-"""ilstd.fit: recovery of synthetic IL-STD parameters (seeds 0–9, noise-free
-within 1e-3, 1 % noise within 5 %), fixed γ, other solvers, bad inputs."""
+"""ilstd.fit: recovery of synthetic IL-STD parameters (seeds 0–9: noise-free targets of
+the model within 1e-3, targets of the independent brute-force reference within 0.5 %,
+1 % noise within 5 %), fixed γ, other solvers, bad inputs.  Every fit uses the default
+body rule."""
 import math
 
 import numpy as np
@@ -11,7 +13,6 @@ pytest.importorskip("optimistix")
 from conftest import measured_data_file  # noqa: E402
 from ilstd.fit import FitResult, eval_brdf, fit_brdf  # noqa: E402
 
-BODY = 32          # the model and the fit use the same quadrature: exact recovery is possible
 THETA_I = (15.0, 35.0, 55.0, 70.0)
 
 
@@ -34,7 +35,7 @@ def random_params(rng):
 
 
 def synth(wi, wo, p):
-    return eval_brdf(wi, wo, p["sigma"], p["gamma"], p["ni"], p["kd"], body_samples=BODY)
+    return eval_brdf(wi, wo, p["sigma"], p["gamma"], p["ni"], p["kd"])
 
 
 def rel_errors(got, truth):
@@ -58,13 +59,27 @@ SEEDS = [pytest.param(s, marks=() if s < N_FAST else pytest.mark.slow) for s in 
 def test_recovery_noise_free(dirs, seed):
     wi, wo = dirs
     truth = random_params(np.random.default_rng(seed))
-    res = fit_brdf(wi, wo, synth(wi, wo, truth), solver="lm", body_samples=BODY)
+    res = fit_brdf(wi, wo, synth(wi, wo, truth), solver="lm")
     assert isinstance(res, FitResult)
     assert res.success, res.message
     err = rel_errors(res.params, truth)
     assert max(err.values()) < 1e-3, (truth, res.params, err)
     assert res.loss < 1e-8 and res.history[0] > res.loss and res.history[-1] == res.loss
     assert math.isclose(sum(res.loss_per_channel), res.loss, rel_tol=1e-9)
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_recovery_of_bruteforce_targets(seed):
+    """Noise-free targets of the brute-force reference (not of ilstd): every parameter
+    within 0.5 %.  104 samples (four incidence slices) keep the reference quick."""
+    import bsdf_reference as ref
+    wi, wo = sample_dirs(np.random.default_rng(100 + seed), n_per=26)
+    truth = random_params(np.random.default_rng(seed))
+    f = ref.brdf_rgb(wi, wo, truth["sigma"], truth["gamma"], truth["ni"], truth["kd"])
+    res = fit_brdf(wi, wo, f, solver="lm")
+    assert res.success, res.message
+    err = rel_errors(res.params, truth)
+    assert max(err.values()) < 5e-3, (truth, res.params, err)
 
 
 @pytest.mark.slow
@@ -75,7 +90,7 @@ def test_recovery_noisy(dirs, seed):
     truth = random_params(np.random.default_rng(seed))
     noise = np.random.default_rng(100 + seed).standard_normal((wi.shape[0], 3))
     f = synth(wi, wo, truth) * (1 + 0.01 * noise)
-    res = fit_brdf(wi, wo, f, body_samples=BODY)
+    res = fit_brdf(wi, wo, f)
     assert res.success, res.message
     err = rel_errors(res.params, truth)
     assert max(err.values()) < 0.05, (truth, res.params, err)
@@ -87,8 +102,8 @@ def test_fixed_gamma_ggx(dirs):
     wi, wo = dirs
     truth = {"sigma": 0.2, "gamma": 5.0, "ni": 1.5, "kd": (0.3, 0.5, 0.6)}
     f = synth(wi, wo, truth)
-    free = fit_brdf(wi, wo, f, body_samples=BODY)
-    ggx = fit_brdf(wi, wo, f, fixed={"gamma": 2.0}, body_samples=BODY)
+    free = fit_brdf(wi, wo, f)
+    ggx = fit_brdf(wi, wo, f, fixed={"gamma": 2.0})
     assert ggx.params["gamma"] == 2.0
     assert ggx.fixed == ("gamma",)
     assert ggx.loss >= free.loss
@@ -102,7 +117,7 @@ def test_other_solvers_reduce_loss(dirs):
     truth = {"sigma": 0.3, "gamma": 3.0, "ni": 1.5, "kd": (0.3, 0.4, 0.5)}
     f = synth(wi, wo, truth)
     for solver in ("dogleg", "bfgs"):
-        res = fit_brdf(wi, wo, f, solver=solver, body_samples=BODY, max_steps=60)
+        res = fit_brdf(wi, wo, f, solver=solver, max_steps=60)
         assert res.solver == solver
         assert res.loss < 1e-2 * res.history[0], (solver, res.history[0], res.loss, res.message)
 
@@ -113,7 +128,7 @@ def test_adam_recovers(dirs):
     wi, wo = dirs
     wi, wo = wi[::8], wo[::8]
     truth = {"sigma": 0.3, "gamma": 3.5, "ni": 1.6, "kd": (0.25, 0.45, 0.65)}
-    res = fit_brdf(wi, wo, synth(wi, wo, truth), solver="adam", body_samples=BODY,
+    res = fit_brdf(wi, wo, synth(wi, wo, truth), solver="adam",
                    max_steps=600, lr={"gamma": 0.1})
     assert isinstance(res, FitResult) and res.solver == "adam"
     assert res.status in ("successful", "max_steps_reached") and res.message
@@ -201,7 +216,7 @@ def test_jacobian_fast_path_matches_forward_ad_and_fd(dirs, loss):
     vals = dict(zip(PARAM_NAMES, (0.25, 4.0, 1.6, 0.35, 0.45, 0.8)))
     for free in (PARAM_NAMES, ("sigma", "ni", "kd_g")):
         fixed = {n: v for n, v in vals.items() if n not in free}
-        m = Model(wi, wo, f, free=free, fixed=fixed, loss=loss, body_samples=BODY)
+        m = Model(wi, wo, f, free=free, fixed=fixed, loss=loss)
         y = np.array([to_unconstrained(n, vals[n]) for n in free])
         r1, j1 = m.value_and_jacobian(y)
         r2, j2 = value_and_jacobian_generic(m, y)
@@ -224,8 +239,8 @@ def test_ni_max_bounds_ni(dirs):
     wi, wo = wi[::8], wo[::8]
     truth = {"sigma": 0.25, "gamma": 3.0, "ni": 1.6, "kd": (0.3, 0.5, 0.7)}
     f = synth(wi, wo, truth)
-    res = fit_brdf(wi, wo, f, body_samples=BODY, ni_max=1.4)
+    res = fit_brdf(wi, wo, f, ni_max=1.4)
     assert 1.35 < res.params["ni"] <= 1.4, res.params
     assert res.loss > 1e-6
-    free = fit_brdf(wi, wo, f, body_samples=BODY, init={"ni": 1.3})
+    free = fit_brdf(wi, wo, f, init={"ni": 1.3})
     assert abs(free.params["ni"] / 1.6 - 1) < 1e-3 and free.loss < res.loss

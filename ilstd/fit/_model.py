@@ -26,7 +26,7 @@ import numpy.typing as npt
 from drjit.llvm.ad import Array3f, Float
 
 from ..distributions import STD
-from ..il import GAF_OPTIONS, InterfacedLambertian
+from ..il import DEFAULT_BODY_SAMPLES, GAF_OPTIONS, InterfacedLambertian
 
 #: Parameters that enter the kernels nonlinearly (Jacobian columns by forward-mode AD); the
 #: Kd columns are analytic, see :meth:`Model.value_and_jacobian`.
@@ -107,7 +107,7 @@ def to_unconstrained(name, v, ni_max=None):
     raise ValueError(f"unknown parameter {name!r}")
 
 
-def make_brdf(sigma, gamma, ni, kd, *, gaf="smith", body_samples=32):
+def make_brdf(sigma, gamma, ni, kd, *, gaf="smith", body_samples=DEFAULT_BODY_SAMPLES):
     """The IL-STD BRDF for physical parameters (``kd`` a 3-sequence or ``Array3f``)."""
     kd = kd if isinstance(kd, Array3f) else Array3f(*[Float(k) if not dr.is_array_v(k) else k
                                                         for k in kd])
@@ -116,7 +116,7 @@ def make_brdf(sigma, gamma, ni, kd, *, gaf="smith", body_samples=32):
 
 
 def eval_brdf(wi: npt.ArrayLike, wo: npt.ArrayLike, sigma: float, gamma: float, ni: float,
-              kd: Sequence[float], *, gaf: str = "smith", body_samples: int = 32) -> np.ndarray:
+              kd: Sequence[float], *, gaf: str = "smith", body_samples: int = DEFAULT_BODY_SAMPLES) -> np.ndarray:
     """NumPy convenience: f_r (N×3, no cosine) of IL-STD at NumPy directions ``wi``, ``wo``."""
     wi_d = Array3f(*[Float(np.ascontiguousarray(c, dtype=np.float32)) for c in np.asarray(wi).T])
     wo_d = Array3f(*[Float(np.ascontiguousarray(c, dtype=np.float32)) for c in np.asarray(wo).T])
@@ -134,7 +134,7 @@ class Model:
     ``fixed``: {name: physical value} for the others.
     """
 
-    def __init__(self, wi, wo, f, *, free, fixed, loss="log_cos", gaf="smith", body_samples=32,
+    def __init__(self, wi, wo, f, *, free, fixed, loss="log_cos", gaf="smith", body_samples=DEFAULT_BODY_SAMPLES,
                  ni_max=None):
         if loss not in LOSSES:
             raise ValueError(f"'loss' must be one of {LOSSES}, got {loss!r}")

@@ -9,7 +9,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from ..il import DEFAULT_BODY_SAMPLES, GAF_OPTIONS  # noqa: F401  (re-exported default)
+from ..il import DEFAULT_BODY_SAMPLES, GAF_OPTIONS
 from ._model import GAMMA_MIN, LOSSES, PARAM_NAMES, Model, to_physical, to_unconstrained
 
 __all__ = ["fit_brdf", "FitResult", "SOLVERS", "initial_guess"]
@@ -19,7 +19,6 @@ SOLVERS = ("lm", "dogleg", "bfgs", "adam")
 #: Keys accepted in ``init`` and ``fixed``.
 PUBLIC_NAMES = ("sigma", "gamma", "ni", "kd")
 
-FIT_BODY_SAMPLES = 32
 _R_I_15 = 0.5963        # internal diffuse reflectance r_i of ni = 1.5
 _BODY_C = 0.92 / 2.25   # typical T_i T_o / ni² at ni = 1.5
 
@@ -141,7 +140,7 @@ def initial_guess(wi: np.ndarray, wo: np.ndarray, f: np.ndarray) -> dict[str, fl
 def fit_brdf(wi: npt.ArrayLike, wo: npt.ArrayLike, f: npt.ArrayLike, *,
              init: dict[str, Any] | None = None, fixed: dict[str, Any] | None = None,
              solver: str = "lm", loss: str = "log_cos", gaf: str = "smith",
-             body_samples: int = FIT_BODY_SAMPLES, max_steps: int | None = None,
+             body_samples: int = DEFAULT_BODY_SAMPLES, max_steps: int | None = None,
              rtol: float = 1e-6, atol: float = 1e-6, x64: bool = False,
              lr: float | dict[str, float] = 0.05, lr_decay: float = 1e-2,
              ni_max: float | None = None) -> FitResult:
@@ -160,7 +159,8 @@ def fit_brdf(wi: npt.ArrayLike, wo: npt.ArrayLike, f: npt.ArrayLike, *,
       {'sigma', 'gamma', 'ni', 'kd': float} (per-parameter rates); it decays geometrically to
       ``lr · lr_decay`` at ``max_steps``.  Adam returns the best parameters it visited.
     - ``loss``: ``"log_cos"`` (``log(1 + f cos θo)`` residuals) or ``"l2"`` (``f_model − f``).
-    - ``body_samples``: quadrature nodes of the body term during the fit.
+    - ``body_samples``: quadrature nodes of the body term during the fit (default: the
+      0.5 % rule, evaluated as one wide array per step).
     - ``ni_max``: optional upper bound of a free ni (ni = 1 + (ni_max − 1)(1 + sin p)/2), for
       materials whose data cannot identify ni (docs/fitting-results.md#paper-and-ni).
     - ``x64``: run the solver in float64 JAX (the Dr.Jit model stays float32). This turns on

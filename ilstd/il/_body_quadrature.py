@@ -52,6 +52,10 @@ from ..fresnel import fresnel_dielectric
 
 __all__ = ["PolarBodyRule", "RingSetup", "RadialMap", "body_rule", "allowed_arc"]
 
+#: Most lanes (direction pairs × nodes) of one wide evaluation; wider inputs are
+#: evaluated with the rings unrolled (the same sum, without the wide arrays' memory).
+WIDE_LANES_MAX = 1 << 25
+
 #: Tail probabilities at which the radial range is split into panels (besides the
 #: radii where the masks start to cut the circles).
 _RADIAL_QUANTILES = (0.5, 1 / 16)
@@ -113,7 +117,32 @@ class PolarBodyRule:
         self.angular_rule = list(zip(*gauss_legendre(n_phi)))
 
     def integral(self, model, wi, wo):
-        """``B(i, o)``: the sum of the rings of every panel times :meth:`post_factor`."""
+        """``B(i, o)``: the sum of the rings of every panel times :meth:`post_factor`.
+
+        Outside a symbolic scope the nodes are evaluated as one wide array (every
+        direction pair times every node, one lane each) and summed per pair by a
+        block reduction, so the traced kernel does not grow with the node count
+        (:meth:`integral_wide`).  Inside a symbolic scope (a render's loop), where the
+        width of an array cannot change, and for more than :data:`WIDE_LANES_MAX` lanes,
+        the rings are unrolled (:meth:`integral_unrolled`).  Both sum the same nodes.
+        """
+        if not dr.is_jit_v(wi) or dr.flag(dr.JitFlag.SymbolicScope) or \
+                self._width(model, wi, wo) * self.n_nodes > WIDE_LANES_MAX:
+            return self.integral_unrolled(model, wi, wo)
+        return self.integral_wide(model, wi, wo)
+
+    @property
+    def n_nodes(self) -> int:
+        """Nodes per direction pair: panels × radial nodes × two arcs × angular nodes."""
+        return self.n_panels * len(self.radial_rule) * 2 * len(self.angular_rule)
+
+    @staticmethod
+    def _width(model, wi, wo) -> int:
+        dist = model.distribution
+        return max(dr.width(x) for x in (wi, wo, dist.sigma_u, dist.sigma_v, model.ni))
+
+    def integral_unrolled(self, model, wi, wo):
+        """``B(i, o)`` with the rings unrolled in the trace (one kernel of all nodes)."""
         setup = self.setup(model, wi, wo)
         total = 0.0
         for panel in range(self.n_panels):
@@ -121,14 +150,77 @@ class PolarBodyRule:
                 total = total + self.ring(model, setup, panel, x_k, w_k)
         return total * self.post_factor(model, wi, wo)
 
+    def integral_wide(self, model, wi, wo):
+        """``B(i, o)`` with the nodes as lanes: the rings of every direction pair are
+        one array (lane = pair × ring), their angular nodes another (lane = pair ×
+        ring × node), and ``dr.block_sum`` adds each pair's nodes.  Differentiable (the
+        gathers and the block sum carry AD) and generic over the JIT backends."""
+        t = float_t(wi)
+        u_t = dr.uint32_array_t(t)
+        dist = model.distribution
+        n_t, n_phi = len(self.radial_rule), len(self.angular_rule)
+        n_rings, n_nodes = self.n_panels * n_t, 2 * n_phi
+        width = self._width(model, wi, wo)
+        # rings: lane = pair × ring
+        ring_idx = dr.arange(u_t, width * n_rings)
+        pair2 = ring_idx // n_rings
+        k2 = ring_idx - pair2 * n_rings
+        panel = k2 // n_t
+        node = k2 - panel * n_t
+
+        def at2(x):
+            return _spread(x, pair2, width)
+        setup = self._setup(at2(dist.sigma_u), at2(dist.sigma_v), at2(dist.tail_shape), t,
+                            at2(wi), at2(wo))
+        lo, hi = setup.edges[0], setup.edges[1]
+        for p in range(1, self.n_panels):
+            sel = panel == p
+            lo, hi = dr.select(sel, setup.edges[p], lo), dr.select(sel, setup.edges[p + 1], hi)
+        x_r, w_r = (dr.gather(t, t(list(v)), node) for v in zip(*self.radial_rule))
+        (start1, len1), (start2, len2), rq, q, weight = self._arcs(setup, lo, hi, x_r, w_r)
+        # the ring quantities in one buffer (ring-major): one kernel evaluates them, and one
+        # their derivatives in a forward-mode pass
+        fields = (start1, len1, start2, len2, rq, q, weight)
+        n_f = len(fields)
+        dr.eval(*fields)
+        rings = dr.zeros(t, width * n_rings * n_f)
+        for k, x in enumerate(fields):
+            dr.scatter(rings, x, ring_idx * n_f + k)
+        dr.eval(rings)
+        # nodes: lane = pair × ring × (arc, angular node)
+        node_idx = dr.arange(u_t, width * n_rings * n_nodes)
+        ring3 = node_idx // n_nodes
+        j3 = node_idx - ring3 * n_nodes
+        arc = j3 // n_phi
+        jj = j3 - arc * n_phi
+        pair3 = ring3 // n_rings
+
+        def at3(x):
+            return _spread(x, pair3, width)
+
+        def ring_at3(k):
+            return dr.gather(t, rings, ring3 * n_f + k)
+        first = arc == 0
+        start = dr.select(first, ring_at3(0), ring_at3(2))
+        length = dr.select(first, ring_at3(1), ring_at3(3))
+        x_a, w_a = (dr.gather(t, t(list(v)), jj) for v in zip(*self.angular_rule))
+        val = self._node(model, at3(wi), at3(wo), at3(dist.sigma_u), at3(dist.sigma_v),
+                         at3(model.ni), ring_at3(4), ring_at3(5), start + length * x_a,
+                         w_a * length)
+        total = dr.block_sum(val * ring_at3(6), n_rings * n_nodes)
+        return total * self.post_factor(model, wi, wo)
+
     @staticmethod
     def setup(model, wi, wo) -> RingSetup:
         """The per-direction quantities of the rule (:class:`RingSetup`)."""
-        t = float_t(wi)
-        eps = tiny(t)
         dist = model.distribution
-        su, sv = dist.sigma_u, dist.sigma_v
-        radial = RadialMap(dist.tail_shape, t)
+        return PolarBodyRule._setup(dist.sigma_u, dist.sigma_v, dist.tail_shape, float_t(wi),
+                                    wi, wo)
+
+    @staticmethod
+    def _setup(su, sv, tail_shape, t, wi, wo) -> RingSetup:
+        eps = tiny(t)
+        radial = RadialMap(tail_shape, t)
 
         def stretched(v):      # i·m > 0  ⇔  r s_v cos(φ − φ_v) < c_v
             x, y = su * v.x, sv * v.y
@@ -151,13 +243,23 @@ class PolarBodyRule:
         """Contribution of the radial node ``x_k`` (weight ``w_k``, on [0, 1]) of panel
         ``panel`` to the ring sum: the circle integral over the allowed arcs times
         ``(2π)⁻¹ dCDF/dt`` and the panel width."""
-        wi, wo, su, sv = setup.wi, setup.wo, setup.su, setup.sv
-        vec_t = type(wi)
-        lo, hi = setup.edges[panel], setup.edges[panel + 1]
-        per_node_g = model.gaf == "vcavity"
+        arcs = self._arcs(setup, setup.edges[panel], setup.edges[panel + 1], x_k, w_k)
+        *pieces, rq, q, weight = arcs
+        ring = 0.0
+        for start, length in pieces:
+            for x_j, w_j in self.angular_rule:
+                ring = ring + self._node(model, setup.wi, setup.wo, setup.su, setup.sv, model.ni,
+                                         rq, q, start + length * x_j, w_j * length)
+        return ring * weight
+
+    @staticmethod
+    def _arcs(setup: RingSetup, lo, hi, x_k, w_k):
+        """The circle of the radial node ``lo + (hi − lo) x_k``: its two allowed arc
+        pieces ``(start, length)``, ``r/q`` and ``q = max(r σ_max, 1)`` (the scaled
+        normal, no overflow), and the ring weight ``(2π)⁻¹ dCDF/dt · q · (hi − lo) w_k``
+        (the ``1/m_z = q |v|`` factor, ``|v|`` taken per node)."""
         width = hi - lo
-        tk = lo + width * x_k
-        r, log_w = setup.radial.r_and_log_weight(tk)
+        r, log_w = setup.radial.r_and_log_weight(lo + width * x_k)
         a0, la = allowed_arc(setup.phi_i, setup.s_i * r, setup.c_i)
         b0, lb = allowed_arc(setup.phi_o, setup.s_o * r, setup.c_o)
         # a full circle starts where the other arc does (i ↔ o symmetric pieces)
@@ -166,25 +268,26 @@ class PolarBodyRule:
         d = _wrap(b0 - a0)
         len1 = dr.maximum(dr.minimum(la, d + lb) - d, 0)
         len2 = dr.maximum(dr.minimum(la, d + lb - 2 * math.pi), 0)
-        q = dr.maximum(r * setup.sig_max, 1)     # scaled normal: no overflow
-        rq = r / q
-        ring = 0.0
-        for start, length in ((a0 + d, len1), (a0, len2)):
-            for x_j, w_j in self.angular_rule:
-                sp, cp = dr.sincos(start + length * x_j)
-                v = vec_t(-su * cp * rq, -sv * sp * rq, 1 / q)
-                nv = dr.norm(v)
-                m = v / nv                           # 1/m_z = q |v|
-                c_im = dr.maximum(dr.dot(wi, m), 0)
-                c_om = dr.maximum(dr.dot(wo, m), 0)
-                trans = (1 - fresnel_dielectric(c_im, model.ni)) * \
-                    (1 - fresnel_dielectric(c_om, model.ni))
-                val = trans * c_im * c_om * (nv * (w_j * length))
-                if per_node_g:
-                    val = val * model.masking(wi, wo, m)
-                ring = ring + val
-        # (2π)⁻¹ dCDF/dt · q  (the 1/m_z factor q |v|, |v| taken above)
-        return ring * dr.exp(log_w + dr.log(q)) * (width * w_k / (2 * math.pi))
+        q = dr.maximum(r * setup.sig_max, 1)
+        weight = dr.exp(log_w + dr.log(q)) * (width * w_k / (2 * math.pi))
+        return (a0 + d, len1), (a0, len2), r / q, q, weight
+
+    @staticmethod
+    def _node(model, wi, wo, su, sv, ni, rq, q, phi, w_phi):
+        """One angular node ``φ`` (weight ``w_phi``) of a circle:
+        ``T(i·m) T(o·m) (i·m)⁺ (o·m)⁺ |v|`` (times ``G`` for the V-cavity), ``m = v/|v|``,
+        ``v = (−σu r cos φ, −σv r sin φ, 1)/q``."""
+        sp, cp = dr.sincos(phi)
+        v = type(wi)(-su * cp * rq, -sv * sp * rq, 1 / q)
+        nv = dr.norm(v)
+        m = v / nv                           # 1/m_z = q |v|
+        c_im = dr.maximum(dr.dot(wi, m), 0)
+        c_om = dr.maximum(dr.dot(wo, m), 0)
+        trans = (1 - fresnel_dielectric(c_im, ni)) * (1 - fresnel_dielectric(c_om, ni))
+        val = trans * c_im * c_om * (nv * w_phi)
+        if model.gaf == "vcavity":
+            val = val * model.masking(wi, wo, m)
+        return val
 
     @staticmethod
     def post_factor(model, wi, wo):
@@ -197,6 +300,14 @@ class PolarBodyRule:
         if model.gaf != "vcavity":
             res = res * model.masking(wi, wo, type(wi)(0, 0, 1))
         return dr.select((ci > 0) & (co > 0), res, 0)
+
+
+def _spread(x, index, width):
+    """``x`` at the lanes ``index`` of a wide array: gathered when ``x`` has one entry
+    per direction pair (``width``), unchanged when it is uniform (width 1 or a float)."""
+    if not dr.is_array_v(x) or dr.width(x) == 1 or width == 1:
+        return x
+    return dr.gather(type(x), x, index)
 
 
 def _wrap(x):

@@ -35,8 +35,9 @@ _Array = Any
 #: Masking-shadowing options: Smith height-correlated, Smith separable, V-cavity.
 GAF_OPTIONS = ("smith", "smith_separable", "vcavity")
 
-#: Default quadrature node count of the body term (docs/accuracy.md#body-quadrature).
-DEFAULT_BODY_SAMPLES = 180
+#: Default quadrature node count of the body term: the rule that meets 0.5 % against a
+#: brute force on the whole test grid (docs/accuracy.md#body-quadrature).
+DEFAULT_BODY_SAMPLES = 480
 
 
 def flat_body(cos_i: _Array, cos_o: _Array, ni: _Array, kd: _Array,
