@@ -13,8 +13,8 @@ losses and the load average go to ``benchmarks/RESULTS.md`` (section "Fitting").
 
 Also, in the same run: Dr.Jit kernel launches and compilations during the ilstd fit
 (``dr.JitFlag.KernelHistory``), and the body-node trade-off: the same ilstd fit at
-``--body-compare`` node counts (default 180, the plugin's default rule), whose fitted Kd
-shows the bias of the fit's 32-node rule.
+``--body-compare`` node counts (none by default), to compare cheaper or finer rules with
+the fit's default (the 480-node 0.5 % rule).
 
     python benchmarks/bench_fit.py [--stride 1] [--no-write] [--body-compare 180 ...]
 """
@@ -142,7 +142,7 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--stride", type=int, default=1)
     ap.add_argument("--no-write", action="store_true")
-    ap.add_argument("--body-compare", type=int, nargs="*", default=[180])
+    ap.add_argument("--body-compare", type=int, nargs="*", default=[])
     ap.add_argument("--scipy-limit", type=float, default=1200.0,
                     help="stop SciPy after this many seconds (the ratio is then a lower bound)")
     a = ap.parse_args(argv)
@@ -151,6 +151,7 @@ def main(argv=None):
     mi.set_variant("llvm_ad_rgb")
     from ilstd.data import load_rgl
     from ilstd.fit import fit_brdf, initial_guess
+    from ilstd.il import DEFAULT_BODY_SAMPLES
     d = load_rgl(DATA)
     wi, wo, f = d.wi[::a.stride], d.wo[::a.stride], d.f[::a.stride]
     load0 = os.getloadavg()
@@ -220,7 +221,7 @@ def main(argv=None):
         lines += ["Body-node trade-off (the same LM fit, ilstd only):", "",
                   "| body nodes | wall time (s) | steps | final loss | parameters |",
                   "|---|---|---|---|---|",
-                  f"| 32 (fit default) | {t_ilstd:.1f} | {res.steps} | {res.loss:.6g} | {fmt(res.params)} |"]
+                  f"| {DEFAULT_BODY_SAMPLES} (fit default) | {t_ilstd:.1f} | {res.steps} | {res.loss:.6g} | {fmt(res.params)} |"]
         for bs, tb, rb in body:
             lines.append(f"| {bs} | {tb:.1f} | {rb.steps} | {rb.loss:.6g} | {fmt(rb.params)} |")
         lines.append("")

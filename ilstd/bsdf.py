@@ -41,8 +41,8 @@
    * - ``body_samples``
      - integer
      - Quadrature nodes of the body rule: per table entry when the table is
-       built (default 480, the 0.5 % rule), per eval otherwise (default 180;
-       480 for 0.5 % accuracy).  See docs/accuracy.md and docs/performance.md for
+       built (default 480, the 0.5 % rule), per eval otherwise (default 180,
+       unrolled in the render kernel; 480 for 0.5 % accuracy).  See docs/accuracy.md and docs/performance.md for
        the accuracy and speed trade-off.
    * - ``table_theta``, ``table_phi``
      - integer
