@@ -23,7 +23,8 @@ if _HERE not in sys.path:
     sys.path.insert(0, _HERE)
 
 from plot_std_slopes import figure_std_slopes  # noqa: E402
-from figures_render import figure_flat_body, figure_gaf, figure_spheres  # noqa: E402
+from figures_render import (figure_flat_body, figure_gaf, figure_sigma_gamma,  # noqa: E402
+                            figure_spheres, figure_textured)
 from figure_multiscatter import figure_multiple_scattering  # noqa: E402
 
 #: (name, function, caption): the figures, in the order of the paper.
@@ -32,16 +33,25 @@ FIGURES = [
      "Figure 1 (middle): STD slope distributions P22 on a log scale for σ = 0.1 and 0.5, "
      "γ ∈ {2, 4, 8, 49}, Beckmann dashed. γ controls the tails: small γ gives heavy "
      "power-law tails, large γ approaches Beckmann near the peak."),
-    ("fig1_fig4_spheres", figure_spheres,
-     "Figures 1 (left, right) and 4: rough specular IL microfacets (ni = 1.5; the highlight "
+    ("fig1_spheres", figure_spheres,
+     "Figure 1 (left, right): rough specular IL microfacets (ni = 1.5; the highlight "
      "gets more compact as γ grows and wider as σ grows) and rough Lambertian microfacets "
      "(ni = 1; large σ gives the flat-looking, Oren–Nayar-like rough diffuse appearance)."),
+    ("fig4_sigma_gamma", figure_sigma_gamma,
+     "Figure 4 on the paper's grid: σ ∈ {0.1, 0.3} (rows) × γ ∈ {1.55, 8} (columns), ni = 1.5. "
+     "At γ = 1.55 the heavy slope tails spread a faint halo far around the highlight; at γ = 8 "
+     "the highlight is compact, close to Beckmann."),
     ("fig3_flat_body", figure_flat_body,
      "Figure 3: the body BRDF of a flat IL surface (Kd = 0.6): constant Kd/π for ni = 1, "
      "darker and falling off towards grazing angles as ni grows; renders at σ = 0.02."),
     ("fig5_smith_vs_vcavity", figure_gaf,
      "Figure 5: Smith (height-correlated) against Torrance–Sparrow V-cavities at γ = 1.75, "
      "σ = 0.5, ni = 1.5; V-cavities are brighter at grazing angles and retro-reflect."),
+    ("fig_textured_roughness", figure_textured,
+     "Textured roughness: σ varies between 0.03 and 0.5 in stripes around the sphere "
+     "through a bitmap texture, splitting the highlight, and γ alternates between 1.6 and "
+     "20 in bands (middle), beside a uniform sphere at the mean σ. Mitsuba's roughplastic "
+     "cannot texture its roughness."),
     ("fig6_multiple_scattering", figure_multiple_scattering,
      "Figure 6: rough Lambertian microfacets (ni = 1, γ = 8, σ = 0.7, Smith), single scattering "
      "against multiple bounces (the plugin's multiscatter='walk' and 'compensate'). Single "

@@ -77,15 +77,67 @@ def _grid(out, rows, titles, suptitle=None, extra=None):
 KD = [0.55, 0.25, 0.12]
 
 
+def figure_sigma_gamma(out_dir="out", quality="default"):
+    """Figure 4 on the paper's grid: σ ∈ {0.1, 0.3} × γ ∈ {1.55, 8}, ni = 1.5."""
+    res = RenderFigure(path=os.path.join(out_dir, "fig4_sigma_gamma.png"))
+    rows, titles = [], []
+    for sigma in (0.1, 0.3):
+        row, trow = [], []
+        for gamma in (1.55, 8.0):
+            img = render_sphere({"type": "ilstd", "kd": {"type": "rgb", "value": KD},
+                                 "sigma": sigma, "gamma": gamma, "ni": 1.5}, quality)
+            res.images[f"σ={sigma}, γ={gamma:g}"] = img
+            row.append(img)
+            trow.append(f"σ = {sigma}, γ = {gamma:g}")
+        rows.append(row)
+        titles.append(trow)
+    _grid(res.path, rows, titles, "Figure 4: σ (rows) and γ (columns), ni = 1.5")
+    return res
+
+
+def roughness_maps(n=128):
+    """Two raw (H, W, 1) float32 maps over the sphere's (u, v): σ between 0.03 and 0.5 in
+    24 smooth stripes along u (around the sphere, across the highlight), and γ stepping
+    between 1.6 and 20 in bands along v."""
+    u = (np.arange(n) + 0.5) / n
+    sigma = np.broadcast_to(0.03 + 0.47 * (0.5 - 0.5 * np.cos(2 * np.pi * 24 * u))[None, :], (n, n))
+    gamma = np.broadcast_to(np.where((np.arange(n) // (n // 4)) % 2 == 0, 1.6, 20.0)[:, None], (n, n))
+    as_map = lambda a: np.ascontiguousarray(a, dtype=np.float32)[..., None]   # noqa: E731
+    return as_map(sigma), as_map(gamma)
+
+
+def figure_textured(out_dir="out", quality="default"):
+    """A sphere whose σ and γ vary across the surface through bitmap textures, beside the
+    same sphere at the maps' mean σ: something Mitsuba's ``roughplastic`` cannot do."""
+    mi = _mitsuba()
+    sigma, gamma = roughness_maps()
+    res = RenderFigure(path=os.path.join(out_dir, "fig_textured_roughness.png"))
+    tex = lambda a: {"type": "bitmap", "bitmap": mi.Bitmap(a), "raw": True}   # noqa: E731
+    cases = {
+        "σ texture, γ = 2": {"sigma": tex(sigma), "gamma": 2.0},
+        "σ and γ textures": {"sigma": tex(sigma), "gamma": tex(gamma)},
+        "uniform σ = 0.27, γ = 2": {"sigma": round(float(sigma.mean()), 2), "gamma": 2.0},
+    }
+    row = []
+    for name, p in cases.items():
+        img = render_sphere({"type": "ilstd", "kd": {"type": "rgb", "value": KD}, "ni": 1.5, **p},
+                            quality)
+        res.images[name] = img
+        row.append(img)
+    _grid(res.path, [row], [list(cases)],
+          "Textured roughness: σ stripes 0.03–0.5 around the sphere, γ bands 1.6 / 20")
+    return res
+
+
 def figure_spheres(out_dir="out", quality="default"):
-    """Figures 1 (left, right) and 4: rows varying γ and σ, for ni = 1.5 and ni = 1."""
+    """Figure 1 (left, right): rows varying γ and σ, for ni = 1.5 and ni = 1."""
     rows_spec = {
         "specular, σ = 0.1": [{"ni": 1.5, "sigma": 0.1, "gamma": g} for g in (2.0, 4.0, 8.0, 49.0)],
         "specular, γ = 2": [{"ni": 1.5, "sigma": s, "gamma": 2.0} for s in (0.1, 0.3, 0.5)],
         "Lambertian, σ = 0.5": [{"ni": 1.0, "sigma": 0.5, "gamma": g} for g in (2.0, 4.0, 8.0, 49.0)],
         "Lambertian, γ = 2": [{"ni": 1.0, "sigma": s, "gamma": 2.0} for s in (0.1, 0.5, 1.0)],
     }
-    res = RenderFigure(path=os.path.join(out_dir, "fig1_fig4_spheres.png"))
+    res = RenderFigure(path=os.path.join(out_dir, "fig1_spheres.png"))
     rows, titles = [], []
     for name, specs in rows_spec.items():
         row, trow = [], []

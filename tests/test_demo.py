@@ -125,7 +125,7 @@ def test_demo_rejects_bad_arguments():
 def test_rendered_figures_differ_between_parameters(demo_run):
     """The renders are not blank and change with σ, γ, ni and the GAF."""
     _, _, _, results = demo_run
-    imgs = results["fig1_fig4_spheres"].images
+    imgs = results["fig1_spheres"].images
     for img in imgs.values():
         assert np.isfinite(img).all() and img.std() > 1e-3
     keys = list(imgs)
@@ -138,6 +138,16 @@ def test_rendered_figures_differ_between_parameters(demo_run):
     c1, c15 = flat.curves[1.0], flat.curves[1.5]
     assert np.allclose(c1, c1[0]) and c15[-1] < 0.2 * c15[0]
     assert c15[0] < flat.curves[1.33][0] < flat.curves[1.2][0] < c1[0]
+    grid = results["fig4_sigma_gamma"].images           # Figure 4: σ × γ, ni = 1.5
+    assert set(grid) == {f"σ={s}, γ={g}" for s in (0.1, 0.3) for g in ("1.55", "8")}
+    for s in (0.1, 0.3):
+        assert np.abs(grid[f"σ={s}, γ=1.55"] - grid[f"σ={s}, γ=8"]).mean() > 1e-4
+    assert np.abs(grid["σ=0.1, γ=8"] - grid["σ=0.3, γ=8"]).mean() > 1e-4
+    tex = results["fig_textured_roughness"].images      # textured σ (and γ) change the render
+    uniform = tex["uniform σ = 0.27, γ = 2"]
+    for name in ("σ texture, γ = 2", "σ and γ textures"):
+        assert np.isfinite(tex[name]).all() and np.abs(tex[name] - uniform).mean() > 1e-4
+    assert np.abs(tex["σ texture, γ = 2"] - tex["σ and γ textures"]).mean() > 1e-4
     gaf = results["fig5_smith_vs_vcavity"]
     assert np.abs(gaf.images["smith"] - gaf.images["vcavity"]).mean() > 1e-4
     assert not np.allclose(gaf.curves["smith"], gaf.curves["vcavity"])
