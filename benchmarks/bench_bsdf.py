@@ -13,6 +13,8 @@ process, one after the other:
 * ``ilstd_kd0_std`` / ``ilstd_default_std``: the same at γ = 2 + 2^-22 (one float32 ulp
   above 2), which runs the general STD kernels (continued-fraction Λ, STD visible
   sampler): the cost of any other γ;
+* ``ilstd_textured`` / ``ilstd_textured_std``: ``ilstd_default`` / ``ilstd_default_std``
+  with σ from a bitmap texture of values in 0.1–0.6 (the body term's σ stack);
 * ``ilstd_table48``: a 48³ table; ``ilstd_quad180`` / ``ilstd_bs80`` / ``ilstd_bs320`` /
   ``ilstd_bs480``: ``body='quadrature'`` with 180 / 80 / 320 / 480 nodes per eval
   (the fallback for textured σ/γ and anisotropy; 480 meets the 0.5 % body accuracy);
@@ -62,9 +64,22 @@ KD = [0.6, 0.45, 0.3]
 GAMMA_STD = float(np.nextafter(np.float32(2.0), np.float32(3.0)))
 
 
+def sigma_texture(n=64, lo=0.1, hi=0.6, seed=3):
+    """A bitmap texture of σ (raw, bilinear): smooth random values in [lo, hi]."""
+    import mitsuba as mi
+    rng = np.random.default_rng(seed)
+    coarse = rng.uniform(lo, hi, (n // 8, n // 8))
+    img = np.kron(coarse, np.ones((8, 8)))[..., None].astype(np.float32)
+    return {"type": "bitmap", "bitmap": mi.Bitmap(img), "raw": True}
+
+
 def materials():
     base = {"type": "ilstd", "sigma": 0.3, "gamma": 2.0, "ni": 1.5}
     return {
+        # σ textured over 0.1–0.6 (the σ stack of body='table'), γ = 2 and γ = 2 + 1 ulp
+        "ilstd_textured": {**base, "sigma": sigma_texture(), "kd": {"type": "rgb", "value": KD}},
+        "ilstd_textured_std": {**base, "sigma": sigma_texture(), "gamma": GAMMA_STD,
+                               "kd": {"type": "rgb", "value": KD}},
         "roughplastic": {"type": "roughplastic", "distribution": "ggx", "alpha": 0.3, "int_ior": 1.5,
                          "diffuse_reflectance": {"type": "rgb", "value": KD}},
         "ilstd_kd0": {**base, "kd": {"type": "rgb", "value": 0.0}},

@@ -40,6 +40,8 @@ class PluginProperties:
     ``sigma`` is ``None`` when ``anisotropic`` (then ``sigma_u``, ``sigma_v`` are set,
     and the reverse); ``textured``: σ or γ is a texture; ``use_table``: the body term
     is tabulated (``body='table'`` with uniform, isotropic σ, γ on a JIT variant);
+    ``use_stack``: the body term is a stack of tables over σ (``body='table'`` with a
+    textured isotropic σ and a uniform γ on a JIT variant);
     ``multiscatter``: ``None`` for single scattering.
     """
 
@@ -54,10 +56,28 @@ class PluginProperties:
     body: str
     textured: bool
     use_table: bool
+    use_stack: bool
     body_samples: int
     table_theta: int
     table_phi: int
     multiscatter: Optional[PluginMultiscatter]
+
+
+def texture_range(texture) -> tuple[float, float] | None:
+    """``(min, max)`` of the float values a texture holds (its traversed parameters: the
+    pixels of a bitmap, the values of nested textures), or ``None`` when it exposes none."""
+    import numpy as np
+    params = mi.traverse(texture)
+    values = []
+    for key in params.keys():
+        v = params[key]
+        if dr.is_tensor_v(v) or (dr.is_array_v(v) and dr.is_float_v(v)):
+            values.append(np.asarray(dr.detach(v)).ravel())
+    values = [v for v in values if v.size]
+    if not values:
+        return None
+    allv = np.concatenate(values)
+    return float(allv.min()), float(allv.max())
 
 
 def read_properties(props) -> PluginProperties:
@@ -100,14 +120,16 @@ def read_properties(props) -> PluginProperties:
     textured = any(isinstance(v, mi.Texture) for v in roughness + (gamma,))
     # the table needs uniform isotropic σ, γ and JIT arrays (not scalar_* variants)
     use_table = body == "table" and not anisotropic and not textured and dr.is_jit_v(mi.Float)
-    body_samples = _read_int(props, "body_samples", DEFAULT_BUILD_SAMPLES if use_table
+    use_stack = body == "table" and not anisotropic and isinstance(sigma, mi.Texture) and \
+        not isinstance(gamma, mi.Texture) and dr.is_jit_v(mi.Float)
+    body_samples = _read_int(props, "body_samples", DEFAULT_BUILD_SAMPLES if use_table or use_stack
                              else RENDER_BODY_SAMPLES, 1, 4096)
     table_theta = _read_int(props, "table_theta", DEFAULT_TABLE_THETA, 2, 512)
     table_phi = _read_int(props, "table_phi", DEFAULT_TABLE_PHI, 2, 512)
     multiscatter = plugin_options(props, gaf=gaf, textured=textured)
     return PluginProperties(anisotropic=anisotropic, sigma=sigma, sigma_u=sigma_u, sigma_v=sigma_v,
                             gamma=gamma, ni=ni, kd=kd, gaf=gaf, body=body, textured=textured,
-                            use_table=use_table, body_samples=body_samples,
+                            use_table=use_table, use_stack=use_stack, body_samples=body_samples,
                             table_theta=table_theta, table_phi=table_phi,
                             multiscatter=multiscatter)
 

@@ -78,12 +78,13 @@ import mitsuba as mi
 
 from .distributions import GGX, STD, SamplingTables, STDShape
 from .fresnel import diffuse_reflectance_internal
+from .il._body_stack import BodySigmaStack
 from .il._body_table import BodyTable
 from .il import InterfacedLambertian
 from . import sampling
 from ._bsdf_props import GAMMA_MIN as _GAMMA_MIN, SIGMA_MIN as _SIGMA_MIN
 from ._bsdf_props import BODY_OPTIONS as BODY_OPTIONS
-from ._bsdf_props import is_constant_zero as _is_constant_zero, read_properties
+from ._bsdf_props import is_constant_zero as _is_constant_zero, read_properties, texture_range
 
 __all__ = ["bsdf_class", "register", "PLUGIN_NAME", "BODY_OPTIONS"]
 
@@ -102,6 +103,11 @@ def bsdf_class() -> type:
     return _CLASSES[variant]
 
 
+#: σ range of the body stack of a textured σ when the texture exposes no values, and the
+#: floor of its range (a smaller σ takes the body term of σ = 0.01, near the flat limit).
+STACK_SIGMA_MIN, STACK_SIGMA_MAX = 0.01, 1.5
+
+
 def _define_class():
     class ILSTDBSDF(mi.BSDF):
         """Mitsuba BSDF ``ilstd`` (see the module docstring for the parameter table)."""
@@ -116,9 +122,10 @@ def _define_class():
                 self.sigma = p.sigma
             self.gamma, self.ni, self.kd = p.gamma, p.ni, p.kd
             self.gaf, self.body = p.gaf, p.body
-            self._use_table = p.use_table
+            self._use_table, self._use_stack = p.use_table, p.use_stack
             self.body_samples, self.table_theta, self.table_phi = p.body_samples, p.table_theta, p.table_phi
             self._table = None
+            self._stack = None
             self._std_tables = None
             self._ms = p.multiscatter
 
@@ -187,8 +194,24 @@ def _define_class():
                 else:
                     self._table = BodyTable(dist.sigma_u, dist.gamma, self._ni, self.gaf, self.body_samples,
                                             self.table_theta, self.table_phi)
+            if self._use_stack and not self._kd_zero:
+                self._update_stack()
             if self._ms is not None:
                 self._ms.update(std_dist, self._ni, self._r_i, self.gaf, self.body_samples)
+
+        def _update_stack(self):
+            """The σ stack of a textured σ (uniform γ): over the texture's range of values
+            (at least ``STACK_SIGMA_MIN``), re-attached when it still covers it at the same
+            γ and ni, else rebuilt."""
+            rng = texture_range(self.sigma) or (STACK_SIGMA_MIN, STACK_SIGMA_MAX)
+            lo = max(rng[0], STACK_SIGMA_MIN)
+            hi = max(rng[1], lo)
+            gamma = dr.maximum(self.gamma, _GAMMA_MIN)
+            if self._stack is not None and self._stack.can_rebind(lo, hi, gamma, self._ni):
+                self._stack.rebind(gamma, self._ni)
+            else:
+                self._stack = BodySigmaStack(lo, hi, gamma, self._ni, self.gaf, self.body_samples,
+                                             self.table_theta, self.table_phi)
 
         def _gamma_is_two(self):
             """True when γ is a uniform, exact 2.0 that carries no gradient (checked at load
@@ -223,8 +246,9 @@ def _define_class():
             dist = self._uniform_dist if self._uniform_dist is not None else self._distribution(si, active)
             kd = dr.clip(self.kd.eval(si, active), 0.0, 1.0)
             # the body evaluator: the table where there is one, else the polar rule
+            body = self._table if self._table is not None else self._stack
             return InterfacedLambertian(dist, self._ni, kd, gaf=self.gaf, body_samples=self.body_samples,
-                                        body=self._table, r_i=self._r_i, validate=False)
+                                        body=body, r_i=self._r_i, validate=False)
 
         # ------------------------------------------------------------ BSDF API
         def _lobes(self, ctx):
@@ -296,7 +320,7 @@ def _define_class():
         def to_string(self):
             rough = ", ".join(f"{n}={getattr(self, n)}" for n in self._roughness_params())
             return (f"ILSTD[{rough}, gamma={self.gamma}, ni={self.ni}, kd={self.kd}, "
-                    f"gaf='{self.gaf}', body='{self.body}' ({'table' if self._table is not None else 'none: Kd = 0' if self._use_table else 'quadrature'}), "
+                    f"gaf='{self.gaf}', body='{self.body}' ({'table' if self._table is not None else 'σ stack' if self._stack is not None else 'none: Kd = 0' if self._use_table or self._use_stack else 'quadrature'}), "
                     f"body_samples={self.body_samples}]")
 
     return ILSTDBSDF

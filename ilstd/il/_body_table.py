@@ -369,12 +369,13 @@ class _Grid:
         s_max = self.theta_max - self.warp * math.log(math.cos(self.theta_max))
         return self._s_of_theta(th, c) * ((self.n_theta - 1) / s_max)
 
-    def interp(self, values, wi, wo):
-        """Interpolation of a full table ``values`` of this grid at ``(wi, wo)``."""
+    def _cell(self, wi, wo):
+        """Indices and weights of the interpolation at ``(wi, wo)``: the three corners of
+        the (θi, θo) triangle (``base``, ``mid``, ``base + diag``) with their weights, and
+        the φ weights of the corner and its neighbour in φ."""
         t = type(wi.z)
         u_t = dr.uint32_array_t(t)
         nt, nph = self.n_theta, self.n_phi
-        ci, co = wi.z, wo.z
         ui, uo = self._axis(wi), self._axis(wo)
         cross = dr.abs(wi.x * wo.y - wi.y * wo.x)
         dot = dr.fma(wi.x, wo.x, wi.y * wo.y)
@@ -395,17 +396,36 @@ class _Grid:
         # (θi, θo): the two triangles of each cell split along the diagonal θi = θo, on
         # which B has a cusp at φ = 0 (the retro-reflection peak of i = o); φ: linear
         upper = fa <= fb
-        w00 = 1 - dr.maximum(fa, fb)
-        w_mid = dr.abs(fb - fa)
-        w11 = dr.minimum(fa, fb)
-        base = (ka * nt + kb) * nph + kc
-        mid = base + dr.select(upper, u_t(nph), u_t(nt * nph))
+        corners = ((ka * nt + kb) * nph + kc,
+                   (ka * nt + kb) * nph + kc + dr.select(upper, u_t(nph), u_t(nt * nph)),
+                   (ka * nt + kb) * nph + kc + (nt + 1) * nph)
+        weights = (1 - dr.maximum(fa, fb), dr.abs(fb - fa), dr.minimum(fa, fb))
+        return corners, weights, (1 - fc, fc)
+
+    @staticmethod
+    def _gather(values, corners, weights, phi_weights, offset):
+        t = type(weights[0])
         res = 0
-        for off, wc in ((0, 1 - fc), (1, fc)):
-            v = w00 * dr.gather(t, values, base + off) + \
-                w_mid * dr.gather(t, values, mid + off) + \
-                w11 * dr.gather(t, values, base + ((nt + 1) * nph + off))
+        for off, wc in zip((0, 1), phi_weights):
+            v = 0
+            for idx, w in zip(corners, weights):
+                v = v + w * dr.gather(t, values, idx + (offset + off))
             res = res + wc * v
+        return res
+
+    def interp(self, values, wi, wo):
+        """Interpolation of a full table ``values`` of this grid at ``(wi, wo)``."""
+        corners, weights, phi_weights = self._cell(wi, wo)
+        return self._gather(values, corners, weights, phi_weights, 0)
+
+    def interp_stack(self, values, wi, wo, offset, size, slice_weights):
+        """``Σ_j slice_weights[j] · interp(slice offset + j size)`` for a stack of full
+        tables of this grid, one after the other in ``values`` (``offset`` per lane); the
+        cell and its weights are computed once for all slices."""
+        corners, weights, phi_weights = self._cell(wi, wo)
+        res = 0
+        for j, sw in enumerate(slice_weights):
+            res = res + sw * self._gather(values, corners, weights, phi_weights, offset + j * size)
         return res
 
 
