@@ -1,0 +1,178 @@
+"""The σ stack of the body term (a per-lane, textured σ at uniform γ and ni) against the
+independent brute force of ``bsdf_reference``: values within 0.5 % per lane, derivatives
+∂f_b/∂σ (per lane, reverse mode), ∂f_b/∂γ and ∂f_b/∂ni (forward mode) within 1 % of
+central differences of the reference (as elasticities ∂ log f_b/∂ log p: 1 %, or 0.01
+where they are below 1); reciprocity; and the plugin's textured σ."""
+import math
+
+import numpy as np
+import pytest
+
+import drjit as dr
+import mitsuba as mi
+from drjit.llvm.ad import Array3f, Float
+
+import bsdf_reference as R
+from conftest import tiered
+from ilstd.distributions import STD
+from ilstd.il import InterfacedLambertian
+from ilstd.il._body_stack import BodySigmaStack
+from ilstd._bsdf_props import texture_range
+
+SIGMA_RANGE = (0.1, 0.6)
+CONFIGS = [("smith", 1.6, 1.5), ("smith_separable", 3.0, 1.0), ("vcavity", 8.0, 2.5),
+           ("smith", 30.0, 2.5)]
+
+
+def _directions(rng, n):
+    """Direction pairs up to 87°, a third of them with both θ in 75–87°."""
+    lo = np.where(np.arange(n) % 3 == 0, 75.0, 0.0)
+    th = np.radians(rng.uniform(lo[:, None], 87.0, (n, 2)))
+    ph = rng.uniform(0, 2 * np.pi, (n, 2))
+    d = np.stack([np.sin(th) * np.cos(ph), np.sin(th) * np.sin(ph), np.cos(th)], -1)
+    return d[:, 0], d[:, 1]
+
+
+def _vec(a):
+    return Array3f(*[Float(np.ascontiguousarray(c)) for c in np.asarray(a, np.float32).T])
+
+
+def _ref_body(i, o, sigma, gamma, ni, gaf):
+    """B(i, o) = f_b / body factor, by the brute force."""
+    return R.body_integral_of(R._body_h(i, o, sigma, gamma, ni, gaf), i, o, sigma, gamma)
+
+
+def _stack_body(stack, wi, wo, sigma, gamma, ni, gaf):
+    model = InterfacedLambertian(STD(sigma, gamma, validate=False), ni, 1.0, gaf=gaf, validate=False)
+    return stack.integral(model, _vec(wi), _vec(wo))
+
+
+@pytest.fixture(scope="module")
+def stacks():
+    """One stack per configuration, built on first use."""
+    cache = {}
+
+    def get(gaf, gamma, ni, grad=False):
+        key = (gaf, gamma, ni, grad)
+        if key not in cache:
+            g, n = dr.opaque(Float, gamma), dr.opaque(Float, ni)
+            if grad:
+                dr.enable_grad(g, n)
+            cache[key] = (BodySigmaStack(*SIGMA_RANGE, g, n, gaf), g, n)
+        return cache[key]
+    return get
+
+
+@pytest.mark.parametrize(*tiered("gaf,gamma,ni", CONFIGS, fast=[("smith", 1.6, 1.5)]))
+def test_sigma_stack_matches_bruteforce_per_lane(stacks, gaf, gamma, ni):
+    rng = np.random.default_rng(11)
+    n = 60
+    wi, wo = _directions(rng, n)
+    sigma = np.exp(rng.uniform(*np.log(SIGMA_RANGE), n))
+    stack, g, nn = stacks(gaf, gamma, ni)
+    got = _stack_body(stack, wi, wo, Float(sigma), g, nn, gaf).numpy()
+    ref = np.array([_ref_body(i, o, s, gamma, ni, gaf) for i, o, s in zip(wi, wo, sigma)])
+    rel = np.abs(got / ref - 1)
+    assert rel.max() < 5e-3, (rel.max(), np.argmax(rel))
+
+
+def test_sigma_stack_derivatives_match_reference_differences(stacks):
+    gaf, gamma, ni = "smith", 1.8, 1.5
+    rng = np.random.default_rng(12)
+    n = 16
+    wi, wo = _directions(rng, n)
+    sigma0 = np.exp(rng.uniform(*np.log((0.12, 0.5)), n))
+    stack, g, nn = stacks(gaf, gamma, ni, grad=True)
+    per_param = {}
+    for name, p in (("gamma", g), ("ni", nn)):            # forward mode; edges kept
+        y = _stack_body(stack, wi, wo, Float(sigma0), g, nn, gaf)
+        dr.forward_from(p, flags=dr.ADFlag.ClearInterior | dr.ADFlag.ClearInput)
+        per_param[name] = dr.grad(y).numpy()
+    sigma = Float(sigma0)                                  # per lane: reverse mode
+    dr.enable_grad(sigma)
+    y = _stack_body(stack, wi, wo, sigma, g, nn, gaf)
+    dr.backward(dr.sum(y))
+    d_sigma = dr.grad(sigma).numpy()
+
+    def fd(k, **kw):
+        args = dict(sigma=sigma0[k], gamma=gamma, ni=ni)
+        (name, h), = kw.items()
+        lo, hi = dict(args), dict(args)
+        lo[name] -= h
+        hi[name] += h
+        return (_ref_body(wi[k], wo[k], gaf=gaf, **hi) - _ref_body(wi[k], wo[k], gaf=gaf, **lo)) / (2 * h)
+    for k in range(n):
+        value = _ref_body(wi[k], wo[k], sigma0[k], gamma, ni, gaf)
+        params = dict(sigma=sigma0[k], gamma=gamma, ni=ni)
+        for name, got, h in (("sigma", d_sigma[k], 1e-3 * sigma0[k]), ("gamma", per_param["gamma"][k], 1e-3),
+                             ("ni", per_param["ni"][k], 1e-3)):
+            want = fd(k, **{name: h})
+            # the elasticity ∂ log B/∂ log p within 1 %, or within 0.01 where it is below 1
+            scale = value / params[name]
+            assert abs(got - want) <= 0.01 * max(abs(want), scale), (name, k, got, want, scale)
+
+
+def test_sigma_stack_is_reciprocal(stacks):
+    rng = np.random.default_rng(13)
+    wi, wo = _directions(rng, 500)
+    sigma = Float(np.exp(rng.uniform(*np.log(SIGMA_RANGE), 500)))
+    stack, g, nn = stacks("smith", 1.6, 1.5)
+    a = _stack_body(stack, wi, wo, sigma, g, nn, "smith").numpy()
+    b = _stack_body(stack, wo, wi, sigma, g, nn, "smith").numpy()
+    np.testing.assert_allclose(a, b, rtol=2e-6)
+
+
+def test_sigma_stack_rejects_bad_ranges():
+    with pytest.raises(ValueError, match="sigma_min"):
+        BodySigmaStack(0.5, 0.1, dr.opaque(Float, 2.0), dr.opaque(Float, 1.5))
+    with pytest.raises(ValueError, match="step"):
+        BodySigmaStack(0.1, 0.5, dr.opaque(Float, 2.0), dr.opaque(Float, 1.5), step=0.0)
+
+
+def _plugin(sigma, **kw):
+    return mi.load_dict({"type": "ilstd", "gamma": 1.8, "ni": 1.5, "kd": 0.6, "sigma": sigma, **kw})
+
+
+def _eval(bsdf, wi, wo, uv):
+    si = dr.zeros(mi.SurfaceInteraction3f, len(wi))
+    si.uv = mi.Point2f(*[Float(c) for c in np.asarray(uv, np.float32).T])
+    si.wi = _vec(wi)
+    si.n = mi.Vector3f(0, 0, 1)
+    si.sh_frame = mi.Frame3f(si.n)
+    return bsdf.eval(mi.BSDFContext(), si, _vec(wo)).numpy()
+
+
+def test_plugin_constant_texture_equals_uniform_sigma():
+    """A σ texture of one value gives the uniform table's f exactly (the stack's node at
+    that σ is the uniform table)."""
+    rng = np.random.default_rng(14)
+    wi, wo = _directions(rng, 2000)
+    uv = rng.uniform(0, 1, (2000, 2))
+    tex = {"type": "bitmap", "bitmap": mi.Bitmap(np.full((4, 4, 1), 0.3, np.float32)), "raw": True}
+    textured = _plugin(tex)
+    assert "σ stack" in str(textured)
+    np.testing.assert_allclose(_eval(textured, wi, wo, uv), _eval(_plugin(0.3), wi, wo, uv), rtol=2e-6)
+
+
+def test_plugin_textured_sigma_follows_the_texture():
+    """Per lane, the textured plugin's f at the texel's σ equals the uniform plugin at
+    that σ within 0.5 % (nearest-texel lookup)."""
+    rng = np.random.default_rng(15)
+    values = np.array([[0.12, 0.45], [0.3, 0.58]], np.float32)
+    tex = {"type": "bitmap", "bitmap": mi.Bitmap(values[..., None]), "raw": True,
+           "filter_type": "nearest"}
+    textured = _plugin(tex)
+    n = 400
+    wi, wo = _directions(rng, n)
+    for (r, c), s in np.ndenumerate(values):
+        uv = np.tile([(c + 0.5) / 2, (r + 0.5) / 2], (n, 1))
+        got = _eval(textured, wi, wo, uv)
+        want = _eval(_plugin(float(s)), wi, wo, uv)
+        assert np.all(np.abs(got / want - 1) < 5e-3), (s, np.abs(got / want - 1).max())
+
+
+def test_texture_range():
+    tex = mi.load_dict({"type": "bitmap", "bitmap": mi.Bitmap(np.array([[[0.2]], [[0.7]]], np.float32)),
+                        "raw": True})
+    lo, hi = texture_range(tex)
+    assert math.isclose(lo, 0.2, rel_tol=1e-6) and math.isclose(hi, 0.7, rel_tol=1e-6)
