@@ -34,9 +34,10 @@
      - How the body term is evaluated: ``table`` (default) or ``quadrature``.
        ``table`` interpolates a differentiable table of the body integral over
        (θi, θo, φ), built with AD at load time and in ``parameters_changed``
-       (``BodyTable`` of :mod:`ilstd.il`); it needs uniform, isotropic σ and γ and a JIT
-       variant, and falls back to the quadrature otherwise (textured σ/γ,
-       ``sigma_u``/``sigma_v``, ``scalar_*`` variants).  ``quadrature``
+       (``BodyTable`` of :mod:`ilstd.il`); a textured isotropic σ with a uniform γ
+       interpolates a stack of such tables over the texture's σ range (cubic in
+       log σ).  Both need a JIT variant; textured γ, ``sigma_u``/``sigma_v`` and
+       ``scalar_*`` variants fall back to the quadrature.  ``quadrature``
        evaluates the polar product rule at every eval (the reference).
    * - ``body_samples``
      - integer
