@@ -80,18 +80,26 @@ KD = [0.55, 0.25, 0.12]
 def figure_sigma_gamma(out_dir="out", quality="default"):
     """Figure 4 on the paper's grid: σ ∈ {0.1, 0.3} × γ ∈ {1.55, 8}, ni = 1.5."""
     res = RenderFigure(path=os.path.join(out_dir, "fig4_sigma_gamma.png"))
+    rows = [(f"σ = {s}", [{"ni": 1.5, "sigma": s, "gamma": g} for g in (1.55, 8.0)]) for s in (0.1, 0.3)]
+    return _sphere_grid(res, rows, quality, lambda name, p: f"σ={p['sigma']}, γ={p['gamma']:g}",
+                        lambda p: f"σ = {p['sigma']}, γ = {p['gamma']:g}",
+                        "Figure 4: σ (rows) and γ (columns), ni = 1.5")
+
+
+def _sphere_grid(res, rows_spec, quality, key, title, suptitle):
+    """Render a grid of spheres, a row per ``(name, [plugin parameters])`` of ``rows_spec``,
+    into ``res.images[key(name, p)]`` and the picture ``res.path``."""
     rows, titles = [], []
-    for sigma in (0.1, 0.3):
+    for name, specs in rows_spec:
         row, trow = [], []
-        for gamma in (1.55, 8.0):
-            img = render_sphere({"type": "ilstd", "kd": {"type": "rgb", "value": KD},
-                                 "sigma": sigma, "gamma": gamma, "ni": 1.5}, quality)
-            res.images[f"σ={sigma}, γ={gamma:g}"] = img
+        for p in specs:
+            img = render_sphere({"type": "ilstd", "kd": {"type": "rgb", "value": KD}, **p}, quality)
+            res.images[key(name, p)] = img
             row.append(img)
-            trow.append(f"σ = {sigma}, γ = {gamma:g}")
+            trow.append(title(p))
         rows.append(row)
         titles.append(trow)
-    _grid(res.path, rows, titles, "Figure 4: σ (rows) and γ (columns), ni = 1.5")
+    _grid(res.path, rows, titles, suptitle)
     return res
 
 
@@ -138,19 +146,10 @@ def figure_spheres(out_dir="out", quality="default"):
         "Lambertian, γ = 2": [{"ni": 1.0, "sigma": s, "gamma": 2.0} for s in (0.1, 0.5, 1.0)],
     }
     res = RenderFigure(path=os.path.join(out_dir, "fig1_spheres.png"))
-    rows, titles = [], []
-    for name, specs in rows_spec.items():
-        row, trow = [], []
-        for p in specs:
-            img = render_sphere({"type": "ilstd", "kd": {"type": "rgb", "value": KD}, **p}, quality)
-            key = f"{name}: σ={p['sigma']}, γ={p['gamma']:g}"
-            res.images[key] = img
-            row.append(img)
-            trow.append(f"σ={p['sigma']}, γ={p['gamma']:g}, ni={p['ni']}")
-        rows.append(row)
-        titles.append(trow)
-    _grid(res.path, rows, titles, "Rough specular (ni = 1.5) and rough Lambertian (ni = 1) IL microfacets")
-    return res
+    return _sphere_grid(res, list(rows_spec.items()), quality,
+                        lambda name, p: f"{name}: σ={p['sigma']}, γ={p['gamma']:g}",
+                        lambda p: f"σ={p['sigma']}, γ={p['gamma']:g}, ni={p['ni']}",
+                        "Rough specular (ni = 1.5) and rough Lambertian (ni = 1) IL microfacets")
 
 
 def figure_flat_body(out_dir="out", quality="default"):
