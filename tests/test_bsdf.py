@@ -846,10 +846,11 @@ def test_textured_scene_renders_without_nan():
 def test_textured_sigma_uses_uniform_gamma_lambda_fit():
     """Textured σ, uniform γ: the plugin fits STD's float32 Λ once per γ (parameters_changed) and
     the per-lane STD rebuilt in eval/sample uses it (in a render, a symbolic scope, it could not
-    make one); values equal those of the continued-fraction reference path."""
+    make one); values equal those of the continued-fraction reference path.  Kd = 0: the
+    specular term and the pdf are what use Λ per lane."""
     rng = np.random.default_rng(4)
     sig_img = mi.Bitmap(rng.uniform(0.02, 0.8, (8, 8, 1)).astype(np.float32))
-    bsdf = mi.load_dict({"type": "ilstd", "gamma": 3.0, "ni": 1.5, "kd": 0.5,
+    bsdf = mi.load_dict({"type": "ilstd", "gamma": 3.0, "ni": 1.5, "kd": 0.0,
                          "sigma": {"type": "bitmap", "bitmap": sig_img, "raw": True}})
     assert bsdf._uniform_dist is None and bsdf._std_shape._lambda_fit is not None
     n = 512
