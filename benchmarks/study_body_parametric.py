@@ -7,28 +7,37 @@ function of ``x = (θi, θo, φ)`` *and* of the parameter coordinates
 
     u = log σ  on [log 0.01, log 1.5],
     v = 1/(γ − 1)  on [0, 1/0.55]  (v = 0: the Beckmann limit),
-    w = ni  on [1, 2.5].
+    w = ni  on [1, 2.5]  (the grids use asinh(sqrt(ni² − 1)/η0), see ``axis``).
 
 This script measures, on the half table ``BodyTable(...)._base`` of a coarse x-grid (the
 vector of ``log R`` over the x-nodes θi ≤ θo, one "slice" per parameter point):
 
-``axis``
-    per-axis interpolation error: along one parameter axis with the other two fixed, the
-    slices at n nodes are interpolated (piecewise linear, Catmull-Rom, not-a-knot cubic
-    spline on uniform nodes; global polynomial at Chebyshev–Lobatto nodes) and compared with
-    the slices at the 2n−1 … points of a dense uniform line; also alternative coordinates
-    (σ, σ², ``log R/σ²`` in log σ; ``(γ − 1)^(-1/2)``).
-``lowrank``
-    SVD of the matrix [x-node, parameter point] of ``log R`` on a uniform tensor grid in
-    (u, v, w): the error vs rank K on the grid (training) and on random held-out points
-    (least-squares projection: the best coefficients), and the error when the coefficients
-    ``c_k(u, v, w)`` are interpolated (trilinear, tricubic Catmull-Rom, cubic spline) from the
-    grid or from its every-other-node subgrid.
-``fixedni``
-    the same with ni fixed (``--fixed-ni``, default 1.5): (σ, γ) only.
 ``cost``
     the time of one slice on this x-grid and on the default 96 × 96 × 96 grid, from which the
     build times of the representations are estimated.
+``limit``
+    the ends of the parameter box: STD at large γ against the Beckmann slice (v = 0), and
+    ``log R`` at σ = 0.01 (how far the flat limit R = 1 still is).
+``axis``
+    per-axis interpolation error: along one parameter axis with the other two fixed, the
+    slices at n nodes are interpolated and compared with the slices at the points of a dense
+    uniform line (``--dense`` intervals; the nodes of the uniform methods are a subset of it):
+    piecewise linear, Catmull-Rom and not-a-knot cubic spline on uniform nodes; on
+    Chebyshev–Lobatto nodes the global polynomial (``cheb``) and Catmull-Rom and the cubic
+    spline in the Chebyshev angle ``t`` (``catmull_t``, ``spline_t``: piecewise cubics on
+    nodes that are dense at both ends, 4 taps per axis).  Coordinates: log σ, σ, σ² and
+    ``log R/σ²`` in log σ; 1/(γ − 1), (γ − 1)^(-1/2), 1/(γ − 3/2); ni, ``η = sqrt(ni² − 1)``
+    and ``asinh(η/η0)``.
+``lowrank``
+    SVD of the matrix [parameter point, x-node] of ``log R`` on a tensor grid in
+    (``--coords``; uniform or Chebyshev–Lobatto nodes): the error vs rank K on the grid and on
+    random held-out points with the best (least-squares) coefficients, with the coefficients
+    ``c_k`` interpolated from the grid (and from its every-other-node subgrid), and with the
+    coefficients fitted to only M x-nodes (pivoted QR): what a per-step rebuild from a
+    quadrature at M directions would give.  The basis is fitted either to the x-nodes up to
+    the first θ node ≥ 87° (``ok``: the nodes that interpolation up to 87° uses) or to all.
+``fixedni``
+    the same with ni fixed (``--fixed-ni-value``, default 1.5): (σ, γ) only.
 
 Errors are ``max |Δ log R|`` over the x-nodes (≈ the relative error of B), in percent, over
 all nodes and over the nodes with θi, θo ≤ 87° (``--theta-ok``).  The slices are computed by
@@ -40,9 +49,9 @@ Computed slices are cached, one ``.npz`` per slice, under ``--cache`` (default
 Usage::
 
     python benchmarks/study_body_parametric.py --quick
-    python benchmarks/study_body_parametric.py --parts axis --gaf smith
-    python benchmarks/study_body_parametric.py --parts lowrank,fixedni --grid 13,9,7
-    python benchmarks/study_body_parametric.py --parts cost
+    python benchmarks/study_body_parametric.py --parts cost,limit,axis --gaf smith
+    python benchmarks/study_body_parametric.py --parts lowrank --grid 13,13,13
+    python benchmarks/study_body_parametric.py --parts fixedni --grid 25,25,1
 
 Run with ``DRJIT_LIBLLVM_PATH`` set as for the tests; it uses one Dr.Jit thread
 (``--threads``) and one BLAS thread.
@@ -86,7 +95,7 @@ class Slices:
         self.gaf, self.n_theta, self.n_phi = gaf, n_theta, n_phi
         self.dir = os.path.join(cache, f"{gaf}-{n_theta}x{n_phi}")
         os.makedirs(self.dir, exist_ok=True)
-        grid = _Grid(n_theta, n_phi, math.radians(THETA_MAX_DEG), 1.0, 0.5)   # BodyTable's defaults
+        self.grid = grid = _Grid(n_theta, n_phi, math.radians(THETA_MAX_DEG), 1.0, 0.5)   # BodyTable's defaults
         th = np.degrees(np.asarray(grid.theta_nodes()))
         a_idx, b_idx = np.triu_indices(n_theta)
         self.theta_i = np.repeat(th[a_idx], n_phi)
@@ -125,6 +134,43 @@ class Slices:
             return values, time.perf_counter() - t0
         finally:
             dists.STD = orig
+
+    def at_nodes(self, points, nodes, chunk=1 << 18):
+        """``log R`` (P, len(nodes)) at the half-table x-nodes ``nodes`` for the (σ, γ, ni)
+        ``points``, by the same rule as the slices with per-lane parameters (no cache)."""
+        dr, Float = self.dr, self.Float
+        from drjit.llvm.ad import Array3f
+        import ilstd.distributions as dists
+        from ilstd.il._body_quadrature import PolarBodyRule
+        from ilstd.il._body_table import DEFAULT_BUILD_SAMPLES, BodyTable
+        if getattr(self, "_dirs", None) is None:
+            wi, wo, _ = self.grid.nodes(Float)
+            self._dirs = (np.asarray(wi.numpy()), np.asarray(wo.numpy()))   # (3, n_x) each
+        ctx = type("Ctx", (), {})()         # what BodyTable._integrate reads of its table
+        ctx.rule, ctx.gaf, ctx.body_samples = PolarBodyRule(DEFAULT_BUILD_SAMPLES), self.gaf, DEFAULT_BUILD_SAMPLES
+        nodes = np.asarray(nodes)
+        out = np.empty((len(points), len(nodes)))
+        pts = np.asarray(points, float)
+        per = max(1, chunk // len(nodes))
+        orig = dists.STD
+        try:
+            for beck in (False, True):
+                idx = np.flatnonzero(np.isinf(pts[:, 1]) == beck)
+                if beck:
+                    dists.STD = lambda s_, g_, validate=False: dists.Beckmann(s_, validate=validate)
+                for c0 in range(0, len(idx), per):
+                    sel = idx[c0:c0 + per]
+                    rep = lambda a: Float(np.repeat(a, len(nodes)).astype(np.float32))   # noqa: E731
+                    g = np.where(np.isinf(pts[sel, 1]), 2.0, pts[sel, 1])
+                    params = [rep(pts[sel, 0]), rep(g), rep(pts[sel, 2])]
+                    wi, wo = (Array3f(*[np.tile(d[c][nodes], len(sel)).astype(np.float32) for c in range(3)])
+                              for d in self._dirs)
+                    s_val, q_val, _, _ = BodyTable._integrate(ctx, params, [], wi, wo)
+                    vals = dr.log(dr.maximum(s_val * q_val, 1e-30))
+                    out[sel] = np.asarray(vals.numpy(), float).reshape(len(sel), len(nodes))
+        finally:
+            dists.STD = orig
+        return out
 
     def get(self, sigma, gamma, ni):
         """The half table of ``log R`` at (σ, γ, ni) (float64 copy of the float32 values)."""
@@ -486,7 +532,7 @@ def study_lowrank(slices, args, mask, ni_fixed=None):
         rows = slices.mask(th_fit) if fit == "ok" else np.ones(slices.n_x, bool)
         t0 = time.perf_counter()
         u_, sv, vt = np.linalg.svd(a_sub[:, rows], full_matrices=False)
-        k_max = min(max(max(ranks), 4 * max(args.interp_ranks)), len(sv))
+        k_max = min(max(max(ranks), 4 * max(args.interp_ranks), 2 * args.fine_rank * bool(args.fine_grid)), len(sv))
         # the basis on every row: V^T = S⁻¹ Uᵀ A (equal to vt on the fitted rows)
         b_all = (u_[:, :k_max] / sv[:k_max]).T @ a_sub
         bases[fit] = (rows, b_all.astype(np.float32))
@@ -548,6 +594,9 @@ def study_lowrank(slices, args, mask, ni_fixed=None):
             cells.append(fmt_pair(err(a_held - (coef.T @ bk), mask)))
         print(f"| {k} | " + " | ".join(cells) + " |")
     sys.stdout.flush()
+    if args.fine_grid:
+        study_fine_grid(slices, args, mask, rows, b_all, names, coords, n_axes, ni_fixed, a_held, q_held,
+                        p_held, label)
     # which coefficients are rough: the error each one adds when interpolated (full grid)
     k_max = max(k_list)
     cubic = [m for m in args.grid_methods if m != "linear"][0]
@@ -556,6 +605,43 @@ def study_lowrank(slices, args, mask, ni_fixed=None):
     contrib = [100 * np.abs(np.outer(ci[:, k] - c_best[:, k], b_all[k])[:, mask]).max() for k in range(k_max)]
     print(f"\nper-coefficient error of {cubic} on the full grid, max |Δc_k b_k| over θ ≤ {args.theta_ok:g}° "
           f"(%): " + ", ".join(f"{k}: {e:.2g}" for k, e in enumerate(contrib)))
+    sys.stdout.flush()
+
+
+def study_fine_grid(slices, args, mask, rows, b_all, names, coords, n_axes, ni_fixed, a_held, q_held, p_held,
+                    label):
+    """Coefficients on a finer Lobatto grid (``--fine-grid`` nodes per axis) fitted to the rule at
+    M = 2K x-nodes per grid point (no slices), interpolated to the held-out points."""
+    from scipy.linalg import qr
+    k = args.fine_rank
+    m = 2 * k
+    b = b_all[:k].astype(np.float64)
+    _, _, piv = qr(b_all[:m, rows].astype(np.float64), pivoting=True, mode="economic")
+    sel = np.flatnonzero(rows)[piv[:m]]
+    n = args.fine_grid
+    axes = [lobatto(*axis_range(names[j], coords[j]), n - 1) for j in range(n_axes)]
+    params = [[AXES[names[j]][coords[j]][1](q) for q in axes[j]] for j in range(n_axes)]
+    if ni_fixed is not None:
+        params.append([ni_fixed])
+    pts = [(s_, g_, n_) for s_ in params[0] for g_ in params[1] for n_ in params[2]]
+    t0 = time.perf_counter()
+    # check of the per-lane path against the slices at the held-out points
+    chk = slices.at_nodes(p_held[:5], sel)
+    dev = np.abs(chk - a_held[:5][:, sel]).max()
+    vals = slices.at_nodes(pts, sel)
+    dt = time.perf_counter() - t0
+    coef, *_ = np.linalg.lstsq(b[:, sel].T, vals.T, rcond=None)
+    c_grid = coef.T.reshape([len(a) for a in axes] + [k])
+    print(f"\n#### [{slices.gaf}] coefficients on a {' × '.join(str(len(a)) for a in axes)} Lobatto grid from "
+          f"the rule at M = {m} x-nodes per point (K = {k}), interpolated to the held-out points, {label}: "
+          f"max |Δ log R| (%), all / θ ≤ {args.theta_ok:g}°\n")
+    print(f"({len(pts)} points × {m} nodes = {len(pts) * m} rule evaluations, {dt:.0f} s; per-lane path against "
+          f"the slices: max |Δ log R| {dev:.2g})\n")
+    print("| method | error |")
+    print("|---|---|")
+    for method in args.grid_methods:
+        ci = interp_grid(method, axes, c_grid, q_held)
+        print(f"| {method} | {fmt_pair(err(a_held - ci @ b, mask))} |")
     sys.stdout.flush()
 
 
@@ -640,6 +726,9 @@ def main(argv=None):
     ap.add_argument("--fit-rows", type=lambda x: x.split(","), default=["ok", "all"],
                     help="rows the SVD fits: ok (θ up to the first node ≥ --theta-ok) and/or all")
     ap.add_argument("--grid-strides", type=ints, default=[1, 2], help="coefficient grids: every k-th node")
+    ap.add_argument("--fine-grid", type=int, default=0,
+                    help="also: coefficients on an N-node-per-axis Lobatto grid fitted to the rule at 2K x-nodes")
+    ap.add_argument("--fine-rank", type=int, default=64, help="K of --fine-grid")
     ap.add_argument("--grid-spacing", choices=("uniform", "lobatto"), default="lobatto",
                     help="grid nodes per axis: uniform, or Chebyshev–Lobatto (uniform in the angle t)")
     ap.add_argument("--grid-methods", type=lambda x: x.split(","), default=None,
