@@ -327,10 +327,6 @@ def interp_weights(method, nodes, query):
     raise ValueError(method)
 
 
-#: gathers (taps) per axis of each method, for the cost table
-TAPS = {"linear": 2, "catmull": 4, "spline": 4}
-
-
 def err(delta, mask):
     """(max over all x-nodes, max over the masked ones) of |delta| (..., n_x), in percent."""
     a = np.abs(delta)
@@ -687,6 +683,13 @@ def study_cost(slices, args):
     np.linalg.svd(a, full_matrices=False)
     t_svd = time.perf_counter() - t0
     print(f"SVD of 300 × {slices.n_x}: {t_svd:.1f} s (× {HALF_96 / slices.n_x:.1f} for the 96³ half table)")
+    # sizes and gathers of a basis of K vectors on the 96³ x-grid with a coefficient grid
+    print("\n| K | basis floats (96³ half / full) | coefficient grid floats | scalar gathers per eval, "
+          "per-lane coefficients (bicubic / tricubic) |")
+    print("|---|---|---|---|")
+    for k in (32, 48, 64):
+        print(f"| {k} | {k * HALF_96 / 1e6:.1f} M / {k * FULL_96 / 1e6:.1f} M | 25² K = {25 ** 2 * k}, "
+              f"25³ K = {25 ** 3 * k} | {(16 + 6) * k} / {(64 + 6) * k} |")
 
 
 # ================================================================ main
@@ -717,9 +720,10 @@ def main(argv=None):
     ap.add_argument("--alt-reduced", action=argparse.BooleanOptionalAction, default=True,
                     help="alternative coordinates on a subset of the lines")
     ap.add_argument("--axis-coords", default=None,
-                    help="only these coordinates: logsigma, logsigma-ratio, sigma, sigma2, inv, invsqrt, inv15, ni, eta, asinh")
-    ap.add_argument("--grid", type=ints, default=[13, 9, 7],
-                    help="parameter grid: nodes per axis (σ, γ, ni), uniform in --coords")
+                    help="only these coordinates: logsigma, logsigma-ratio, sigma, sigma2, inv, invsqrt, inv15, "
+                         "ni, eta, asinh")
+    ap.add_argument("--grid", type=ints, default=[13, 13, 13],
+                    help="parameter grid: nodes per axis (σ, γ, ni) in --coords (--fixedni uses the first two)")
     ap.add_argument("--coords", type=lambda x: x.split(","), default=["logsigma", "inv", "asinh"],
                     help="grid coordinates of σ, γ, ni (names as in --axis-coords)")
     ap.add_argument("--basis-stride", type=int, default=1, help="basis from every k-th grid node per axis")
@@ -743,7 +747,7 @@ def main(argv=None):
     ap.add_argument("--cache", default="/tmp/study-cache")
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--quick", action="store_true",
-                    help="a small run: 24×24 x-grid, 2 lines per axis, 12-interval lines, 5×4×3 grid")
+                    help="a small run: 24×24×24 x-grid, few lines per axis, 12-interval lines, 5×5×3 grid")
     args = ap.parse_args(argv)
     if args.quick:
         args.n_theta = args.n_phi = 24
