@@ -36,6 +36,8 @@ vector of ``log R`` over the x-nodes θi ≤ θo, one "slice" per parameter poin
     coefficients fitted to only M x-nodes (pivoted QR): what a per-step rebuild from a
     quadrature at M directions would give.  The basis is fitted either to the x-nodes up to
     the first θ node ≥ 87° (``ok``: the nodes that interpolation up to 87° uses) or to all.
+    ``--fine-grid N``: also coefficients on an N-node Lobatto grid per axis, fitted to the rule
+    at 2K x-nodes per grid point with per-lane parameters (no slices), interpolated.
 ``fixedni``
     the same with ni fixed (``--fixed-ni-value``, default 1.5): (σ, γ) only.
 
