@@ -105,7 +105,7 @@ def bsdf_class() -> type:
 
 
 #: σ range of the body stack of a textured σ when the texture exposes no values, and the
-#: floor of its range (a smaller σ takes the body term of σ = 0.01, near the flat limit).
+#: floor of its range (a smaller σ takes the body term of σ = 0.01).
 STACK_SIGMA_MIN, STACK_SIGMA_MAX = 0.01, 1.5
 
 
