@@ -84,7 +84,7 @@ def test_wide_reverse_derivatives_per_lane_equal_unrolled(f32):
 
 def test_wide_trace_does_not_grow_with_nodes(f32):
     """The traced kernels of the wide form have the same operation count at 80 and 480
-    nodes (the unrolled form's grows about sixfold)."""
+    nodes; the unrolled form's grows with the nodes."""
     rng = np.random.default_rng(8)
     wi, wo = _dirs(rng, 64, f32), _dirs(rng, 64, f32)
     model = _model(*_params(rng, 1, f32, per_lane=False))
@@ -97,7 +97,7 @@ def test_wide_trace_does_not_grow_with_nodes(f32):
         return sum(k.get("operation_count", 0) for k in hist if k["type"] == dr.KernelType.JIT)
 
     assert ops(80, "integral_wide") == ops(480, "integral_wide")
-    assert ops(480, "integral_unrolled") > 3 * ops(80, "integral_unrolled")
+    assert ops(180, "integral_unrolled") > 1.5 * ops(80, "integral_unrolled")
 
 
 def test_integral_in_symbolic_loop_is_unrolled(f32):

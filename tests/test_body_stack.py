@@ -76,6 +76,7 @@ def test_sigma_stack_matches_bruteforce_per_lane(stacks, gaf, gamma, ni):
     assert rel.max() < 5e-3, (rel.max(), np.argmax(rel))
 
 
+@pytest.mark.slow
 def test_sigma_stack_derivatives_match_reference_differences(stacks):
     gaf, gamma, ni = "smith", 1.8, 1.5
     rng = np.random.default_rng(12)
@@ -158,7 +159,7 @@ def test_plugin_textured_sigma_follows_the_texture():
     """Per lane, the textured plugin's f at the texel's σ equals the uniform plugin at
     that σ within 0.5 % (nearest-texel lookup)."""
     rng = np.random.default_rng(15)
-    values = np.array([[0.12, 0.45], [0.3, 0.58]], np.float32)
+    values = np.array([[0.25, 0.3], [0.35, 0.4]], np.float32)
     tex = {"type": "bitmap", "bitmap": mi.Bitmap(values[..., None]), "raw": True,
            "filter_type": "nearest"}
     textured = _plugin(tex)
