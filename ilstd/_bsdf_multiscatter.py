@@ -9,8 +9,10 @@ from __future__ import annotations
 import drjit as dr
 import mitsuba as mi
 
+from .distributions import STD
 from .il import InterfacedLambertian
-from .multiscatter import EnergyCompensation, RandomWalkIL, VGrooveWalkIL, key_from_samples
+from .multiscatter import (CompensationSigmaStack, EnergyCompensation, RandomWalkIL, VGrooveWalkIL,
+                           key_from_samples)
 from .multiscatter._rng import hash_floats
 
 __all__ = ["PluginMultiscatter", "plugin_options", "MULTISCATTER_OPTIONS", "PLUGIN_KEYS",
@@ -29,8 +31,9 @@ def plugin_options(props, *, textured=False, gaf="smith"):
     """Read and check ``multiscatter`` and ``max_bounces`` from Mitsuba ``props``.
 
     Returns ``None`` for ``multiscatter='none'`` (single scattering), else a
-    :class:`PluginMultiscatter`.  ``textured``: σ or γ is a texture (not
-    supported by ``'compensate'``, whose table is built per parameter set).
+    :class:`PluginMultiscatter`.  ``textured``: γ or an anisotropic σ is a texture (not
+    supported by ``'compensate'``, whose tables are built per γ; a textured isotropic σ
+    uses a stack of tables over σ).
     Raises ``ValueError`` with the allowed values for bad input.
     """
     mode = props.get("multiscatter", "none") if "multiscatter" in props else "none"
@@ -46,8 +49,8 @@ def plugin_options(props, *, textured=False, gaf="smith"):
         raise ValueError(f"ilstd: multiscatter={mode!r} needs a JIT variant (llvm_* or cuda_*), "
                          f"not {mi.variant()!r}")
     if mode == "compensate" and textured:
-        raise ValueError("ilstd: multiscatter='compensate' needs uniform 'sigma' and 'gamma' "
-                         "(its albedo table is built per parameter set); use 'walk' with textures")
+        raise ValueError("ilstd: multiscatter='compensate' needs a uniform 'gamma' and an isotropic "
+                         "'sigma' (its albedo tables are built per γ); use 'walk' with these textures")
     return PluginMultiscatter(mode, bounces, gaf)
 
 
@@ -89,13 +92,22 @@ class PluginMultiscatter:
         """True when ``sample`` must follow the walk (mode ``'walk'``)."""
         return self.mode == "walk"
 
-    def update(self, dist, ni, r_i, gaf, body_samples):
-        """Rebuild the compensation table (``'compensate'``, uniform σ and γ)."""
+    def update(self, dist, ni, r_i, gaf, body_samples, sigma_nodes=None, gamma=None):
+        """Rebuild the compensation table (``'compensate'``): for the uniform distribution
+        ``dist``, or, for a textured σ (``dist`` ``None``), at the ``sigma_nodes``
+        (:class:`~ilstd._numerics.interpolation.LogSigmaNodes`) with the uniform ``gamma``."""
         if self.mode != "compensate":
             return
-        white = InterfacedLambertian(dist, ni, 1.0, gaf=gaf, body_samples=body_samples,
-                                     r_i=r_i, validate=False)
-        ec = EnergyCompensation(white)
+
+        def white(d):
+            return InterfacedLambertian(d, ni, 1.0, gaf=gaf, body_samples=body_samples,
+                                        r_i=r_i, validate=False)
+        if dist is None:
+            self.compensation = CompensationSigmaStack(
+                white(STD(dr.opaque(mi.Float, 0.3), gamma, validate=False)),
+                lambda s: white(STD(dr.opaque(mi.Float, s), gamma, validate=False)), sigma_nodes)
+            return
+        ec = EnergyCompensation(white(dist))
         e, e_avg = ec.table()
         dr.make_opaque(*e, e_avg)
         self.compensation = ec
@@ -110,6 +122,8 @@ class PluginMultiscatter:
         """The multiple-scattering ``f_ms · cos θo`` to add to the single scattering."""
         wi = si.wi
         if self.mode == "compensate":
+            if isinstance(self.compensation, CompensationSigmaStack):
+                return self.compensation.eval(wi, wo, model.distribution.sigma_u, kd=model.kd)
             return self.compensation.eval(wi, wo, kd=model.kd)
         key = hash_floats(wi.x, wi.y, wi.z, wo.x, wo.y, wo.z, si.p.x, si.p.y, si.p.z, seed=1)
         return self.walk(model).eval(wi, wo, key, min_order=2)

@@ -79,7 +79,8 @@ import mitsuba as mi
 
 from .distributions import GGX, STD, SamplingTables, STDShape
 from .fresnel import diffuse_reflectance_internal
-from .il._body_stack import BodySigmaStack
+from ._numerics.interpolation import LogSigmaNodes
+from .il._body_stack import DEFAULT_LOG_SIGMA_STEP, BodySigmaStack
 from .il._body_table import BodyTable
 from .il import InterfacedLambertian
 from . import sampling
@@ -198,15 +199,24 @@ def _define_class():
             if self._use_stack and not self._kd_zero:
                 self._update_stack()
             if self._ms is not None:
-                self._ms.update(std_dist, self._ni, self._r_i, self.gaf, self.body_samples)
+                nodes = gamma = None
+                if std_dist is None and self._ms.mode == "compensate":
+                    # a textured isotropic σ at a uniform γ (plugin_options checked)
+                    nodes = LogSigmaNodes.covering(*self._sigma_texture_range(), DEFAULT_LOG_SIGMA_STEP)
+                    gamma = dr.maximum(self.gamma, _GAMMA_MIN)
+                self._ms.update(std_dist, self._ni, self._r_i, self.gaf, self.body_samples, nodes, gamma)
+
+        def _sigma_texture_range(self):
+            """The σ range of a textured σ: the texture's values, at least ``STACK_SIGMA_MIN``."""
+            rng = texture_range(self.sigma) or (STACK_SIGMA_MIN, STACK_SIGMA_MAX)
+            lo = max(rng[0], STACK_SIGMA_MIN)
+            return lo, max(rng[1], lo)
 
         def _update_stack(self):
             """The σ stack of a textured σ (uniform γ): over the texture's range of values
             (at least ``STACK_SIGMA_MIN``), re-attached when it still covers it at the same
             γ and ni, else rebuilt."""
-            rng = texture_range(self.sigma) or (STACK_SIGMA_MIN, STACK_SIGMA_MAX)
-            lo = max(rng[0], STACK_SIGMA_MIN)
-            hi = max(rng[1], lo)
+            lo, hi = self._sigma_texture_range()
             gamma = dr.maximum(self.gamma, _GAMMA_MIN)
             if self._stack is not None and self._stack.can_rebind(lo, hi, gamma, self._ni):
                 self._stack.rebind(gamma, self._ni)

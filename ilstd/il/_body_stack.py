@@ -23,10 +23,9 @@ cubic in ``u`` through the four nearest slices (docs/theory/interfaced-lambertia
 """
 from __future__ import annotations
 
-import math
-
 import drjit as dr
 
+from .._numerics.interpolation import LogSigmaNodes
 from ..fresnel import fresnel_dielectric
 from ._body_table import DEFAULT_BUILD_SAMPLES, DEFAULT_TABLE_PHI, DEFAULT_TABLE_THETA, BodyTable
 
@@ -49,28 +48,26 @@ class BodySigmaStack:
     def __init__(self, sigma_min: float, sigma_max: float, gamma, ni, gaf="smith",
                  body_samples=DEFAULT_BUILD_SAMPLES, n_theta=DEFAULT_TABLE_THETA,
                  n_phi=DEFAULT_TABLE_PHI, step=DEFAULT_LOG_SIGMA_STEP):
-        if not 0 < sigma_min <= sigma_max:
-            raise ValueError(f"BodySigmaStack: need 0 < sigma_min <= sigma_max, got "
-                             f"{sigma_min!r}, {sigma_max!r}")
-        if not step > 0:
-            raise ValueError(f"BodySigmaStack: 'step' must be > 0, got {step!r}")
+        try:
+            self.nodes = LogSigmaNodes.covering(float(sigma_min), float(sigma_max), step)
+        except ValueError as e:
+            raise ValueError(f"BodySigmaStack: {e}") from None
         self.sigma_range = (float(sigma_min), float(sigma_max))
-        lo, hi = math.log(sigma_min), math.log(sigma_max)
-        n_inner = max(1, math.ceil((hi - lo) / step - 1e-9))
-        self.step = (hi - lo) / n_inner if hi > lo else step
-        # one node beyond each end of the range: the cubic's support at the ends
-        self.u0 = lo - self.step
-        self.n_sigma = n_inner + 3
         t = type(gamma)
-        self.slices = [BodyTable(dr.opaque(t, math.exp(self.u0 + k * self.step)), gamma, ni, gaf,
-                                 body_samples, n_theta, n_phi) for k in range(self.n_sigma)]
+        self.slices = [BodyTable(dr.opaque(t, s), gamma, ni, gaf, body_samples, n_theta, n_phi)
+                       for s in self.nodes.sigmas()]
         self.grid = self.slices[0].grid
         self.ni = ni
         self.values = self._stack()
 
+    @property
+    def n_sigma(self) -> int:
+        """Number of slices."""
+        return self.nodes.n
+
     def sigma_nodes(self) -> list[float]:
         """The σ of each slice."""
-        return [math.exp(self.u0 + k * self.step) for k in range(self.n_sigma)]
+        return self.nodes.sigmas()
 
     def _stack(self):
         values = dr.concat([s.values for s in self.slices]) if len(self.slices) > 1 else \
@@ -101,17 +98,9 @@ class BodySigmaStack:
     def eval(self, wi, wo, sigma):
         """``B(i, o)`` at the per-lane ``sigma`` (0 unless both directions are above the
         surface)."""
-        t = type(wi.z)
-        u_t = dr.uint32_array_t(t)
-        s = dr.clip((dr.log(sigma) - self.u0) / self.step, 1, self.n_sigma - 2)
-        k = dr.minimum(u_t(dr.floor(s)), self.n_sigma - 3)
-        f = s - t(k)
-        f2 = f * f
-        f3 = f2 * f
-        weights = (0.5 * (-f + 2 * f2 - f3), 0.5 * (2 - 5 * f2 + 3 * f3),
-                   0.5 * (f + 4 * f2 - 3 * f3), 0.5 * (f3 - f2))
+        first, weights = self.nodes.weights(sigma)
         size = self.grid.n_theta * self.grid.n_theta * self.grid.n_phi
-        log_r = self.grid.interp_stack(self.values, wi, wo, (k - 1) * size, size, weights)
+        log_r = self.grid.interp_stack(self.values, wi, wo, first * size, size, weights)
         ci, co = wi.z, wo.z
         trans = (1 - fresnel_dielectric(dr.maximum(ci, 0), self.ni)) * \
             (1 - fresnel_dielectric(dr.maximum(co, 0), self.ni))

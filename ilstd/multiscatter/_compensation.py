@@ -28,13 +28,15 @@ from typing import Any
 import drjit as dr
 
 from .._numerics.arrays import tiny
+from .._numerics.interpolation import LogSigmaNodes
 from .._numerics.quadrature import gauss_legendre
 from ..distributions import STD
 from ..fresnel import diffuse_reflectance_external, fresnel_dielectric
 from ..il import InterfacedLambertian
 from ._facet import array2_t
 
-__all__ = ["EnergyCompensation", "energy_compensation", "albedo_grid", "single_albedo"]
+__all__ = ["EnergyCompensation", "CompensationSigmaStack", "energy_compensation", "albedo_grid",
+           "single_albedo"]
 
 #: A Dr.Jit array (any backend and precision, with or without AD) or a Python float.
 _Array = Any
@@ -144,6 +146,16 @@ def single_albedo(model: InterfacedLambertian, mu: Sequence[float], *, n_spec: i
     return out
 
 
+def _rho_ms(model, kd, e_avg):
+    """``ρ̄² E_avg / (1 − ρ̄ (1 − E_avg))``, ``ρ̄ = r_e + (1 − r_e) Kd (1 − r_i)/(1 − Kd r_i)``
+    (module docstring); ``kd`` ``None``: the model's."""
+    kd = model.kd if kd is None else kd
+    r_e = diffuse_reflectance_external(model.ni)
+    kk = kd * (1 - model.r_i) / (1 - kd * model.r_i)
+    rho = r_e + (1 - r_e) * kk
+    return rho * rho * e_avg / (1 - rho * (1 - e_avg))
+
+
 class EnergyCompensation:
     """Deterministic Kulla–Conty multiple-scattering lobe for an IL model (module docstring).
 
@@ -197,13 +209,7 @@ class EnergyCompensation:
         """Coloured factor ``ρ̄² E_avg / (1 − ρ̄ (1 − E_avg))`` (1 for ``Kd = 1``).
 
         ``kd`` overrides the model's albedo (e.g. a texture value per lane)."""
-        model = self.model
-        kd = model.kd if kd is None else kd
-        _, e_avg = self.table()
-        r_e = diffuse_reflectance_external(model.ni)
-        kk = kd * (1 - model.r_i) / (1 - kd * model.r_i)
-        rho = r_e + (1 - r_e) * kk
-        return rho * rho * e_avg / (1 - rho * (1 - e_avg))
+        return _rho_ms(self.model, kd, self.table()[1])
 
     def eval(self, wi: _Array, wo: _Array, kd: _Array | None = None) -> _Array:
         """``f_ms(wi, wo) · cos θo`` (zero below the horizon); ``kd`` as in :meth:`rho_ms`."""
@@ -215,6 +221,49 @@ class EnergyCompensation:
     def albedo(self, mu: _Array, kd: _Array | None = None) -> _Array:
         """Directional albedo of ``f_ms`` alone: ``(1 − E₁(μ)) ρ_ms`` (exact for the GL table)."""
         return (1 - self.E1(mu)) * self.rho_ms(kd)
+
+
+class CompensationSigmaStack:
+    """:class:`EnergyCompensation` for a per-lane σ at uniform γ and ni: the white albedo
+    tables ``E₁(μ_j)`` and ``E₁,avg`` at σ nodes equally spaced in log σ (``nodes``, a
+    :class:`~ilstd._numerics.interpolation.LogSigmaNodes`), interpolated per lane by the
+    Catmull-Rom cubic in log σ of the body's σ stack
+    (docs/theory/multiple-scattering.md#energy-compensation).  The interpolation is linear in the
+    tables, so ``E₁,avg`` stays the exact mean of the interpolated ``E₁`` and the lobe
+    stays energy-exact per lane.
+
+    ``model_at(σ)`` returns the single-scattering model at the node ``σ`` (its γ, ni, gaf,
+    body rule); ``model`` is the model whose ``ni``, ``r_i`` and ``kd`` the lobe uses.
+    """
+
+    def __init__(self, model, model_at, nodes: LogSigmaNodes, **kw: int) -> None:
+        self.model = model
+        self.nodes = nodes
+        self.levels = [EnergyCompensation(model_at(s), **kw) for s in nodes.sigmas()]
+        for level in self.levels:
+            e, e_avg = level.table()
+            dr.make_opaque(*e, e_avg)
+
+    def _mix(self, sigma, fn):
+        """``Σ_j c_j fn(level_{k+j})`` per lane."""
+        first, weights = self.nodes.weights(sigma)
+        res = 0
+        for j, c in enumerate(weights):
+            value = 0
+            for k, level in enumerate(self.levels):     # the level of each lane, by select
+                value = dr.select(first + j == k, fn(level), value)
+            res = res + c * value
+        return res
+
+    def eval(self, wi: _Array, wo: _Array, sigma: _Array, kd: _Array | None = None) -> _Array:
+        """``f_ms(wi, wo) · cos θo`` at the per-lane ``sigma``; ``kd`` as in
+        :meth:`EnergyCompensation.rho_ms`."""
+        ci, co = wi.z, wo.z
+        e_i = dr.clip(self._mix(sigma, lambda lv: lv.E1(ci)), 0, 1)
+        e_o = dr.clip(self._mix(sigma, lambda lv: lv.E1(co)), 0, 1)
+        e_avg = self._mix(sigma, lambda lv: lv.table()[1])
+        val = (1 - e_i) * (1 - e_o) / (math.pi * dr.maximum(1 - e_avg, 1e-6)) * co
+        return dr.select((ci > 0) & (co > 0), val * _rho_ms(self.model, kd, e_avg), 0)
 
 
 def energy_compensation(sigma: _Array, gamma: _Array, ni: _Array, kd: _Array, wi: _Array,
