@@ -54,7 +54,7 @@
        default), ``walk`` (stochastic Smith random walk, or V-groove walk for
        ``gaf='vcavity'``: unbiased but noisy eval, gradients of the single
        scattering only) or ``compensate`` (deterministic, differentiable
-       energy compensation; uniform σ and γ).  See :mod:`ilstd.multiscatter`.
+       energy compensation; uniform γ, σ uniform or a texture).  See :mod:`ilstd.multiscatter`.
    * - ``max_bounces``
      - integer
      - Collisions followed by ``multiscatter='walk'`` (default 64; γ < 2 needs

@@ -22,7 +22,7 @@ bounces in which each bounce keeps ``ρ̄`` of the energy and a fraction
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import drjit as dr
@@ -236,7 +236,9 @@ class CompensationSigmaStack:
     body rule); ``model`` is the model whose ``ni``, ``r_i`` and ``kd`` the lobe uses.
     """
 
-    def __init__(self, model, model_at, nodes: LogSigmaNodes, **kw: int) -> None:
+    def __init__(self, model: InterfacedLambertian,
+                 model_at: Callable[[float], InterfacedLambertian], nodes: LogSigmaNodes,
+                 **kw: int) -> None:
         self.model = model
         self.nodes = nodes
         self.levels = [EnergyCompensation(model_at(s), **kw) for s in nodes.sigmas()]
