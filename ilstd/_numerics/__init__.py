@@ -5,7 +5,8 @@
 - :mod:`.special`: the incomplete beta function and its continued fractions;
 - :mod:`.chebyshev`: Chebyshev fits and Clenshaw evaluation;
 - :mod:`.newton`: safeguarded Newton iterations and the implicit-function derivative of roots;
-- :mod:`.quadrature`: Gauss–Legendre and Fibonacci-lattice node rules.
+- :mod:`.quadrature`: Gauss–Legendre and Fibonacci-lattice node rules;
+- :mod:`.interpolation`: σ nodes equally spaced in log σ and their Catmull-Rom weights.
 
 Nothing is re-exported here: the rooms import the modules by name.
 """
