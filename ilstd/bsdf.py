@@ -196,13 +196,17 @@ def _define_class():
                 else:
                     self._table = BodyTable(dist.sigma_u, dist.gamma, self._ni, self.gaf, self.body_samples,
                                             self.table_theta, self.table_phi)
-            if self._use_stack and not self._kd_zero:
-                self._update_stack()
+            build_stack = self._use_stack and not self._kd_zero
+            # a textured isotropic σ at a uniform γ with 'compensate' (plugin_options checked)
+            ms_nodes = std_dist is None and self._ms is not None and self._ms.mode == "compensate"
+            sigma_range = self._sigma_texture_range() if build_stack or ms_nodes else None
+            if build_stack:
+                self._update_stack(*sigma_range)
             if self._ms is not None:
                 nodes = gamma = None
-                if std_dist is None and self._ms.mode == "compensate":
-                    # a textured isotropic σ at a uniform γ (plugin_options checked)
-                    nodes = LogSigmaNodes.covering(*self._sigma_texture_range(), DEFAULT_LOG_SIGMA_STEP)
+                if ms_nodes:
+                    # the albedo tables at the nodes of the body's σ stack
+                    nodes = LogSigmaNodes.covering(*sigma_range, DEFAULT_LOG_SIGMA_STEP)
                     gamma = dr.maximum(self.gamma, _GAMMA_MIN)
                 self._ms.update(std_dist, self._ni, self._r_i, self.gaf, self.body_samples, nodes, gamma)
 
@@ -212,11 +216,9 @@ def _define_class():
             lo = max(rng[0], STACK_SIGMA_MIN)
             return lo, max(rng[1], lo)
 
-        def _update_stack(self):
-            """The σ stack of a textured σ (uniform γ): over the texture's range of values
-            (at least ``STACK_SIGMA_MIN``), re-attached when it still covers it at the same
-            γ and ni, else rebuilt."""
-            lo, hi = self._sigma_texture_range()
+        def _update_stack(self, lo, hi):
+            """The σ stack of a textured σ (uniform γ) over ``[lo, hi]``, re-attached when it
+            still covers it at the same γ and ni, else rebuilt."""
             gamma = dr.maximum(self.gamma, _GAMMA_MIN)
             if self._stack is not None and self._stack.can_rebind(lo, hi, gamma, self._ni):
                 self._stack.rebind(gamma, self._ni)

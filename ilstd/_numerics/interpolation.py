@@ -31,11 +31,6 @@ class LogSigmaNodes:
         h = (hi - lo) / n_inner if hi > lo else step
         return cls(lo - h, h, n_inner + 3)
 
-    @property
-    def sigma_range(self) -> tuple[float, float]:
-        """The σ range inside the end nodes."""
-        return math.exp(self.u0 + self.step), math.exp(self.u0 + (self.n - 2) * self.step)
-
     def sigmas(self) -> list[float]:
         """The σ of each node."""
         return [math.exp(self.u0 + k * self.step) for k in range(self.n)]

@@ -249,11 +249,12 @@ class CompensationSigmaStack:
     def _mix(self, sigma, fn):
         """``Σ_j c_j fn(level_{k+j})`` per lane."""
         first, weights = self.nodes.weights(sigma)
+        per_level = [fn(level) for level in self.levels]
         res = 0
         for j, c in enumerate(weights):
             value = 0
-            for k, level in enumerate(self.levels):     # the level of each lane, by select
-                value = dr.select(first + j == k, fn(level), value)
+            for k, v in enumerate(per_level):           # the level of each lane, by select
+                value = dr.select(first + j == k, v, value)
             res = res + c * value
         return res
 
