@@ -68,10 +68,13 @@ _NEGATIVE_POLICIES = ("clamp", "mask", "keep")
 
 @dataclass(frozen=True, eq=False)
 class MeasuredBRDF:
-    """Samples of a measured isotropic BRDF at its measured nodes (local frame, z = normal).
+    """Samples of a measured isotropic BRDF (local frame, z = normal).
 
     ``wi`` and ``wo`` point away from the surface; ``f`` is the RGB BRDF value ``f_r`` **without**
-    the cosine (multiply by ``cos_o`` to get what Mitsuba's ``BSDF.eval`` returns).
+    the cosine (multiply by ``cos_o`` to get what Mitsuba's ``BSDF.eval`` returns).  Returned by
+    :func:`load_rgl` (``source="rgl"``, the measured nodes) and by
+    :func:`~ilstd.data.load_merl` (``source="merl"``, see :mod:`ilstd.data.merl`); the fields
+    marked *RGL* keep their defaults for MERL.
     """
 
     wi: np.ndarray               #: (N, 3) float64 incident directions
@@ -79,16 +82,17 @@ class MeasuredBRDF:
     f: np.ndarray                #: (N, 3) float64 RGB f_r, without cos θo
     theta_i: np.ndarray          #: (N,) incident elevation of each sample, radians
     slice_index: np.ndarray      #: (N,) index into ``theta_i_grid`` of each sample's slice
-    node: np.ndarray             #: (N, 2) int grid node (a, b) of each sample (rgb[..., b, a])
+    node: np.ndarray             #: (N, 2) int grid node (a, b) of each sample (rgb[..., b, a]); MERL: (N, 3) bin (θh, θd, φd)
     description: str             #: the file's description text
     theta_i_grid: np.ndarray     #: (T,) all incident elevations in the file, radians
     slices: tuple[int, ...]      #: indices of the slices that were used
     slice_counts: Mapping[int, int] = field(default_factory=dict)  #: samples kept per used slice
-    resolution: int = 0          #: n of the n × n sample grid per slice
-    jacobian: bool = True        #: the file's ``jacobian`` flag
+    resolution: int = 0          #: *RGL*: n of the n × n sample grid per slice
+    jacobian: bool = True        #: *RGL*: the file's ``jacobian`` flag
     filename: str = ""           #: the path it was read from
     negative: str = "clamp"      #: the sign policy that was applied
     n_clamped: int = 0           #: number of channel values set to 0 (``negative="clamp"``)
+    source: str = "rgl"          #: the file format: ``"rgl"`` or ``"merl"``
 
     def __len__(self) -> int:
         return int(self.f.shape[0])
@@ -105,7 +109,7 @@ class MeasuredBRDF:
 
     def __repr__(self) -> str:
         degs = ", ".join(f"{np.degrees(self.theta_i_grid[j]):.1f}°" for j in self.slices)
-        return (f"MeasuredBRDF({self.description!r}, N={len(self)}, n={self.resolution}, "
+        return (f"MeasuredBRDF({self.description!r}, {self.source}, N={len(self)}, n={self.resolution}, "
                 f"slices θi=[{degs}], negative={self.negative!r})")
 
 
