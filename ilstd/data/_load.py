@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import os
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -9,7 +10,7 @@ from .merl import load_merl
 from .rgl import MeasuredBRDF, load_rgl
 
 #: file suffix -> reader
-READERS = {".bsdf": load_rgl, ".binary": load_merl}
+READERS: dict[str, Callable[..., MeasuredBRDF]] = {".bsdf": load_rgl, ".binary": load_merl}
 
 
 def load_brdf(path: str | os.PathLike, **options: Any) -> MeasuredBRDF:

@@ -3,7 +3,7 @@
 The MERL BRDF database (Matusik, Pfister, Brand and McMillan, *A Data-Driven Reflectance
 Model*, ACM TOG 22(3), SIGGRAPH 2003 -- cite it wherever results on this data are shown) stores
 each material as one table over the half/difference angles of Rusinkiewicz (1998); the geometry
-is in :mod:`ilstd.data._merl_geometry` and docs/measured-data.md.
+is described in docs/measured-data.md.
 
 File layout (little endian, nothing else in the file):
 
