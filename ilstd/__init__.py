@@ -7,9 +7,9 @@ Microfacets, using STD Distribution* (MAM 2017).
 Conventions: local shading frame with the normal ``(0, 0, 1)``; ``wi`` and ``wo``
 both point away from the surface; Mitsuba's ``eval`` includes ``cos θo``.
 
-``import ilstd`` registers the Mitsuba BSDF ``ilstd`` when a Mitsuba variant is
-already selected; a failure to register is reported as a ``RuntimeWarning`` that
-names the exception.
+``import ilstd`` registers the Mitsuba BSDFs ``ilstd`` and ``merl`` (a measured
+MERL table, :mod:`ilstd.merl_bsdf`) when a Mitsuba variant is already selected; a
+failure to register is reported as a ``RuntimeWarning`` that names the exception.
 """
 from __future__ import annotations
 
@@ -26,13 +26,15 @@ __version__ = "0.1.0"
 
 
 def register() -> None:
-    """Register the Mitsuba BSDF ``ilstd`` for the active variant.
+    """Register the Mitsuba BSDFs ``ilstd`` and ``merl`` for the active variant.
 
     ``import ilstd`` does this once if a variant is already selected; call it
     again after each ``mi.set_variant``.
     """
     from .bsdf import register as _register
+    from .merl_bsdf import register as _register_merl
     _register()
+    _register_merl()
 
 
 def _auto_register():
@@ -48,7 +50,7 @@ def _auto_register():
     try:
         register()
     except Exception as exc:
-        warnings.warn(f"ilstd: the Mitsuba plugin 'ilstd' was not registered for variant "
+        warnings.warn(f"ilstd: the Mitsuba plugins 'ilstd' and 'merl' were not registered for variant "
                       f"{variant!r}: {type(exc).__name__}: {exc}", RuntimeWarning, stacklevel=2)
 
 

@@ -429,3 +429,135 @@ def test_not_a_file(tmp_path):
 
 def test_the_corruption_cases_are_many():
     assert len(TRUNCATED) + len(EXTENDED) + len(DIMS) + len(BITS) + len(NONFINITE) >= 100
+
+
+# ----------------------------------------------------------------------------------------------
+# the Mitsuba plugin 'merl'
+@pytest.fixture(scope="module")
+def lambert_file(tmp_path_factory):
+    path = tmp_path_factory.mktemp("merl") / "lambert.binary"
+    save_merl(path, lambert)
+    return path
+
+
+def _plugin(path):
+    import mitsuba as mi
+
+    import ilstd
+    ilstd.register()
+    return mi.load_dict({"type": "merl", "filename": str(path)})
+
+
+def _si(mi, wi):
+    import drjit as dr
+    si = dr.zeros(mi.SurfaceInteraction3f)
+    si.wi = mi.Vector3f(np.ascontiguousarray(wi.T, dtype=np.float32))
+    return si
+
+
+def test_plugin_eval_is_the_table_lookup_times_cos(raw_file):
+    """The random table (a different value in every bin) makes a wrong bin visible."""
+    import mitsuba as mi
+    bsdf = _plugin(raw_file)
+    rng = np.random.default_rng(5)
+    wi = _hemisphere(rng, 50000).astype(np.float32).astype(np.float64)
+    wo = _hemisphere(rng, 50000).astype(np.float32).astype(np.float64)
+    value = bsdf.eval(mi.BSDFContext(), _si(mi, wi), mi.Vector3f(np.ascontiguousarray(wo.T, dtype=np.float32)))
+    got = np.asarray(value.numpy(), dtype=np.float64).T
+    expected = read_merl(raw_file).eval(wi, wo) * wo[:, 2:3]
+    same = np.all(np.abs(got - expected) <= 1e-6 * expected, axis=1)
+    # float32 index arithmetic may pick the neighbour of a bin edge: rare
+    assert np.mean(~same) < 1e-3, f"{np.count_nonzero(~same)} of {len(same)} pairs in another bin"
+    below = bsdf.eval(mi.BSDFContext(), _si(mi, wi[:10]), mi.Vector3f(wo[:10, 0], wo[:10, 1], -wo[:10, 2]))
+    assert np.all(np.asarray(below.numpy()) == 0)
+
+
+def test_plugin_pdf_sample_and_eval_pdf_agree(lambert_file):
+    import drjit as dr
+    import mitsuba as mi
+    bsdf = _plugin(lambert_file)
+    ctx = mi.BSDFContext()
+    # the pdf integrates to 1 over the hemisphere (midpoint rule in (θ, φ)), for two wi
+    nt, nphi = 256, 64
+    t = (np.arange(nt) + 0.5) / nt * np.pi / 2
+    p = (np.arange(nphi) + 0.5) / nphi * 2 * np.pi
+    tt, pp = (a.ravel() for a in np.meshgrid(t, p, indexing="ij"))
+    wo = mi.Vector3f(*(np.ascontiguousarray(c, dtype=np.float32) for c in
+                       (np.sin(tt) * np.cos(pp), np.sin(tt) * np.sin(pp), np.cos(tt))))
+    for theta_i in (0.3, 1.3):
+        wi = np.tile([np.sin(theta_i), 0.0, np.cos(theta_i)], (len(tt), 1))
+        pdf = np.asarray(bsdf.pdf(ctx, _si(mi, wi), wo).numpy(), dtype=np.float64)
+        integral = np.sum(pdf * np.sin(tt)) * (np.pi / 2 / nt) * (2 * np.pi / nphi)
+        assert abs(integral - 1) < 1e-4
+        np.testing.assert_allclose(pdf, np.cos(tt) / np.pi, rtol=1e-5)
+    # eval_pdf == (eval, pdf); sample: weight == eval/pdf, bs.pdf == pdf(bs.wo)
+    rng = np.random.default_rng(6)
+    n = 4096
+    si = _si(mi, _hemisphere(rng, n))
+    s1 = mi.Float(rng.uniform(size=n).astype(np.float32))
+    s2 = mi.Point2f(*(rng.uniform(size=(2, n)).astype(np.float32)))
+    bs, weight = bsdf.sample(ctx, si, s1, s2)
+    value, pdf = bsdf.eval_pdf(ctx, si, bs.wo)
+    np.testing.assert_allclose(value.numpy(), bsdf.eval(ctx, si, bs.wo).numpy(), rtol=0)
+    np.testing.assert_allclose(pdf.numpy(), bsdf.pdf(ctx, si, bs.wo).numpy(), rtol=0)
+    np.testing.assert_allclose(bs.pdf.numpy(), pdf.numpy(), rtol=1e-6)
+    np.testing.assert_allclose(weight.numpy(), (value / dr.maximum(pdf, 1e-30)).numpy(), rtol=1e-5)
+    # Lambertian table: weight = π f_r = ρ
+    np.testing.assert_allclose(np.asarray(weight.numpy()).T, np.tile(RHO, (n, 1)), rtol=1e-5)
+
+
+@pytest.mark.parametrize("theta_i", [0.4, 1.2])
+def test_plugin_chi2(lobe_file, theta_i):
+    import mitsuba as mi
+    import ilstd
+    ilstd.register()
+    sample_func, pdf_func = mi.chi2.BSDFAdapter(
+        "merl", {"type": "merl", "filename": str(lobe_file)},
+        wi=mi.ScalarVector3f(np.sin(theta_i), 0.0, np.cos(theta_i)))
+    test = mi.chi2.ChiSquareTest(domain=mi.chi2.SphericalDomain(), sample_func=sample_func,
+                                 pdf_func=pdf_func, sample_dim=3, ires=16, res=101,
+                                 sample_count=200000)
+    assert test.run(significance_level=0.01, quiet=True), test.messages
+
+
+def test_lambertian_table_renders_like_diffuse(lambert_file):
+    """Same scene, seed and spp: both BSDFs sample cos θo/π from the same random numbers, so
+    the paths are the same and the images differ only by float32 rounding of the table
+    (f_r stored in float64, held in float32: ~1e-7 relative) and of eval/pdf; 1e-4 leaves a
+    wide margin while a wrong albedo, a missing cosine or a wrong channel scale (≥ 15 %)
+    fails it."""
+    import mitsuba as mi
+    import ilstd
+    ilstd.register()
+
+    def render(bsdf):
+        scene = mi.load_dict({
+            "type": "scene", "integrator": {"type": "path", "max_depth": 3},
+            "light": {"type": "constant", "radiance": 1.0},
+            "sun": {"type": "directional", "direction": [0.3, -0.4, -1.0], "irradiance": 3.0},
+            "ball": {"type": "sphere", "bsdf": bsdf},
+            "floor": {"type": "rectangle", "to_world": mi.ScalarTransform4f().translate([0, 0, -1.0]).scale(4.0),
+                      "bsdf": bsdf},
+            "sensor": {"type": "perspective", "fov": 40,
+                       "to_world": mi.ScalarTransform4f().look_at(origin=[0, -4.5, 2.0], target=[0, 0, -0.3], up=[0, 0, 1]),
+                       "film": {"type": "hdrfilm", "width": 32, "height": 32, "rfilter": {"type": "box"}},
+                       "sampler": {"type": "independent", "sample_count": 16}},
+        })
+        return np.asarray(mi.render(scene, seed=1), dtype=np.float64)
+
+    ref = render({"type": "diffuse", "reflectance": {"type": "rgb", "value": RHO.tolist()}})
+    got = render({"type": "merl", "filename": str(lambert_file)})
+    assert ref.mean() > 0.1
+    np.testing.assert_allclose(got, ref, rtol=1e-4, atol=1e-4 * ref.max())
+
+
+def test_plugin_rejects_bad_files_with_the_readers_message(tmp_path):
+    import mitsuba as mi
+    import ilstd
+    ilstd.register()
+    bad = tmp_path / "bad.binary"
+    bad.write_bytes(struct.pack("<3i", 90, 90, 181) + b"\0" * 64)
+    with pytest.raises((ValueError, RuntimeError), match=r"header dims \(90, 90, 181\)"):
+        mi.load_dict({"type": "merl", "filename": str(bad)})
+    with pytest.raises((ValueError, RuntimeError), match="filename"):
+        mi.load_dict({"type": "merl"})
