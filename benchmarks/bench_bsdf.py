@@ -170,12 +170,12 @@ def bench_eval(bsdf_dict, n, reps):
     return r
 
 
-def bench_prb(bsdf, keys, res, spp, reps, max_depth=6, step_key=None):
+def bench_prb(bsdf, keys, res, spp, reps, max_depth=6, step_key=None, step=1e-3):
     """One ``prb`` forward+backward pass: enable the gradients, ``params.update()``, render,
     backward, disable, ``params.update()`` (as tests/test_render_gradients.py does).
-    ``step_key``: before each pass, change that parameter by a small step (an optimiser
-    step: the body table is rebuilt with its Jacobian); otherwise the values stay the same
-    and ilstd re-attaches its stored table."""
+    ``step_key``: before each pass, move that parameter by another relative ``step`` (the
+    path of an optimiser: ilstd projects its body table onto its stored tables or builds
+    one); otherwise the values stay the same and ilstd re-attaches its stored table."""
     import drjit as dr
     import mitsuba as mi
     from benchmarks.scene import make_scene
@@ -185,7 +185,7 @@ def bench_prb(bsdf, keys, res, spp, reps, max_depth=6, step_key=None):
 
     def run(seed=0):
         if step_key:
-            params[step_key] = type(params[step_key])(x0 * (1 + 1e-3 * (seed + 1)))
+            params[step_key] = type(params[step_key])(x0 * (1 + step * (seed + 1)))
         for k in keys:
             dr.enable_grad(params[k])
         t0 = time.perf_counter()
@@ -264,10 +264,13 @@ def main(argv=None):
     ap.add_argument("--prb-res", type=int, default=128)
     ap.add_argument("--prb-spp", type=int, default=16)
     ap.add_argument("--prb-reps", type=int, default=3)
+    ap.add_argument("--prb-step", type=float, default=1e-2,
+                    help="relative parameter step before each pass of the stepped PRB cases")
     ap.add_argument("--variant", default="llvm_ad_rgb")
     ap.add_argument("--cases", default="roughplastic,ilstd_kd0,ilstd_kd0_std,ilstd_default,ilstd_default_std,"
                                        "ilstd_quad180")
     ap.add_argument("--no-accuracy", action="store_true")
+    ap.add_argument("--prb-only", action="store_true", help="only the prb forward+backward passes")
     ap.add_argument("--quick", action="store_true", help="64x64, 8 spp, 2^18 eval queries, 2 reps")
     args = ap.parse_args(argv)
     if args.quick:
@@ -294,42 +297,49 @@ def main(argv=None):
     print(f"# render: {args.res}x{args.res}, {args.spp} spp, path max_depth 6; "
           f"1 warm-up + {args.reps} timed rounds (cases round-robin)\n")
 
-    rows = bench_renders({name: mats[name] for name in cases}, args.res, args.spp, args.reps)
-    ref = rows.get("roughplastic")
-    print("\n| case | load (s) | first (s, compile) | median (s) | min (s) | ratio vs roughplastic "
-          "(median / min) | mean pixel |")
-    print("|---|---|---|---|---|---|---|")
-    for name in cases:
-        r = rows[name]
-        ratio = f"{r['median'] / ref['median']:.2f}x / {r['min'] / ref['min']:.2f}x" if ref else "-"
-        print(f"| {name} | {r['load']:.2f} | {r['first']:.2f} | {r['median']:.3f} | {r['min']:.3f} | {ratio} | "
-              f"{r['mean']:.4f} |", flush=True)
-    print("# all times (s): " + "; ".join(f"{n}: " + ", ".join(f"{x:.3f}" for x in rows[n]["all"])
-                                         for n in cases))
+    if not args.prb_only:
+        rows = bench_renders({name: mats[name] for name in cases}, args.res, args.spp, args.reps)
+        ref = rows.get("roughplastic")
+        print("\n| case | load (s) | first (s, compile) | median (s) | min (s) | ratio vs roughplastic "
+              "(median / min) | mean pixel |")
+        print("|---|---|---|---|---|---|---|")
+        for name in cases:
+            r = rows[name]
+            ratio = f"{r['median'] / ref['median']:.2f}x / {r['min'] / ref['min']:.2f}x" if ref else "-"
+            print(f"| {name} | {r['load']:.2f} | {r['first']:.2f} | {r['median']:.3f} | {r['min']:.3f} | {ratio} | "
+                  f"{r['mean']:.4f} |", flush=True)
+        print("# all times (s): " + "; ".join(f"{n}: " + ", ".join(f"{x:.3f}" for x in rows[n]["all"])
+                                             for n in cases))
 
-    n = 1 << args.eval_log2
-    print(f"\n## eval throughput, 2^{args.eval_log2} queries\n")
-    print("| bsdf | first (s) | median (s) | min (s) | Mqueries/s | ratio vs roughplastic |")
-    print("|---|---|---|---|---|---|")
-    ev = {}
-    for name in ("roughplastic", "ilstd_kd0", "ilstd_kd0_std", "ilstd_default", "ilstd_default_std",
-                 "ilstd_quad180"):
-        r = bench_eval(mats[name], n, args.reps)
-        ev[name] = r
-        ratio = f"{r['median'] / ev['roughplastic']['median']:.1f}x"
-        print(f"| {name} | {r['first']:.2f} | {r['median']:.4f} | {r['min']:.4f} | {r['mqps']:.1f} | {ratio} |",
-              flush=True)
+        n = 1 << args.eval_log2
+        print(f"\n## eval throughput, 2^{args.eval_log2} queries\n")
+        print("| bsdf | first (s) | median (s) | min (s) | Mqueries/s | ratio vs roughplastic |")
+        print("|---|---|---|---|---|---|")
+        ev = {}
+        for name in ("roughplastic", "ilstd_kd0", "ilstd_kd0_std", "ilstd_default", "ilstd_default_std",
+                     "ilstd_quad180"):
+            r = bench_eval(mats[name], n, args.reps)
+            ev[name] = r
+            ratio = f"{r['median'] / ev['roughplastic']['median']:.1f}x"
+            print(f"| {name} | {r['first']:.2f} | {r['median']:.4f} | {r['min']:.4f} | {r['mqps']:.1f} | {ratio} |",
+                  flush=True)
 
     print(f"\n## prb forward+backward, {args.prb_res}x{args.prb_res}, {args.prb_spp} spp, d mean / d all params\n")
     print("| bsdf | first (s) | median (s) | min (s) | ratio (median) | params.update() first / median (s) |")
     print("|---|---|---|---|---|---|")
     pr = {}
     il_keys = ("mat.sigma", "mat.gamma", "mat.ni", "mat.kd.value")
-    for label, name, keys, step in (
-            ("roughplastic", "roughplastic", ("mat.alpha", "mat.diffuse_reflectance.value"), None),
+    rp_keys = ("mat.alpha", "mat.diffuse_reflectance.value")
+    step = f"{args.prb_step:g} step"
+    for label, name, keys, step_key in (
+            ("roughplastic", "roughplastic", rp_keys, None),
+            (f"roughplastic, α {step} before each pass", "roughplastic", rp_keys, "mat.alpha"),
             ("ilstd_default", "ilstd_default", il_keys, None),
-            ("ilstd_default, σ step before each pass", "ilstd_default", il_keys, "mat.sigma")):
-        r = bench_prb(mats[name], keys, args.prb_res, args.prb_spp, args.prb_reps, step_key=step)
+            (f"ilstd_default, σ {step} before each pass", "ilstd_default", il_keys, "mat.sigma"),
+            (f"ilstd_default, γ {step} before each pass", "ilstd_default", il_keys, "mat.gamma"),
+            (f"ilstd_default, ni {step} before each pass", "ilstd_default", il_keys, "mat.ni")):
+        r = bench_prb(mats[name], keys, args.prb_res, args.prb_spp, args.prb_reps, step_key=step_key,
+                      step=args.prb_step)
         pr[label] = r
         print(f"| {label} | {r['first']:.2f} | {r['median']:.3f} | {r['min']:.3f} | "
               f"{r['median'] / pr['roughplastic']['median']:.2f}x | "

@@ -81,7 +81,7 @@ from .distributions import GGX, STD, SamplingTables, STDShape
 from .fresnel import diffuse_reflectance_internal
 from ._numerics.interpolation import LogSigmaNodes
 from .il._body_stack import DEFAULT_LOG_SIGMA_STEP, BodySigmaStack
-from .il._body_table import BodyTable
+from .il._body_basis import BodyTableBasis
 from .il import InterfacedLambertian
 from . import sampling
 from ._bsdf_props import GAMMA_MIN as _GAMMA_MIN, SIGMA_MIN as _SIGMA_MIN
@@ -127,6 +127,7 @@ def _define_class():
             self._use_table, self._use_stack = p.use_table, p.use_stack
             self.body_samples, self.table_theta, self.table_phi = p.body_samples, p.table_theta, p.table_phi
             self._table = None
+            self._tables = None       # the BodyTableBasis that gives self._table
             self._stack = None
             self._std_tables = None
             self._ms = p.multiscatter
@@ -187,15 +188,13 @@ def _define_class():
                 self._uniform_dist = self._distribution(None, True) if self._ggx else std_dist
             self._kd_zero = _is_constant_zero(self.kd)
             if self._use_table and not self._kd_zero:
-                # rebuilt only when σ, γ or ni changed value or a Jacobian column is missing;
-                # otherwise the stored table is re-attached to the current AD variables.  Not
+                # unchanged values re-attach the stored table to the current AD variables;
+                # new values (an optimiser step) are projected onto the stored tables where
+                # that reproduces the rule, else a table is built (BodyTableBasis).  Not
                 # built while Kd is a constant 0 (the body is skipped; a Kd update builds it).
-                dist = std_dist
-                if self._table is not None and self._table.can_rebind(dist.sigma_u, dist.gamma, self._ni):
-                    self._table.rebind(dist.sigma_u, dist.gamma, self._ni)
-                else:
-                    self._table = BodyTable(dist.sigma_u, dist.gamma, self._ni, self.gaf, self.body_samples,
-                                            self.table_theta, self.table_phi)
+                if self._tables is None:
+                    self._tables = BodyTableBasis(self.gaf, self.body_samples, self.table_theta, self.table_phi)
+                self._table = self._tables.table(std_dist.sigma_u, std_dist.gamma, self._ni)
             build_stack = self._use_stack and not self._kd_zero
             # a textured isotropic σ at a uniform γ with 'compensate' (plugin_options checked)
             ms_nodes = std_dist is None and self._ms is not None and self._ms.mode == "compensate"

@@ -234,6 +234,21 @@ class BodyTable:
                 dr.eval(s_val, *s_jac) if with_grad else dr.eval(s_val)
         return s_val, q_val, s_jac, q_jac
 
+    @classmethod
+    def assembled(cls, template, base, cols, params):
+        """A table of ``template``'s grid, rule and masking from a given half table
+        ``base`` of ``log R`` (or ``R``) and its Jacobian columns ``cols`` ({parameter
+        index: column}) at ``params`` = [σ, γ, ni], attached to their AD graph as a built
+        one is (used by :class:`~ilstd.il._body_basis.BodyTableBasis`)."""
+        table = object.__new__(cls)
+        table.__dict__.update({k: getattr(template, k) for k in
+                               ("grid", "jac_grid", "log", "gaf", "body_samples", "rule")})
+        table.ni = params[2]
+        table._base, table._cols, table._full_idx = base, cols, template._full_idx
+        table._key = cls._params_key(params)
+        table.values = table._attach(params)
+        return table
+
     @staticmethod
     def _params_key(params):
         return tuple(float(dr.detach(p)[0]) for p in params)

@@ -1,0 +1,185 @@
+"""Body tables at moving uniform parameters from a reduced basis of stored tables.
+
+An optimiser moves σ, γ and ni by small steps, and every step needs the body table
+(:class:`~ilstd.il._body_table.BodyTable`) at the new values with its Jacobian.  A full
+build integrates the polar rule at every one of the table's ~4.5·10⁵ entries.  But
+``log R(θi, θo, φ; σ, γ, ni)`` is smooth in the parameters: near the parameters already
+tabulated, it lies (to well under the table's accuracy) in the span of the stored
+tables and of their Jacobian columns ``∂ log R/∂p``.  :class:`BodyTableBasis` keeps those
+*snapshots* and, for new parameters ``p`` (docs/theory/interfaced-lambertian.md#reduced-basis):
+
+1. evaluates the exact rule, with its forward-mode derivatives, at ``M`` fixed *check
+   entries* of the table only: ``r(p) = log R(p)`` and ``∂r/∂p`` there;
+2. projects them onto the basis ``U`` (the snapshot vectors, ``A = U`` at the check
+   entries) by least squares: ``c = A⁺ r``, ``∂c/∂p = A⁺ ∂r/∂p``;
+3. accepts the projection when it reproduces the rule at the check entries:
+   ``max |r − A c| ≤ value_tol`` and, for each parameter with AD, the elasticities
+   ``e = p ∂r/∂p`` agree in the root mean square,
+   ``rms(p (∂r/∂p − A ∂c/∂p)) ≤ jacobian_tol · max(rms(e), 1)`` (relative where the
+   elasticities are large, absolute where they are below 1); the table is then
+   ``Σ_k c_k U_k`` with the Jacobian columns ``Σ_k (∂c_k/∂p) U_k``;
+4. otherwise builds the full table at ``p`` and stores it as a new snapshot (the oldest
+   is dropped beyond ``max_snapshots``).
+
+The result is a :class:`~ilstd.il._body_table.BodyTable` either way, attached to the AD
+graph as a built one is, so a step costs ``M`` entries of the rule instead of all of them
+whenever the basis covers it.  Snapshots are taken only in :meth:`table`, which the
+owner calls when its parameters change (never during eval).
+"""
+from __future__ import annotations
+
+import drjit as dr
+import numpy as np
+
+from ..fresnel import fresnel_dielectric
+from ._body_table import DEFAULT_BUILD_SAMPLES, DEFAULT_TABLE_PHI, DEFAULT_TABLE_THETA, BodyTable
+
+__all__ = ["BodyTableBasis"]
+
+#: Check entries of the projection, and its acceptance thresholds
+#: (docs/accuracy.md#reduced-basis).
+DEFAULT_CHECK_ENTRIES = 1024
+DEFAULT_VALUE_TOL = 5e-4
+DEFAULT_JACOBIAN_TOL = 1e-2
+DEFAULT_MAX_SNAPSHOTS = 4
+
+
+class BodyTableBasis:
+    """Body tables (:class:`~ilstd.il._body_table.BodyTable`) for one masking option and
+    rule at any uniform, isotropic (σ, γ, ni), projected onto stored snapshots where they
+    reproduce the rule (module docstring), else built.
+
+    **Arguments:** ``gaf``, ``body_samples``, ``n_theta``, ``n_phi``: as for
+    :class:`~ilstd.il._body_table.BodyTable`; ``check_entries``: ``M``;
+    ``value_tol`` (absolute, in ``log R``), ``jacobian_tol`` (of the elasticities, root
+    mean square over the check entries): the acceptance thresholds; ``max_snapshots``: tables kept.
+    """
+
+    def __init__(self, gaf="smith", body_samples=DEFAULT_BUILD_SAMPLES, n_theta=DEFAULT_TABLE_THETA,
+                 n_phi=DEFAULT_TABLE_PHI, *, check_entries=DEFAULT_CHECK_ENTRIES,
+                 value_tol=DEFAULT_VALUE_TOL, jacobian_tol=DEFAULT_JACOBIAN_TOL,
+                 max_snapshots=DEFAULT_MAX_SNAPSHOTS):
+        if check_entries < 1 or max_snapshots < 1 or not (value_tol > 0 and jacobian_tol > 0):
+            raise ValueError("BodyTableBasis: check_entries and max_snapshots must be >= 1 and "
+                             "the tolerances > 0")
+        self.gaf, self.body_samples = gaf, body_samples
+        self.n_theta, self.n_phi = int(n_theta), int(n_phi)
+        self.check_entries = int(check_entries)
+        self.value_tol, self.jacobian_tol = float(value_tol), float(jacobian_tol)
+        self.max_snapshots = int(max_snapshots)
+        self.snapshots: list[BodyTable] = []
+        self.projected = 0            #: tables returned by projection
+        self._last = None             # the table last returned (re-attached when unchanged)
+        self._check = None            # (entry indices, wi, wo) of the check entries
+        self._pinv = None             # A⁺ (K × M, float64) and the basis rows A (M × K)
+        self._rows = None
+        self._vectors = None          # the basis vectors (Dr.Jit half tables)
+
+    # ------------------------------------------------------------------ public
+    def table(self, sigma, gamma, ni) -> BodyTable:
+        """The body table at ``(sigma, gamma, ni)`` (single opaque values; any may carry
+        AD): a stored snapshot re-attached, a projection onto the snapshots, or a new
+        snapshot."""
+        for stored in [self._last] + self.snapshots[::-1]:
+            if stored is not None and stored.can_rebind(sigma, gamma, ni):
+                self._last = stored.rebind(sigma, gamma, ni)
+                return self._last
+        projected = self._project([sigma, gamma, ni]) if self.snapshots else None
+        if projected is not None:
+            self.projected += 1
+            self._last = projected
+        else:
+            self._last = self._snapshot(sigma, gamma, ni)
+        return self._last
+
+    # ------------------------------------------------------------------ internals
+    def _snapshot(self, sigma, gamma, ni):
+        table = BodyTable(sigma, gamma, ni, self.gaf, self.body_samples, self.n_theta, self.n_phi)
+        self.snapshots = (self.snapshots + [table])[-self.max_snapshots:]
+        self._set_basis()
+        return table
+
+    def _set_basis(self):
+        """The basis vectors (every snapshot's half table and Jacobian columns), their rows
+        at the check entries and the pseudo-inverse of those rows."""
+        first = self.snapshots[0]
+        t = type(first._base)
+        if self._check is None:
+            wi, wo, _ = first.grid.nodes(t)
+            n_half = dr.width(first._base)
+            m = min(self.check_entries, n_half)
+            idx = np.sort(np.random.default_rng(0x1757D).choice(n_half, m, replace=False))
+            ui = dr.uint32_array_t(t)(np.asarray(idx, np.uint32))
+            self._check = (ui, dr.gather(type(wi), wi, ui), dr.gather(type(wo), wo, ui))
+        ui = self._check[0]
+        vectors = []
+        for snap in self.snapshots:
+            vectors.append(snap._base)
+            vectors.extend(snap._cols.values())
+        rows = np.stack([np.asarray(dr.gather(t, v, ui), np.float64) for v in vectors], axis=1)
+        self._vectors, self._rows = vectors, rows
+        self._pinv = np.linalg.pinv(rows, rcond=1e-7)
+
+    def _project(self, params):
+        """The projected table at ``params``, or None where the check fails."""
+        template = self.snapshots[-1]
+        t = type(template._base)
+        diff = [k for k, p in enumerate(params) if dr.grad_enabled(p)]
+        r, jac = self._rule_at_checks(template, params, diff)
+        a, a_pinv = self._rows, self._pinv
+        c = a_pinv @ r
+        if not np.all(np.abs(r - a @ c) <= self.value_tol):
+            return None
+        dcs = {}
+        for k, dr_dp in jac.items():
+            dc = a_pinv @ dr_dp
+            if not _elasticity_close(a @ dc, dr_dp, _value_of(params[k]), self.jacobian_tol):
+                return None
+            dcs[k] = dc
+        return BodyTable.assembled(template, self._combine(t, c),
+                                   {k: self._combine(t, dc) for k, dc in dcs.items()}, params)
+
+    def _rule_at_checks(self, template, params, diff):
+        """``log R`` of the polar rule at the check entries and its derivatives in the
+        parameters ``diff`` (forward mode), as float64 NumPy arrays; the rule evaluates
+        its nodes as one wide array (one kernel per pass)."""
+        from ..distributions import STD
+        from ._model import InterfacedLambertian
+        t = type(template._base)
+        _, wi, wo = self._check
+        ps = [t(dr.detach(p)) for p in params]
+        dr.make_opaque(*ps)
+        for k in diff:
+            dr.enable_grad(ps[k])
+        model = InterfacedLambertian(STD(ps[0], ps[1], validate=False), ps[2], 1.0, gaf=self.gaf,
+                                     body_samples=self.body_samples, body=template.rule, validate=False)
+        trans = (1 - fresnel_dielectric(wi.z, ps[2])) * (1 - fresnel_dielectric(wo.z, ps[2]))
+        log_r = dr.log(dr.maximum(model.body_integral(wi, wo) / trans, 1e-30))
+        value = np.asarray(dr.detach(log_r), np.float64)
+        jac = {}
+        for k in diff:
+            dr.forward_from(ps[k], flags=dr.ADFlag.ClearInterior | dr.ADFlag.ClearInput)
+            g = np.asarray(dr.grad(log_r), np.float64)
+            dr.clear_grad(log_r)
+            jac[k] = np.where(np.isfinite(g), g, 0.0)
+        return value, jac
+
+    def _combine(self, t, coefficients):
+        """``Σ_k coefficients[k] · U_k`` (opaque coefficients: no recompilation per step)."""
+        out = 0
+        for ck, vec in zip(coefficients, self._vectors):
+            out = dr.fma(dr.opaque(t, float(ck)), vec, out)
+        dr.eval(out)
+        return out
+
+
+def _value_of(p):
+    return float(dr.detach(p)[0])
+
+
+def _elasticity_close(approx, exact, p, tol):
+    """``rms(p (approx − exact)) ≤ tol · max(rms(p · exact), 1)``: the elasticities
+    ``∂ log R/∂ log p`` agree to ``tol`` relative, or ``tol`` absolute where they are
+    below 1 (module docstring)."""
+    rms = lambda x: float(np.sqrt(np.mean(np.square(x))))     # noqa: E731
+    return rms(p * (approx - exact)) <= tol * max(rms(p * exact), 1.0)
