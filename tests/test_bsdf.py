@@ -344,6 +344,37 @@ def test_body_table_bruteforce_full_product():
     assert err.max() < FB_TOL, _report(cases, err)
 
 
+def random_domain_grid(seed=2026, n_sets=30, n_pairs=10):
+    """300 random points over the whole domain: 30 parameter sets (σ log-uniform in
+    [0.01, 1.5], γ − 1.5 log-uniform in [0.05, 998.5], ni uniform in [1, 2.5], the three
+    GAFs in turn), each at 10 direction pairs (cos θ uniform up to 87°, φ uniform)."""
+    rng = np.random.default_rng(seed)
+    gafs = ("smith", "smith_separable", "vcavity")
+    cos_max = math.cos(math.radians(87.0))
+    cases = []
+    for k in range(n_sets):
+        s = float(np.float32(math.exp(rng.uniform(math.log(0.01), math.log(1.5)))))
+        g = float(np.float32(1.5 + math.exp(rng.uniform(math.log(0.05), math.log(998.5)))))
+        ni = float(np.float32(rng.uniform(1.0, 2.5)))
+        for _ in range(n_pairs):
+            ti, to = np.degrees(np.arccos(rng.uniform(cos_max, 1.0, 2)))
+            i, o = dir_pair(ti, to, rng.uniform(0, 360))
+            cases.append((s, g, ni, 1.0, i, o, gafs[k % 3]))
+    return cases
+
+
+_RANDOM_GRID = random_domain_grid()
+
+
+@pytest.mark.slow
+def test_body_table_bruteforce_random_domain():
+    """The plugin's body table within 0.5 % of the brute force at 300 random points over
+    the whole domain (``random_domain_grid``), grazing included."""
+    ref = _body_reference(_RANDOM_GRID)
+    err = _table_errors(_RANDOM_GRID, ref)
+    assert err.max() < FB_TOL, _report(_RANDOM_GRID, err)
+
+
 @pytest.mark.parametrize("gaf", ["smith", pytest.param("vcavity", marks=pytest.mark.slow)])
 def test_body_table_gradients_match_fd(gaf):
     """d Σ f_b / d(σ, γ, ni, Kd) through the table (AD, the path PRB uses) against central

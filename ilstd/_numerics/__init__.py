@@ -6,7 +6,8 @@
 - :mod:`.chebyshev`: Chebyshev fits and Clenshaw evaluation;
 - :mod:`.newton`: safeguarded Newton iterations and the implicit-function derivative of roots;
 - :mod:`.quadrature`: Gauss–Legendre and Fibonacci-lattice node rules;
-- :mod:`.interpolation`: σ nodes equally spaced in log σ and their Catmull-Rom weights.
+- :mod:`.interpolation`: σ nodes equally spaced in log σ and their Catmull-Rom weights;
+- :mod:`.reduced_basis`: least-squares projection onto stored snapshots, checked at a few rows.
 
 Nothing is re-exported here: the rooms import the modules by name.
 """

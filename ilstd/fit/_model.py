@@ -27,6 +27,7 @@ from drjit.llvm.ad import Array3f, Float
 
 from ..distributions import STD
 from ..il import DEFAULT_BODY_SAMPLES, GAF_OPTIONS, InterfacedLambertian
+from ..il._body_samples import BodySampleBasis
 
 #: Parameters that enter the kernels nonlinearly (Jacobian columns by forward-mode AD); the
 #: Kd columns are analytic, see :meth:`Model.value_and_jacobian`.
@@ -107,12 +108,14 @@ def to_unconstrained(name, v, ni_max=None):
     raise ValueError(f"unknown parameter {name!r}")
 
 
-def make_brdf(sigma, gamma, ni, kd, *, gaf="smith", body_samples=DEFAULT_BODY_SAMPLES):
-    """The IL-STD BRDF for physical parameters (``kd`` a 3-sequence or ``Array3f``)."""
+def make_brdf(sigma, gamma, ni, kd, *, gaf="smith", body_samples=DEFAULT_BODY_SAMPLES, body=None):
+    """The IL-STD BRDF for physical parameters (``kd`` a 3-sequence or ``Array3f``;
+    ``body``: its body evaluator, default the polar rule)."""
     kd = kd if isinstance(kd, Array3f) else Array3f(*[Float(k) if not dr.is_array_v(k) else k
                                                         for k in kd])
     dist = STD(sigma, gamma, validate=False)
-    return InterfacedLambertian(dist, ni, kd, gaf=gaf, body_samples=body_samples, validate=False)
+    return InterfacedLambertian(dist, ni, kd, gaf=gaf, body_samples=body_samples, body=body,
+                                validate=False)
 
 
 def eval_brdf(wi: npt.ArrayLike, wo: npt.ArrayLike, sigma: float, gamma: float, ni: float,
@@ -163,6 +166,7 @@ class Model:
         self._cos_np = np.asarray(self._cos_o.numpy(), dtype=np.float64)
         self._target_np = np.asarray(self.target.numpy(), dtype=np.float64).reshape(3, -1)
         dr.eval(self.wi, self.wo, self._cos_o, self.target)
+        self.body = BodySampleBasis(self.wi, self.wo, gaf, body_samples)
 
     def physical(self, ps):
         """{name: physical value (Dr.Jit Float)} from the free list ``ps``."""
@@ -181,9 +185,12 @@ class Model:
 
     def _parts(self, v):
         """Kd-free pieces of the model: specular ``f_s`` (N), body integral ``B`` (N) and
-        ``r_i`` (width 1), so that ``f_c = f_s + B Kd_c / (π ni² (1 − Kd_c r_i))``."""
+        ``r_i`` (width 1), so that ``f_c = f_s + B Kd_c / (π ni² (1 − Kd_c r_i))``.  ``B``
+        comes from the fit's :class:`~ilstd.il._body_samples.BodySampleBasis` (the rule,
+        or a projection onto the rule's values at earlier iterates)."""
+        body = self.body.at(v["sigma"], v["gamma"], v["ni"])
         il = make_brdf(v["sigma"], v["gamma"], v["ni"], (0.5, 0.5, 0.5), gaf=self.gaf,
-                       body_samples=self.body_samples)
+                       body_samples=self.body_samples, body=body)
         return il.specular(self.wi, self.wo), il.body_integral(self.wi, self.wo), il.r_i
 
     def _combine(self, fs, b, ri, ni, kd):

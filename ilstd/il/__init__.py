@@ -14,7 +14,13 @@ The model and the evaluation of its body integral are kept apart:
     ``n_panels``) for the table;
   - ``_body_table.py``: ``BodyTable``, ``B`` tabulated over ``(θi, θo, φ)`` for
     uniform, isotropic parameters, built with AD from ``PolarBodyRule``'s rings (the
-    Mitsuba plugin's default).
+    Mitsuba plugin's default);
+  - ``_body_basis.py``: ``BodyTableBasis``, the body table at moving parameters (an
+    optimiser's steps): projected onto stored tables where that reproduces the rule at
+    check entries, else built;
+  - ``_body_samples.py``: ``BodySampleBasis``, the same for the body term at a fit's
+    fixed sample directions;
+  - ``_body_stack.py``: ``BodySigmaStack``, tables at σ nodes for a per-lane σ.
 
   A new evaluator (e.g. a parametric fit of ``B``) goes into a new private module
   here and implements ``integral``; the model takes it as ``body=`` and nothing else

@@ -31,6 +31,7 @@ from __future__ import annotations
 import drjit as dr
 import numpy as np
 
+from .._numerics.reduced_basis import SnapshotProjection
 from ..fresnel import fresnel_dielectric
 from ._body_table import DEFAULT_BUILD_SAMPLES, DEFAULT_TABLE_PHI, DEFAULT_TABLE_THETA, BodyTable
 
@@ -71,9 +72,7 @@ class BodyTableBasis:
         self.projected = 0            #: tables returned by projection
         self._last = None             # the table last returned (re-attached when unchanged)
         self._check = None            # (entry indices, wi, wo) of the check entries
-        self._pinv = None             # A⁺ (K × M, float64) and the basis rows A (M × K)
-        self._rows = None
-        self._vectors = None          # the basis vectors (Dr.Jit half tables)
+        self._projection = None       # SnapshotProjection onto the snapshots
 
     # ------------------------------------------------------------------ public
     def table(self, sigma, gamma, ni) -> BodyTable:
@@ -100,8 +99,8 @@ class BodyTableBasis:
         return table
 
     def _set_basis(self):
-        """The basis vectors (every snapshot's half table and Jacobian columns), their rows
-        at the check entries and the pseudo-inverse of those rows."""
+        """The projection onto every snapshot's half table and Jacobian columns, checked at
+        the check entries (chosen once, at random over the half table)."""
         first = self.snapshots[0]
         t = type(first._base)
         if self._check is None:
@@ -111,33 +110,24 @@ class BodyTableBasis:
             idx = np.sort(np.random.default_rng(0x1757D).choice(n_half, m, replace=False))
             ui = dr.uint32_array_t(t)(np.asarray(idx, np.uint32))
             self._check = (ui, dr.gather(type(wi), wi, ui), dr.gather(type(wo), wo, ui))
-        ui = self._check[0]
         vectors = []
         for snap in self.snapshots:
             vectors.append(snap._base)
             vectors.extend(snap._cols.values())
-        rows = np.stack([np.asarray(dr.gather(t, v, ui), np.float64) for v in vectors], axis=1)
-        self._vectors, self._rows = vectors, rows
-        self._pinv = np.linalg.pinv(rows, rcond=1e-7)
+        self._projection = SnapshotProjection(vectors, self._check[0])
 
     def _project(self, params):
         """The projected table at ``params``, or None where the check fails."""
         template = self.snapshots[-1]
-        t = type(template._base)
         diff = [k for k, p in enumerate(params) if dr.grad_enabled(p)]
         r, jac = self._rule_at_checks(template, params, diff)
-        a, a_pinv = self._rows, self._pinv
-        c = a_pinv @ r
-        if not np.all(np.abs(r - a @ c) <= self.value_tol):
+        found = self._projection.coefficients(r, jac, {k: float(dr.detach(params[k])[0]) for k in diff},
+                                              self.value_tol, self.jacobian_tol)
+        if found is None:
             return None
-        dcs = {}
-        for k, dr_dp in jac.items():
-            dc = a_pinv @ dr_dp
-            if not _elasticity_close(a @ dc, dr_dp, _value_of(params[k]), self.jacobian_tol):
-                return None
-            dcs[k] = dc
-        return BodyTable.assembled(template, self._combine(t, c),
-                                   {k: self._combine(t, dc) for k, dc in dcs.items()}, params)
+        c, dcs = found
+        combine = self._projection.combine
+        return BodyTable.assembled(template, combine(c), {k: combine(dc) for k, dc in dcs.items()}, params)
 
     def _rule_at_checks(self, template, params, diff):
         """``log R`` of the polar rule at the check entries and its derivatives in the
@@ -163,23 +153,3 @@ class BodyTableBasis:
             dr.clear_grad(log_r)
             jac[k] = np.where(np.isfinite(g), g, 0.0)
         return value, jac
-
-    def _combine(self, t, coefficients):
-        """``Σ_k coefficients[k] · U_k`` (opaque coefficients: no recompilation per step)."""
-        out = 0
-        for ck, vec in zip(coefficients, self._vectors):
-            out = dr.fma(dr.opaque(t, float(ck)), vec, out)
-        dr.eval(out)
-        return out
-
-
-def _value_of(p):
-    return float(dr.detach(p)[0])
-
-
-def _elasticity_close(approx, exact, p, tol):
-    """``rms(p (approx − exact)) ≤ tol · max(rms(p · exact), 1)``: the elasticities
-    ``∂ log R/∂ log p`` agree to ``tol`` relative, or ``tol`` absolute where they are
-    below 1 (module docstring)."""
-    rms = lambda x: float(np.sqrt(np.mean(np.square(x))))     # noqa: E731
-    return rms(p * (approx - exact)) <= tol * max(rms(p * exact), 1.0)
