@@ -12,10 +12,10 @@ light and ``VIEWS`` cameras, rendered together every iteration (one batch, one l
   from Kd and σ).
 
 No environment: with only a point light, the ``prb`` image is noise-free up to the pixel jitter.
-Rendering: ``prb``, ``max_depth`` 2, variant ``llvm_ad_rgb``, ``body='quadrature'`` with
-``BODY_SAMPLES`` = 80 nodes (the reference is rendered with the same model; the body rule's
-accuracy is not what is tested, and the default body table would be rebuilt with its Jacobian
-at every ``params.update()``, seconds per iteration).
+Rendering: ``prb``, ``max_depth`` 2, variant ``llvm_ad_rgb``, the default body term (the
+table; after the first step the plugin projects each step's table onto the tables it has
+built where that reproduces the body rule, and builds one otherwise: large early steps build,
+later ones project).
 
 Reference: an independent render of the truth at ``REF_SPP`` = 1024 spp with its own seed
 (a stand-in for a photograph: nothing of its noise is shared with the optimisation).
@@ -36,7 +36,7 @@ ni = 1 + e^p, Kd = sigmoid(p), as in :mod:`ilstd.fit`), per-parameter learning r
 decaying geometrically to ``DECAY`` × the start over the budget.
 
 Iteration budget (documented): ``ITERATIONS`` = 150 iterations, 3 views of ``RESOLUTION``² =
-24×24 pixels at ``SPP`` = 4 spp (one ``batch`` sensor: one render per iteration), 80 body nodes.
+24×24 pixels at ``SPP`` = 4 spp (one ``batch`` sensor: one render per iteration).
 The truth and the start (every parameter ≥ 30 % off) are ``TRUTH`` and ``START``; the
 result is the mean of the unconstrained parameters over the last ``AVERAGE`` = 30 iterations.
 Measured: see the README ("Inverse rendering") and ``tests/test_inverse_rendering.py``.
@@ -53,7 +53,7 @@ import time
 TRUTH = {"sigma": 0.25, "gamma": 3.0, "ni": 1.6, "kd": (0.6, 0.35, 0.2)}
 # Every parameter >= 30 % off the truth (σ +60 %, γ +67 %, ni +31 %, Kd -33 %, +71 %, +100 %).
 START = {"sigma": 0.4, "gamma": 5.0, "ni": 2.1, "kd": (0.4, 0.6, 0.4)}
-ITERATIONS, RESOLUTION, SPP, BODY_SAMPLES = 150, 24, 4, 80
+ITERATIONS, RESOLUTION, SPP = 150, 24, 4
 REF_SPP, EVAL_SPP = 1024, 256
 SEED, REF_SEED, EVAL_SEED = 12345, 999, 7
 # The result is the mean of the parameters over the last AVERAGE iterations.
@@ -66,13 +66,12 @@ DECAY = 0.05
 VIEWS = (10.0, 90.0, 150.0)
 
 
-def _bsdf(p, body_samples):
+def _bsdf(p):
     return {"type": "ilstd", "sigma": p["sigma"], "gamma": p["gamma"], "ni": p["ni"],
-            "kd": {"type": "rgb", "value": list(p["kd"])}, "body": "quadrature",
-            "body_samples": body_samples}
+            "kd": {"type": "rgb", "value": list(p["kd"])}}
 
 
-def scene_dict(p, resolution=RESOLUTION, spp=SPP, body_samples=BODY_SAMPLES, views=VIEWS):
+def scene_dict(p, resolution=RESOLUTION, spp=SPP, views=VIEWS):
     """The sphere, the point light at (0, -5, 0)·R(elevation 20°) and one sensor per view."""
     import mitsuba as mi
     light_dir = (0.0, -math.cos(math.radians(20)), math.sin(math.radians(20)))
@@ -81,7 +80,7 @@ def scene_dict(p, resolution=RESOLUTION, spp=SPP, body_samples=BODY_SAMPLES, vie
         "integrator": {"type": "prb", "max_depth": 2},
         "light": {"type": "point", "position": [6 * c for c in light_dir],
                   "intensity": {"type": "rgb", "value": 300.0}},
-        "sphere": {"type": "sphere", "bsdf": _bsdf(p, body_samples)},
+        "sphere": {"type": "sphere", "bsdf": _bsdf(p)},
     }
     batch = {"type": "batch",
              "film": {"type": "hdrfilm", "width": resolution * len(views), "height": resolution,
@@ -113,7 +112,7 @@ def _keys(params):
     return out
 
 
-def run(iterations=ITERATIONS, resolution=RESOLUTION, spp=SPP, body_samples=BODY_SAMPLES,
+def run(iterations=ITERATIONS, resolution=RESOLUTION, spp=SPP,
         truth=TRUTH, start=START, lr=LR, decay=DECAY, views=VIEWS, log=print):
     """Returns {'params', 'loss_history' (per iteration, before its step, at ``spp``),
     'loss_start', 'loss_end' (the loss at the start and at the final parameters, at
@@ -125,7 +124,7 @@ def run(iterations=ITERATIONS, resolution=RESOLUTION, spp=SPP, body_samples=BODY
     import ilstd
     ilstd.register()
     t0 = time.time()
-    scene = mi.load_dict(scene_dict(truth, resolution, spp, body_samples, views))
+    scene = mi.load_dict(scene_dict(truth, resolution, spp, views))
     ref = dr.detach(mi.render(scene, spp=REF_SPP, seed=REF_SEED))
     weight = 1 / dr.square(ref + 0.05)
     dr.eval(ref, weight)

@@ -3,7 +3,7 @@
 ``examples/inverse_rendering.py``: ``mi.ad.Adam`` + ``prb``, one sphere under a point light seen
 from three phase angles (10°, 90°, 150°; one ``batch`` sensor), 3 × 24×24 pixels at 4 spp with a
 fresh seed every iteration, against an independent 1024-spp reference (its own seed), relative
-L2 loss (unbiased gradients), ``ITERATIONS`` = 150 iterations (the documented budget; ~2 min on
+L2 loss (unbiased gradients), ``ITERATIONS`` = 150 iterations (the documented budget; ~4 min on
 the loaded 2-core machine), iterate averaging over the last 30.  The start is ≥ 30 % off the
 truth on every parameter.  The loss (at 256 spp, one fixed seed) must fall ≥ 100× and every
 parameter must end within 5 % of the truth.
