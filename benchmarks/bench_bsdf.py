@@ -15,6 +15,8 @@ process, one after the other:
   sampler): the cost of any other γ;
 * ``ilstd_textured`` / ``ilstd_textured_std``: ``ilstd_default`` / ``ilstd_default_std``
   with σ from a bitmap texture of values in 0.1–0.6 (the body term's σ stack);
+* ``ilstd_textured_gamma``: ``ilstd_default`` with γ from a bitmap of values in 1.8–4 (the
+  γ stack; the general STD kernels);
 * ``ilstd_table48``: a 48³ table; ``ilstd_quad180`` / ``ilstd_bs80`` / ``ilstd_bs320`` /
   ``ilstd_bs480``: ``body='quadrature'`` with 180 / 80 / 320 / 480 nodes per eval
   (the fallback for textured σ/γ and anisotropy; 480 meets the 0.5 % body accuracy);
@@ -65,7 +67,8 @@ GAMMA_STD = float(np.nextafter(np.float32(2.0), np.float32(3.0)))
 
 
 def sigma_texture(n=64, lo=0.1, hi=0.6, seed=3):
-    """A bitmap texture of σ (raw, bilinear): smooth random values in [lo, hi]."""
+    """A bitmap texture of σ (raw, bilinear): smooth random values in [lo, hi] (also γ's
+    texture, with other bounds)."""
     import mitsuba as mi
     rng = np.random.default_rng(seed)
     coarse = rng.uniform(lo, hi, (n // 8, n // 8))
@@ -80,6 +83,8 @@ def materials():
         "ilstd_textured": {**base, "sigma": sigma_texture(), "kd": {"type": "rgb", "value": KD}},
         "ilstd_textured_std": {**base, "sigma": sigma_texture(), "gamma": GAMMA_STD,
                                "kd": {"type": "rgb", "value": KD}},
+        # γ textured over 1.8–4 (the γ stack), σ = 0.3
+        "ilstd_textured_gamma": {**base, "gamma": sigma_texture(lo=1.8, hi=4.0), "kd": {"type": "rgb", "value": KD}},
         "roughplastic": {"type": "roughplastic", "distribution": "ggx", "alpha": 0.3, "int_ior": 1.5,
                          "diffuse_reflectance": {"type": "rgb", "value": KD}},
         "ilstd_kd0": {**base, "kd": {"type": "rgb", "value": 0.0}},

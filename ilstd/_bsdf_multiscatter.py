@@ -95,7 +95,7 @@ class PluginMultiscatter:
     def update(self, dist, ni, r_i, gaf, body_samples, sigma_nodes=None, gamma=None):
         """Rebuild the compensation table (``'compensate'``): for the uniform distribution
         ``dist``, or, for a textured σ (``dist`` ``None``), at the ``sigma_nodes``
-        (:class:`~ilstd._numerics.interpolation.LogSigmaNodes`) with the uniform ``gamma``."""
+        (:class:`~ilstd._numerics.interpolation.LogNodes`) with the uniform ``gamma``."""
         if self.mode != "compensate":
             return
 

@@ -41,7 +41,8 @@ class PluginProperties:
     and the reverse); ``textured``: σ or γ is a texture; ``use_table``: the body term
     is tabulated (``body='table'`` with uniform, isotropic σ, γ on a JIT variant);
     ``use_stack``: the body term is a stack of tables over σ (``body='table'`` with a
-    textured isotropic σ and a uniform γ on a JIT variant);
+    textured isotropic σ and a uniform γ on a JIT variant); ``use_gamma_stack``: a stack
+    over γ (a textured γ and a uniform isotropic σ);
     ``multiscatter``: ``None`` for single scattering.
     """
 
@@ -57,6 +58,7 @@ class PluginProperties:
     textured: bool
     use_table: bool
     use_stack: bool
+    use_gamma_stack: bool
     body_samples: int
     table_theta: int
     table_phi: int
@@ -122,7 +124,10 @@ def read_properties(props) -> PluginProperties:
     use_table = body == "table" and not anisotropic and not textured and dr.is_jit_v(mi.Float)
     use_stack = body == "table" and not anisotropic and isinstance(sigma, mi.Texture) and \
         not isinstance(gamma, mi.Texture) and dr.is_jit_v(mi.Float)
-    body_samples = _read_int(props, "body_samples", DEFAULT_BUILD_SAMPLES if use_table or use_stack
+    use_gamma_stack = body == "table" and not anisotropic and isinstance(gamma, mi.Texture) and \
+        not isinstance(sigma, mi.Texture) and dr.is_jit_v(mi.Float)
+    tabulated = use_table or use_stack or use_gamma_stack
+    body_samples = _read_int(props, "body_samples", DEFAULT_BUILD_SAMPLES if tabulated
                              else RENDER_BODY_SAMPLES, 1, 4096)
     table_theta = _read_int(props, "table_theta", DEFAULT_TABLE_THETA, 2, 512)
     table_phi = _read_int(props, "table_phi", DEFAULT_TABLE_PHI, 2, 512)
@@ -130,7 +135,8 @@ def read_properties(props) -> PluginProperties:
                                   textured=isinstance(gamma, mi.Texture) or (anisotropic and textured))
     return PluginProperties(anisotropic=anisotropic, sigma=sigma, sigma_u=sigma_u, sigma_v=sigma_v,
                             gamma=gamma, ni=ni, kd=kd, gaf=gaf, body=body, textured=textured,
-                            use_table=use_table, use_stack=use_stack, body_samples=body_samples,
+                            use_table=use_table, use_stack=use_stack,
+                            use_gamma_stack=use_gamma_stack, body_samples=body_samples,
                             table_theta=table_theta, table_phi=table_phi,
                             multiscatter=multiscatter)
 

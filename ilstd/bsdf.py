@@ -36,8 +36,9 @@
        (θi, θo, φ), built with AD at load time and in ``parameters_changed``
        (``BodyTable`` of :mod:`ilstd.il`); a textured isotropic σ with a uniform γ
        interpolates a stack of such tables over the texture's σ range (cubic in
-       log σ).  Both need a JIT variant; textured γ, ``sigma_u``/``sigma_v`` and
-       ``scalar_*`` variants fall back to the quadrature.  ``quadrature``
+       log σ), and a textured γ with a uniform σ a stack over γ's range (cubic in
+       log(γ − 3/2)).  Both need a JIT variant; σ and γ both textured,
+       ``sigma_u``/``sigma_v`` and ``scalar_*`` variants fall back to the quadrature.  ``quadrature``
        evaluates the polar product rule at every eval (the reference).
    * - ``body_samples``
      - integer
@@ -79,8 +80,8 @@ import mitsuba as mi
 
 from .distributions import GGX, STD, SamplingTables, STDShape
 from .fresnel import diffuse_reflectance_internal
-from ._numerics.interpolation import LogSigmaNodes
-from .il._body_stack import DEFAULT_LOG_SIGMA_STEP, BodySigmaStack
+from ._numerics.interpolation import LogNodes
+from .il._body_stack import DEFAULT_LOG_SIGMA_STEP, BodyGammaStack, BodySigmaStack
 from .il._body_basis import BodyTableBasis
 from .il import InterfacedLambertian
 from . import sampling
@@ -108,6 +109,9 @@ def bsdf_class() -> type:
 #: σ range of the body stack of a textured σ when the texture exposes no values, and the
 #: floor of its range (a smaller σ takes the body term of σ = 0.01).
 STACK_SIGMA_MIN, STACK_SIGMA_MAX = 0.01, 1.5
+#: γ range of the body stack of a textured γ when the texture exposes no values; a texel
+#: outside takes the body term of the nearest end.
+STACK_GAMMA_MIN, STACK_GAMMA_MAX = 1.55, 1000.0
 
 
 def _define_class():
@@ -124,7 +128,7 @@ def _define_class():
                 self.sigma = p.sigma
             self.gamma, self.ni, self.kd = p.gamma, p.ni, p.kd
             self.gaf, self.body = p.gaf, p.body
-            self._use_table, self._use_stack = p.use_table, p.use_stack
+            self._use_table, self._use_stack, self._use_gamma_stack = p.use_table, p.use_stack, p.use_gamma_stack
             self.body_samples, self.table_theta, self.table_phi = p.body_samples, p.table_theta, p.table_phi
             self._table = None
             self._tables = None       # the BodyTableBasis that gives self._table
@@ -200,12 +204,15 @@ def _define_class():
             ms_nodes = std_dist is None and self._ms is not None and self._ms.mode == "compensate"
             sigma_range = self._sigma_texture_range() if build_stack or ms_nodes else None
             if build_stack:
-                self._update_stack(*sigma_range)
+                self._update_stack(BodySigmaStack, *sigma_range, dr.maximum(self.gamma, _GAMMA_MIN))
+            if self._use_gamma_stack and not self._kd_zero:
+                self._update_stack(BodyGammaStack, *self._gamma_texture_range(),
+                                   dr.maximum(self.sigma, _SIGMA_MIN))
             if self._ms is not None:
                 nodes = gamma = None
                 if ms_nodes:
                     # the albedo tables at the nodes of the body's σ stack
-                    nodes = LogSigmaNodes.covering(*sigma_range, DEFAULT_LOG_SIGMA_STEP)
+                    nodes = LogNodes.covering(*sigma_range, DEFAULT_LOG_SIGMA_STEP)
                     gamma = dr.maximum(self.gamma, _GAMMA_MIN)
                 self._ms.update(std_dist, self._ni, self._r_i, self.gaf, self.body_samples, nodes, gamma)
 
@@ -215,15 +222,22 @@ def _define_class():
             lo = max(rng[0], STACK_SIGMA_MIN)
             return lo, max(rng[1], lo)
 
-        def _update_stack(self, lo, hi):
-            """The σ stack of a textured σ (uniform γ) over ``[lo, hi]``, re-attached when it
-            still covers it at the same γ and ni, else rebuilt."""
-            gamma = dr.maximum(self.gamma, _GAMMA_MIN)
-            if self._stack is not None and self._stack.can_rebind(lo, hi, gamma, self._ni):
-                self._stack.rebind(gamma, self._ni)
+        def _gamma_texture_range(self):
+            """The γ range of a textured γ: the texture's values within
+            [``STACK_GAMMA_MIN``, ``STACK_GAMMA_MAX``]."""
+            rng = texture_range(self.gamma) or (STACK_GAMMA_MIN, STACK_GAMMA_MAX)
+            lo = min(max(rng[0], STACK_GAMMA_MIN), STACK_GAMMA_MAX)
+            return lo, min(max(rng[1], lo), STACK_GAMMA_MAX)
+
+        def _update_stack(self, cls, lo, hi, other):
+            """The stack ``cls`` (σ or γ stack) of a textured σ or γ over ``[lo, hi]`` at the
+            uniform parameter ``other``, re-attached when it still covers the range at the same
+            ``other`` and ni, else rebuilt."""
+            if isinstance(self._stack, cls) and self._stack.can_rebind(lo, hi, other, self._ni):
+                self._stack.rebind(other, self._ni)
             else:
-                self._stack = BodySigmaStack(lo, hi, gamma, self._ni, self.gaf, self.body_samples,
-                                             self.table_theta, self.table_phi)
+                self._stack = cls(lo, hi, other, self._ni, self.gaf, self.body_samples,
+                                  self.table_theta, self.table_phi)
 
         def _gamma_is_two(self):
             """True when γ is a uniform, exact 2.0 that carries no gradient (checked at load
@@ -332,7 +346,7 @@ def _define_class():
         def to_string(self):
             rough = ", ".join(f"{n}={getattr(self, n)}" for n in self._roughness_params())
             return (f"ILSTD[{rough}, gamma={self.gamma}, ni={self.ni}, kd={self.kd}, "
-                    f"gaf='{self.gaf}', body='{self.body}' ({'table' if self._table is not None else 'σ stack' if self._stack is not None else 'none: Kd = 0' if self._use_table or self._use_stack else 'quadrature'}), "
+                    f"gaf='{self.gaf}', body='{self.body}' ({'table' if self._table is not None else 'σ stack' if isinstance(self._stack, BodySigmaStack) else 'γ stack' if self._stack is not None else 'none: Kd = 0' if self._use_table or self._use_stack or self._use_gamma_stack else 'quadrature'}), "
                     f"body_samples={self.body_samples}]")
 
     return ILSTDBSDF

@@ -1,5 +1,5 @@
-"""The σ stack of the body term (a per-lane, textured σ at uniform γ and ni) against the
-independent brute force of ``bsdf_reference``: values within 0.5 % per lane, derivatives
+"""The σ stack of the body term (a per-lane, textured σ at uniform γ and ni) and the γ stack
+(a per-lane γ at uniform σ and ni) against the independent brute force of ``bsdf_reference``: values within 0.5 % per lane, derivatives
 ∂f_b/∂σ (per lane, reverse mode), ∂f_b/∂γ and ∂f_b/∂ni (forward mode) within 1 % of
 central differences of the reference (as elasticities ∂ log f_b/∂ log p: 1 %, or 0.01
 where they are below 1); reciprocity; and the plugin's textured σ."""
@@ -16,7 +16,7 @@ import bsdf_reference as R
 from conftest import tiered
 from ilstd.distributions import STD
 from ilstd.il import InterfacedLambertian
-from ilstd.il._body_stack import BodySigmaStack
+from ilstd.il._body_stack import BodyGammaStack, BodySigmaStack
 from ilstd._bsdf_props import texture_range
 
 SIGMA_RANGE = (0.1, 0.6)
@@ -124,7 +124,7 @@ def test_sigma_stack_is_reciprocal(stacks):
 
 
 def test_sigma_stack_rejects_bad_ranges():
-    with pytest.raises(ValueError, match="sigma_min"):
+    with pytest.raises(ValueError, match="BodySigmaStack: need 0 < min"):
         BodySigmaStack(0.5, 0.1, dr.opaque(Float, 2.0), dr.opaque(Float, 1.5))
     with pytest.raises(ValueError, match="step"):
         BodySigmaStack(0.1, 0.5, dr.opaque(Float, 2.0), dr.opaque(Float, 1.5), step=0.0)
@@ -177,3 +177,108 @@ def test_texture_range():
                         "raw": True})
     lo, hi = texture_range(tex)
     assert math.isclose(lo, 0.2, rel_tol=1e-6) and math.isclose(hi, 0.7, rel_tol=1e-6)
+
+
+# ------------------------------------------------------------------ the γ stack
+GAMMA_RANGE_FAST = (1.8, 3.0)
+GAMMA_CONFIGS = [("smith", 0.3, 1.5, GAMMA_RANGE_FAST), ("vcavity", 0.15, 2.2, (1.6, 20.0)),
+                 ("smith_separable", 0.8, 1.2, (3.0, 300.0))]
+
+
+@pytest.fixture(scope="module")
+def gamma_stacks():
+    cache = {}
+
+    def get(gaf, sigma, ni, gamma_range, grad=False):
+        key = (gaf, sigma, ni, gamma_range, grad)
+        if key not in cache:
+            s, n = dr.opaque(Float, sigma), dr.opaque(Float, ni)
+            if grad:
+                dr.enable_grad(s, n)
+            cache[key] = (BodyGammaStack(*gamma_range, s, n, gaf), s, n)
+        return cache[key]
+    return get
+
+
+def _gamma_lanes(rng, n, gamma_range):
+    lo, hi = np.log(np.asarray(gamma_range) - 1.5)
+    return np.asarray(1.5 + np.exp(rng.uniform(lo, hi, n)), np.float32).astype(np.float64)
+
+
+@pytest.mark.parametrize(*tiered("gaf,sigma,ni,gamma_range", GAMMA_CONFIGS, fast=GAMMA_CONFIGS[:1]))
+def test_gamma_stack_matches_bruteforce_per_lane(gamma_stacks, gaf, sigma, ni, gamma_range):
+    rng = np.random.default_rng(21)
+    n = 60
+    wi, wo = _directions(rng, n)
+    gamma = _gamma_lanes(rng, n, gamma_range)
+    stack, s, nn = gamma_stacks(gaf, sigma, ni, gamma_range)
+    got = _stack_body(stack, wi, wo, s, Float(gamma), nn, gaf).numpy()
+    ref = np.array([_ref_body(i, o, sigma, g, ni, gaf) for i, o, g in zip(wi, wo, gamma)])
+    rel = np.abs(got / ref - 1)
+    assert rel.max() < 5e-3, (rel.max(), np.argmax(rel))
+
+
+@pytest.mark.slow
+def test_gamma_stack_derivatives_match_reference_differences(gamma_stacks):
+    """Per lane ∂B/∂γ (reverse mode through the weights) and ∂B/∂σ, ∂B/∂ni (forward mode
+    through the slices' Jacobians) against central differences of the brute force, as
+    elasticities (1 %, or 0.01 absolute where they are below 1)."""
+    gaf, sigma, ni, gamma_range = GAMMA_CONFIGS[0]
+    rng = np.random.default_rng(22)
+    n = 12
+    wi, wo = _directions(rng, n)
+    gamma0 = _gamma_lanes(rng, n, (1.85, 2.9))
+    stack, s, nn = gamma_stacks(gaf, sigma, ni, gamma_range, grad=True)
+    per_param = {}
+    for name, p in (("sigma", s), ("ni", nn)):
+        y = _stack_body(stack, wi, wo, s, Float(gamma0), nn, gaf)
+        dr.forward_from(p, flags=dr.ADFlag.ClearInterior | dr.ADFlag.ClearInput)
+        per_param[name] = dr.grad(y).numpy()
+    gamma = Float(gamma0)
+    dr.enable_grad(gamma)
+    y = _stack_body(stack, wi, wo, s, gamma, nn, gaf)
+    dr.backward(dr.sum(y))
+    per_param["gamma"] = dr.grad(gamma).numpy()
+    for k in range(n):
+        params = dict(sigma=sigma, gamma=gamma0[k], ni=ni)
+        value = _ref_body(wi[k], wo[k], gaf=gaf, **params)
+        for name in ("sigma", "gamma", "ni"):
+            h = 1e-3 * params[name]
+            hi, lo = dict(params), dict(params)
+            hi[name] += h
+            lo[name] -= h
+            want = (_ref_body(wi[k], wo[k], gaf=gaf, **hi) - _ref_body(wi[k], wo[k], gaf=gaf, **lo)) / (2 * h)
+            got = per_param[name][k]
+            scale = value / params[name]
+            assert abs(got - want) <= 0.01 * max(abs(want), scale), (name, k, got, want, scale)
+
+
+def test_gamma_stack_rejects_bad_ranges():
+    with pytest.raises(ValueError, match="BodyGammaStack: need 1.5 < min"):
+        BodyGammaStack(1.4, 3.0, dr.opaque(Float, 0.3), dr.opaque(Float, 1.5))
+
+
+def _gamma_plugin(gamma):
+    return mi.load_dict({"type": "ilstd", "sigma": 0.3, "ni": 1.5, "kd": 0.6, "gamma": gamma})
+
+
+def test_plugin_textured_gamma_follows_the_texture():
+    """A γ texture: the plugin uses the γ stack, a constant texture gives the uniform
+    table's f exactly, and per texel the f follows the uniform plugin at that γ within
+    0.5 % (nearest-texel lookup)."""
+    rng = np.random.default_rng(23)
+    n = 400
+    wi, wo = _directions(rng, n)
+    const = {"type": "bitmap", "bitmap": mi.Bitmap(np.full((2, 2, 1), 2.5, np.float32)), "raw": True}
+    plugin = _gamma_plugin(const)
+    assert "γ stack" in str(plugin)
+    uv = rng.uniform(0, 1, (n, 2))
+    np.testing.assert_allclose(_eval(plugin, wi, wo, uv), _eval(_gamma_plugin(2.5), wi, wo, uv), rtol=2e-6)
+    values = np.array([[1.9, 2.2], [2.6, 2.9]], np.float32)
+    tex = {"type": "bitmap", "bitmap": mi.Bitmap(values[..., None]), "raw": True, "filter_type": "nearest"}
+    textured = _gamma_plugin(tex)
+    for (r, c), g in np.ndenumerate(values):
+        uv = np.tile([(c + 0.5) / 2, (r + 0.5) / 2], (n, 1))
+        got = _eval(textured, wi, wo, uv)
+        want = _eval(_gamma_plugin(float(g)), wi, wo, uv)
+        assert np.all(np.abs(got / want - 1) < 5e-3), (g, np.abs(got / want - 1).max())

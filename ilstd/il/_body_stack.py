@@ -1,4 +1,4 @@
-"""Body term of the IL model for a per-lane (textured) σ at uniform γ and ni.
+"""Body term of the IL model for a per-lane (textured) σ or γ, the others uniform.
 
 The body integral ``B(i, o; σ, γ, ni)`` (Ribardière et al. 2017, MAM, Eq. 1 and 4;
 docs/theory/interfaced-lambertian.md#macro-brdf) is smooth in ``u = log σ``.  A
@@ -20,22 +20,107 @@ cubic in ``u`` through the four nearest slices (docs/theory/interfaced-lambertia
 * The σ nodes are plain numbers, so a σ texture that changes within the range needs no
   rebuild; a change of γ or ni rebuilds the slices (or re-attaches them when the values
   are unchanged, :meth:`can_rebind`).
+
+:class:`BodyGammaStack` is the same over a per-lane γ at uniform σ and ni, with nodes
+equally spaced in ``u = log(γ − 3/2)`` (spacing :data:`DEFAULT_LOG_GAMMA_STEP`), in which
+``log R`` is as smooth as in ``log σ`` (docs/accuracy.md#gamma-stack).
 """
 from __future__ import annotations
 
 import drjit as dr
 
-from .._numerics.interpolation import LogSigmaNodes
+from .._numerics.interpolation import LogNodes
 from ..fresnel import fresnel_dielectric
 from ._body_table import DEFAULT_BUILD_SAMPLES, DEFAULT_TABLE_PHI, DEFAULT_TABLE_THETA, BodyTable
 
-__all__ = ["BodySigmaStack", "DEFAULT_LOG_SIGMA_STEP"]
+__all__ = ["BodySigmaStack", "BodyGammaStack", "DEFAULT_LOG_SIGMA_STEP", "DEFAULT_LOG_GAMMA_STEP"]
 
 #: Spacing of the σ nodes in log σ (docs/accuracy.md#sigma-stack).
 DEFAULT_LOG_SIGMA_STEP = 0.25
+#: Spacing of the γ nodes in log(γ − 3/2) (docs/accuracy.md#gamma-stack).
+DEFAULT_LOG_GAMMA_STEP = 0.4
 
 
-class BodySigmaStack:
+class _BodyStack:
+    """Slices of the body table at the nodes of one parameter, interpolated per lane
+    (the module docstring); subclasses say which parameter."""
+
+    _name = ""            # "sigma" or "gamma": the per-lane parameter
+    _offset = 0.0         # the nodes are equally spaced in log(x − offset)
+
+    def __init__(self, lo, hi, other, ni, gaf, body_samples, n_theta, n_phi, step):
+        try:
+            self.nodes = LogNodes.covering(float(lo), float(hi), step, self._offset)
+        except ValueError as e:
+            raise ValueError(f"{type(self).__name__}: {e}") from None
+        self.range = (float(lo), float(hi))
+        t = type(other)
+        self.slices = [BodyTable(*self._slice_params(dr.opaque(t, x), other), ni, gaf, body_samples,
+                                 n_theta, n_phi)
+                       for x in self.nodes.values()]
+        self.grid = self.slices[0].grid
+        self.ni = ni
+        self.values = self._stack()
+
+    @staticmethod
+    def _slice_params(x, other):
+        """``(σ, γ)`` of the slice at node value ``x``, ``other`` the uniform parameter."""
+        raise NotImplementedError
+
+    @property
+    def n_slices(self) -> int:
+        """Number of slices."""
+        return self.nodes.n
+
+    def node_values(self) -> list[float]:
+        """The per-lane parameter's value at each slice."""
+        return self.nodes.values()
+
+    def _stack(self):
+        values = dr.concat([s.values for s in self.slices]) if len(self.slices) > 1 else \
+            self.slices[0].values
+        dr.make_opaque(values)
+        return values
+
+    def can_rebind(self, lo, hi, other, ni) -> bool:
+        """True when the stack covers ``[lo, hi]`` and every slice can be re-attached to
+        the uniform parameter ``other`` and ``ni`` (:meth:`BodyTable.can_rebind`)."""
+        r_lo, r_hi = self.range
+        if not (r_lo <= lo and hi <= r_hi):
+            return False
+        return all(s.can_rebind(*self._slice_params(x, other), ni)
+                   for s, x in zip(self.slices, self._opaque_nodes(type(other))))
+
+    def _opaque_nodes(self, t):
+        return [dr.opaque(t, x) for x in self.node_values()]
+
+    def rebind(self, other, ni):
+        """Re-attach the slices to (new AD variables of) the same uniform parameter and ni."""
+        for s, x in zip(self.slices, self._opaque_nodes(type(other))):
+            s.rebind(*self._slice_params(x, other), ni)
+        self.ni = ni
+        self.values = self._stack()
+        return self
+
+    def eval(self, wi, wo, x):
+        """``B(i, o)`` at the per-lane parameter ``x`` (0 unless both directions are above
+        the surface)."""
+        first, weights = self.nodes.weights(x)
+        size = self.grid.n_theta * self.grid.n_theta * self.grid.n_phi
+        log_r = self.grid.interp_stack(self.values, wi, wo, first * size, size, weights)
+        ci, co = wi.z, wo.z
+        trans = (1 - fresnel_dielectric(dr.maximum(ci, 0), self.ni)) * \
+            (1 - fresnel_dielectric(dr.maximum(co, 0), self.ni))
+        return dr.select((ci > 0) & (co > 0), dr.exp(log_r) * trans, 0)
+
+    def integral(self, model, wi, wo):
+        """``B(i, o)`` as a body evaluator of ``model``: its distribution's per-lane
+        parameter; the uniform one, ni and the masking are the stack's."""
+        dist = model.distribution
+        return self.eval(wi, wo, dist.sigma_u if self._name == "sigma" else dist.gamma)
+
+
+class BodySigmaStack(_BodyStack):
     """``B(i, o)`` for a per-lane isotropic σ in ``[sigma_min, sigma_max]`` at one
     uniform γ and ni (module docstring).
 
@@ -45,68 +130,35 @@ class BodySigmaStack:
     :class:`~ilstd.il._body_table.BodyTable`; ``step``: the node spacing in log σ.
     """
 
+    _name = "sigma"
+
     def __init__(self, sigma_min: float, sigma_max: float, gamma, ni, gaf="smith",
                  body_samples=DEFAULT_BUILD_SAMPLES, n_theta=DEFAULT_TABLE_THETA,
                  n_phi=DEFAULT_TABLE_PHI, step=DEFAULT_LOG_SIGMA_STEP):
-        try:
-            self.nodes = LogSigmaNodes.covering(float(sigma_min), float(sigma_max), step)
-        except ValueError as e:
-            raise ValueError(f"BodySigmaStack: {e}") from None
-        self.sigma_range = (float(sigma_min), float(sigma_max))
-        t = type(gamma)
-        self.slices = [BodyTable(dr.opaque(t, s), gamma, ni, gaf, body_samples, n_theta, n_phi)
-                       for s in self.nodes.sigmas()]
-        self.grid = self.slices[0].grid
-        self.ni = ni
-        self.values = self._stack()
+        super().__init__(sigma_min, sigma_max, gamma, ni, gaf, body_samples, n_theta, n_phi, step)
 
-    @property
-    def n_sigma(self) -> int:
-        """Number of slices."""
-        return self.nodes.n
+    @staticmethod
+    def _slice_params(x, other):
+        return x, other
 
-    def sigma_nodes(self) -> list[float]:
-        """The σ of each slice."""
-        return self.nodes.sigmas()
 
-    def _stack(self):
-        values = dr.concat([s.values for s in self.slices]) if len(self.slices) > 1 else \
-            self.slices[0].values
-        dr.make_opaque(values)
-        return values
+class BodyGammaStack(_BodyStack):
+    """``B(i, o)`` for a per-lane γ in ``[gamma_min, gamma_max]`` at one uniform,
+    isotropic σ and ni (module docstring).
 
-    def can_rebind(self, sigma_min, sigma_max, gamma, ni) -> bool:
-        """True when the stack covers ``[sigma_min, sigma_max]`` and every slice can be
-        re-attached to ``gamma`` and ``ni`` (:meth:`BodyTable.can_rebind`)."""
-        lo, hi = self.sigma_range
-        if not (lo <= sigma_min and sigma_max <= hi):
-            return False
-        return all(s.can_rebind(s_sigma, gamma, ni)
-                   for s, s_sigma in zip(self.slices, self._slice_sigmas(type(gamma))))
+    **Arguments:** ``gamma_min``, ``gamma_max`` (Python floats, ``3/2 < min ≤ max``);
+    ``sigma``, ``ni``: single (opaque) values, may carry AD; the others as for
+    :class:`BodySigmaStack`, ``step`` in log(γ − 3/2).
+    """
 
-    def _slice_sigmas(self, t):
-        return [dr.opaque(t, s) for s in self.sigma_nodes()]
+    _name = "gamma"
+    _offset = 1.5
 
-    def rebind(self, gamma, ni):
-        """Re-attach the slices to (new AD variables of) the same γ and ni."""
-        for s, s_sigma in zip(self.slices, self._slice_sigmas(type(gamma))):
-            s.rebind(s_sigma, gamma, ni)
-        self.ni = ni
-        self.values = self._stack()
-        return self
+    def __init__(self, gamma_min: float, gamma_max: float, sigma, ni, gaf="smith",
+                 body_samples=DEFAULT_BUILD_SAMPLES, n_theta=DEFAULT_TABLE_THETA,
+                 n_phi=DEFAULT_TABLE_PHI, step=DEFAULT_LOG_GAMMA_STEP):
+        super().__init__(gamma_min, gamma_max, sigma, ni, gaf, body_samples, n_theta, n_phi, step)
 
-    def eval(self, wi, wo, sigma):
-        """``B(i, o)`` at the per-lane ``sigma`` (0 unless both directions are above the
-        surface)."""
-        first, weights = self.nodes.weights(sigma)
-        size = self.grid.n_theta * self.grid.n_theta * self.grid.n_phi
-        log_r = self.grid.interp_stack(self.values, wi, wo, first * size, size, weights)
-        ci, co = wi.z, wo.z
-        trans = (1 - fresnel_dielectric(dr.maximum(ci, 0), self.ni)) * \
-            (1 - fresnel_dielectric(dr.maximum(co, 0), self.ni))
-        return dr.select((ci > 0) & (co > 0), dr.exp(log_r) * trans, 0)
-
-    def integral(self, model, wi, wo):
-        """``B(i, o)`` as a body evaluator of ``model``: its distribution's per-lane σ;
-        γ, ni and the masking are the stack's."""
-        return self.eval(wi, wo, model.distribution.sigma_u)
+    @staticmethod
+    def _slice_params(x, other):
+        return other, x

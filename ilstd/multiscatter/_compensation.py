@@ -28,7 +28,7 @@ from typing import Any
 import drjit as dr
 
 from .._numerics.arrays import tiny
-from .._numerics.interpolation import LogSigmaNodes
+from .._numerics.interpolation import LogNodes
 from .._numerics.quadrature import gauss_legendre
 from ..distributions import STD
 from ..fresnel import diffuse_reflectance_external, fresnel_dielectric
@@ -226,7 +226,7 @@ class EnergyCompensation:
 class CompensationSigmaStack:
     """:class:`EnergyCompensation` for a per-lane σ at uniform γ and ni: the white albedo
     tables ``E₁(μ_j)`` and ``E₁,avg`` at σ nodes equally spaced in log σ (``nodes``, a
-    :class:`~ilstd._numerics.interpolation.LogSigmaNodes`), interpolated per lane by the
+    :class:`~ilstd._numerics.interpolation.LogNodes`), interpolated per lane by the
     Catmull-Rom cubic in log σ of the body's σ stack
     (docs/theory/multiple-scattering.md#energy-compensation).  The interpolation is linear in the
     tables, so ``E₁,avg`` stays the exact mean of the interpolated ``E₁`` and the lobe
@@ -237,11 +237,11 @@ class CompensationSigmaStack:
     """
 
     def __init__(self, model: InterfacedLambertian,
-                 model_at: Callable[[float], InterfacedLambertian], nodes: LogSigmaNodes,
+                 model_at: Callable[[float], InterfacedLambertian], nodes: LogNodes,
                  **kw: int) -> None:
         self.model = model
         self.nodes = nodes
-        self.levels = [EnergyCompensation(model_at(s), **kw) for s in nodes.sigmas()]
+        self.levels = [EnergyCompensation(model_at(s), **kw) for s in nodes.values()]
         for level in self.levels:
             e, e_avg = level.table()
             dr.make_opaque(*e, e_avg)
