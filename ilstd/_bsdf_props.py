@@ -98,7 +98,7 @@ def read_properties(props) -> PluginProperties:
         sigma_v = _read_scalar_or_texture(props, "sigma_v", 0.3, 0.0)
     else:
         sigma = _read_scalar_or_texture(props, "sigma", 0.3, 0.0)
-    gamma = _read_scalar_or_texture(props, "gamma", 2.0, 1.5)
+    gamma = _read_scalar_or_texture(props, "gamma", 2.0, 1.5, allow_inf=True)
     ni = props.get("ni", 1.5)
     if isinstance(ni, bool) or not isinstance(ni, (int, float)):
         raise ValueError(f"ilstd: 'ni' must be a float, got {type(ni).__name__}")
@@ -162,16 +162,18 @@ def _read_int(props, name, default, lo, hi):
     return value
 
 
-def _read_scalar_or_texture(props, name, default, lo, hi=None, *, strict_lo=True):
-    """A float parameter stored as an opaque ``mi.Float``, or a ``mi.Texture``."""
+def _read_scalar_or_texture(props, name, default, lo, hi=None, *, strict_lo=True, allow_inf=False):
+    """A float parameter stored as an opaque ``mi.Float``, or a ``mi.Texture``; ``allow_inf``:
+    ``+inf`` is valid (``gamma``: the Beckmann limit)."""
     value = props.get(name) if name in props else default
     if isinstance(value, mi.Texture):
         return value
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise ValueError(f"ilstd: '{name}' must be a float or a texture, got {type(value).__name__}")
     value = float(value)
-    if not (value == value) or value in (float("inf"), float("-inf")):
-        raise ValueError(f"ilstd: '{name}' must be finite, got {value}")
+    if not (value == value) or value == float("-inf") or (value == float("inf") and not allow_inf):
+        raise ValueError(f"ilstd: '{name}' must be {'a number or inf' if allow_inf else 'finite'}, "
+                         f"got {value}")
     if (strict_lo and value <= lo) or (not strict_lo and value < lo):
         raise ValueError(f"ilstd: '{name}' must be {'>' if strict_lo else '>='} {lo:g}, got {value:g}")
     if hi is not None and value > hi:

@@ -37,15 +37,18 @@ def as_values(name, value):
                      f"{type(value).__name__}")
 
 
-def check_range(name, value, *, gt=None, ge=None, le=None, lt=None):
-    """Check that every lane of ``value`` is finite and inside the given bounds."""
+def check_range(name, value, *, gt=None, ge=None, le=None, lt=None, allow_inf=False):
+    """Check that every lane of ``value`` is finite (or ``+inf`` with ``allow_inf``, e.g.
+    STD's Beckmann limit γ = ∞) and inside the given bounds."""
     vals = as_values(name, value)
     if vals is None:
         return value
     if vals.size == 0:
         raise ValueError(f"'{name}' is empty")
-    if not np.all(np.isfinite(vals)):
-        raise ValueError(f"'{name}' must be finite, got {_show(vals[~np.isfinite(vals)])}")
+    bad = np.isnan(vals) | (vals == -np.inf) if allow_inf else ~np.isfinite(vals)
+    if np.any(bad):
+        what = "a number or +inf" if allow_inf else "finite"
+        raise ValueError(f"'{name}' must be {what}, got {_show(vals[bad])}")
     for bound, bad, op in ((gt, lambda v, b: v <= b, '>'), (ge, lambda v, b: v < b, '>='),
                            (le, lambda v, b: v > b, '<='), (lt, lambda v, b: v >= b, '<')):
         if bound is not None and np.any(bad(vals, bound)):

@@ -15,8 +15,8 @@
      - Anisotropic roughness (instead of ``sigma``).  *Differentiable.*
    * - ``gamma``
      - float or texture
-     - STD shape γ > 1.5 (default 2.0, GGX).  Larger γ: sharper highlights with
-       shorter tails, towards Beckmann.  *Differentiable.*
+     - STD shape γ > 1.5 (default 2.0, GGX), or ``inf`` (Beckmann).  Larger γ: sharper
+       highlights with shorter tails, towards Beckmann.  *Differentiable.*
    * - ``ni``
      - float
      - Relative index of the interface, ≥ 1 (default 1.5).  ``ni = 1``: rough

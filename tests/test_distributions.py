@@ -406,7 +406,8 @@ def test_no_nan_or_inf(ftypes, aniso):
     (dict(sigma=0.0, gamma=3.0), 'sigma.*> 0'),
     (dict(sigma=-0.1, gamma=3.0), 'sigma.*> 0'),
     (dict(sigma=float('nan'), gamma=3.0), 'sigma.*finite'),
-    (dict(sigma=0.3, gamma=float('inf')), 'gamma.*finite'),
+    (dict(sigma=0.3, gamma=float('nan')), r'gamma.*number or \+inf'),
+    (dict(sigma=0.3, gamma=float('-inf')), r'gamma.*number or \+inf'),
     (dict(sigma=(0.3, 0.2, 0.1), gamma=3.0), 'sigma.*pair'),
     (dict(sigma=(0.3, -0.2), gamma=3.0), 'sigma_v.*> 0'),
 ])

@@ -13,7 +13,7 @@ import drjit as dr
 from .._numerics.arrays import ArrayLike, float_t, is_double, tiny
 from .base import MicrofacetDistribution
 
-__all__ = ["Beckmann"]
+__all__ = ["Beckmann", "excess"]
 
 _INV_SQRT_PI = 1 / math.sqrt(math.pi)
 
@@ -70,22 +70,7 @@ class Beckmann(MicrofacetDistribution):
                 - 4 * dr.log(cz))
 
     def _excess(self, c, s):
-        t = float_t(c, s)
-        big = 1e150 if is_double(t) else 1e7
-        mu = dr.minimum(c / dr.maximum(s, tiny(t)), big)
-        # cos θ · Λ = (s e^{−μ²}/√π − c erfc(μ)) / 2  (docs/theory/std.md#limits).  For μ ≥ 2 the two
-        # terms cancel (relative precision lost like μ²): with erfc(μ) = e^{−μ²}/(√π K),
-        # K = μ + r, r = ½/(μ + 1/(μ + (3/2)/(μ + …))) (Laplace's continued fraction),
-        # cos θ · Λ = s e^{−μ²}/(2√π) · r/K, free of cancellation.
-        direct = 0.5 * (s * dr.exp(-mu * mu) * _INV_SQRT_PI - c * (1 - dr.erf(mu)))
-        mc = dr.maximum(mu, 2)
-        tail = mc
-        for k in range(_ERFC_CF_STEPS[is_double(t)], 1, -1):
-            tail = mc + (0.5 * k) / tail
-        r = 0.5 / tail
-        cf = 0.5 * s * dr.exp(-mu * mu) * _INV_SQRT_PI * r / (mc + r)
-        a = dr.select(mu >= 2, cf, direct)
-        return dr.select(s > 0, dr.maximum(a, 0), 0)
+        return excess(c, s)
 
     def _sample_r2(self, u):
         return -dr.log(u)
@@ -102,3 +87,30 @@ class Beckmann(MicrofacetDistribution):
         t = float_t(x, u)
         eps = 1e-15 if is_double(t) else 1e-7
         return dr.erfinv(dr.clip(2 * u - 1, -1 + eps, 1 - eps))
+
+
+def excess(c, s):
+    """Beckmann's projected-area excess ``A = cos θ · Λ = (s e^{−μ²}/√π − c erfc μ)/2`` at
+    unit roughness, ``μ = c/s`` (docs/theory/std.md#limits), free of cancellation.
+
+    For μ ≥ 2 the two terms cancel (relative precision lost like μ²): with
+    ``erfc μ = e^{−μ²}/(√π K)``, ``K = μ + r``, ``r = ½/(μ + 1/(μ + (3/2)/(μ + …)))``
+    (Laplace's continued fraction, 16 / 40 terms in float32 / float64, evaluated by its forward
+    recurrence in ``1/μ``), ``A = s e^{−μ²}/(2√π) · r/K``."""
+    t = float_t(c, s)
+    big = 1e150 if is_double(t) else 1e7
+    mu = dr.minimum(c / dr.maximum(s, tiny(t)), big)
+    e = dr.exp(-mu * mu) * _INV_SQRT_PI
+    direct = 0.5 * (s * e - c * (1 - dr.erf(mu)))
+    # the continued fraction tail = μ T, T = 1 + (k/2) x²/(1 + ((k+1)/2) x²/(…)), x = 1/μ ≤ ½,
+    # by the forward recurrence of T = N/D (N ← N + (k/2) x² D, D ← N): one division; every
+    # term is positive (no cancellation) and N stays below ~1e7 at x = ½
+    x = 1 / dr.maximum(mu, 2)
+    x2 = x * x
+    num, den = 1.0, 1.0
+    for k in range(_ERFC_CF_STEPS[is_double(t)], 1, -1):
+        num, den = dr.fma(0.5 * k * x2, den, num), num
+    r = 0.5 * x * den / num                            # ½/(μ T)
+    cf = 0.5 * s * e * r / (1 / x + r)
+    a = dr.select(mu >= 2, cf, direct)
+    return dr.select(s > 0, dr.maximum(a, 0), 0)

@@ -15,7 +15,10 @@ Public objects:
 - :class:`SamplingTables`, the parameter-free tables of float32 visible sampling for
   per-lane γ, built by their constructor and passed to an ``STDShape``;
 - :data:`GAMMA_ASYMPTOTIC`, the γ above which float32 kernels use the expansion around
-  Beckmann.
+  Beckmann (float64: ``GAMMA_ASYMPTOTIC_64`` = 10⁶ in :mod:`._constants`);
+- :data:`GAMMA_BECKMANN`, the γ (by float type) to which every kernel clamps γ: γ = ∞ is
+  Beckmann, and above the clamp the results are those of γ = ∞
+  (docs/theory/std.md#the-beckmann-limit).
 
 Which form runs.  Every kernel is a function of the γ constants (:mod:`._constants`) in
 one of the private modules: :mod:`._reference` (float64 and reference forms), :mod:`._fast`
@@ -24,7 +27,8 @@ and :mod:`._sampling_tables`.  Evaluation and sampling never build or change any
 
 - D and the visible pdf: float32 JIT ``_fast.log2_x`` (bit-split ``log2``/``exp2``);
   otherwise the log-space ratio of :mod:`ilstd.distributions.base` (``_log_x``) and ``exp``.
-- Λ: float64 ``_reference.excess`` (Lentz's continued fraction).  float32, γ ≤
+- Λ: float64 ``_reference.excess`` (Lentz's continued fraction), γ > 10⁶
+  ``_asymptotic.excess``.  float32, γ ≤
   ``GAMMA_ASYMPTOTIC``: the shape's Λ fit where it was made (one γ, a JIT type, the shape
   built outside a symbolic scope), else ``_fast.excess`` (the Wallis recurrence); float32,
   γ > ``GAMMA_ASYMPTOTIC``: ``_asymptotic.excess``.
@@ -44,9 +48,9 @@ symbolic scope) evaluates both float32 forms and selects per lane, the exact for
 clamped to ``GAMMA_ASYMPTOTIC`` (their derivatives stay finite there); table starts are then
 followed by two Newton steps.
 """
-from ._constants import GAMMA_ASYMPTOTIC as GAMMA_ASYMPTOTIC
+from ._constants import GAMMA_ASYMPTOTIC as GAMMA_ASYMPTOTIC, GAMMA_BECKMANN as GAMMA_BECKMANN
 from ._distribution import STD as STD
 from ._sampling_tables import SamplingTables as SamplingTables
 from ._shape import STDShape as STDShape
 
-__all__ = ["STD", "STDShape", "SamplingTables", "GAMMA_ASYMPTOTIC"]
+__all__ = ["STD", "STDShape", "SamplingTables", "GAMMA_ASYMPTOTIC", "GAMMA_BECKMANN"]

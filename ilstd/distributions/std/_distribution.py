@@ -11,7 +11,7 @@ from ..._numerics.newton import NEWTON_STEPS, atan_newton, implicit_step
 from ..._validate import check_range, check_width
 from ..base import MicrofacetDistribution, _log_x, _short, _slope_max, _softplus
 from . import _asymptotic, _fast, _lambda_fit, _reference
-from ._constants import GAMMA_ASYMPTOTIC, exact_constants
+from ._constants import exact_constants, gamma_asymptotic
 from ._shape import STDShape
 from ._stencils import table_eta
 
@@ -28,22 +28,24 @@ _FAST_NEWTON_STEPS = 8
 _T_QUANTILE_STEPS = {False: 8, True: NEWTON_STEPS[True]}
 
 #: Newton steps after a table lookup in the mixed regime (lanes on both sides of
-#: ``GAMMA_ASYMPTOTIC``), for the first slope and the t quantile.
+#: ``gamma_asymptotic``), for the first slope and the t quantile.
 _MIXED_TABLE_STEPS = 2
 
 _LOG_PI = math.log(math.pi)
 
 
 class STD(MicrofacetDistribution):
-    """Student's t-distribution of slopes with roughness σ and shape γ > 1.5.
+    """Student's t-distribution of slopes with roughness σ and shape γ ∈ (1.5, ∞].
 
     ``D(m) = 1/(π σu σv m_z⁴) · [1 + ((m_x/σu)² + (m_y/σv)²)/((γ − 1) m_z²)]^(−γ)``
-    (Ribardière et al. 2017, Eq. 5): GGX at γ = 2, Beckmann as γ → ∞ (docs/theory/std.md).
+    (Ribardière et al. 2017, Eq. 5): GGX at γ = 2, Beckmann at γ = ``math.inf``
+    (docs/theory/std.md#the-beckmann-limit).
 
     **Arguments:**
 
     - ``sigma``: σ > 0, a float, a Dr.Jit array, or a pair ``(sigma_u, sigma_v)``.
-    - ``gamma``: γ > 1.5 (Λ is infinite for γ ≤ 1.5), a float or a Dr.Jit array; or an
+    - ``gamma``: γ > 1.5 (Λ is infinite for γ ≤ 1.5), ``math.inf`` for Beckmann, a float or
+      a Dr.Jit array; or an
       :class:`~ilstd.distributions.STDShape`, whose constants, Λ fit and sampling tables
       are then shared (nothing is rebuilt).
     - ``validate``: check the parameters (disable only for per-lane values inside a
@@ -65,7 +67,7 @@ class STD(MicrofacetDistribution):
                                 f"{shape.float_type.__name__}")
         else:
             if validate:
-                check_range("gamma", gamma, gt=1.5)
+                check_range("gamma", gamma, gt=1.5, allow_inf=True)
             shape = STDShape(gamma, float_t(gamma, self.sigma_u, self.sigma_v), validate=False)
         if validate:
             check_width(sigma_u=self.sigma_u, sigma_v=self.sigma_v, gamma=shape.gamma)
@@ -79,7 +81,8 @@ class STD(MicrofacetDistribution):
     @property
     def tail_shape(self) -> ArrayLike:
         """``a = γ − 1`` (a Dr.Jit value with AD where γ is one): the slopes' radial tail is
-        that of a Student-t with ``2γ − 1`` degrees of freedom."""
+        that of a Student-t with ``2γ − 1`` degrees of freedom.  γ is the clamped one of the
+        kernels (:data:`~ilstd.distributions.std.GAMMA_BECKMANN`: finite also for γ = ∞)."""
         return self._k.a
 
     @property
@@ -177,12 +180,13 @@ class STD(MicrofacetDistribution):
     def _excess_sq(self, c, s2, s=None):
         """``A = cos θ · Λ`` from ``s²``: float64 :func:`._reference.excess`; float32 the
         shape's Λ fit (:func:`._lambda_fit.excess`) where it was made, else
-        :func:`._fast.excess`; γ > ``GAMMA_ASYMPTOTIC`` in float32 :func:`._asymptotic.excess`."""
+        :func:`._fast.excess`; γ above :func:`._constants.gamma_asymptotic` (10³ float32, 10⁶
+        float64) :func:`._asymptotic.excess`."""
         t = float_t(c, s2)
         k = self._k
         if is_double(t):
             s = dr.sqrt(s2) if s is None else s
-            exact = lambda: _reference.excess(k, c, s)
+            exact = lambda: _reference.excess(exact_constants(k), c, s)
         else:
             fit = self.shape.lambda_fit(t)
             if fit is not None:
@@ -193,19 +197,19 @@ class STD(MicrofacetDistribution):
         s = dr.sqrt(s2) if s is None else s
         if k.regime == "asymptotic":
             return _asymptotic.excess(k, c, s)
-        return dr.select(k.g > GAMMA_ASYMPTOTIC, _asymptotic.excess(k, c, s), exact())
+        return dr.select(k.g > gamma_asymptotic(t), _asymptotic.excess(k, c, s), exact())
 
     # ------------------------------------------- visible-slope pieces
     def _marginal(self, x):
         """``(F2, J, P2)`` of the 1-D slope marginal: :func:`._reference.marginal`, or
-        :func:`._asymptotic.marginal` where float32 γ > ``GAMMA_ASYMPTOTIC``."""
+        :func:`._asymptotic.marginal` where γ > :func:`._constants.gamma_asymptotic`."""
         k = self._k
         if k.regime == "exact":
             return _reference.marginal(k, x)
         if k.regime == "asymptotic":
             return _asymptotic.marginal(k, x)
-        big = k.g > GAMMA_ASYMPTOTIC
-        ea, aa = _reference.marginal(k, x), _asymptotic.marginal(k, x)
+        big = k.g > gamma_asymptotic(k.t)
+        ea, aa = _reference.marginal(exact_constants(k), x), _asymptotic.marginal(k, x)
         return tuple(dr.select(big, p, q) for p, q in zip(aa, ea))
 
     def _visible_cdf_log(self, x, mu, log_phi):
@@ -237,7 +241,7 @@ class STD(MicrofacetDistribution):
 
     def _tables(self, t):
         """The sampling tables of float32 type ``t``, or None (float64, γ above
-        ``GAMMA_ASYMPTOTIC`` everywhere, or none prepared)."""
+        ``gamma_asymptotic`` everywhere, or none prepared)."""
         if is_double(t) or self._k.regime == "asymptotic":
             return None
         return self.shape.sampling_tables(t)
@@ -269,7 +273,7 @@ class STD(MicrofacetDistribution):
             z = _reference.cornish_fisher(nu, q)
         else:
             fast = k.regime == "exact" and not is_double(t)
-            residual = (_fast if fast else _reference).t_residual(k, t)
+            residual = (_fast if fast else _reference).t_residual(exact_constants(k), t)
             tab = self._tables(t)
             with dr.suspend_grad():
                 if tab is not None:
@@ -286,7 +290,7 @@ class STD(MicrofacetDistribution):
                 f, dens = residual(z_star, q)
                 z = dr.tan(implicit_step(dr.atan(z_star), -f, dens * (1 + z_star * z_star)))
             if k.regime == "mixed":
-                z = dr.select(g > GAMMA_ASYMPTOTIC, _reference.cornish_fisher(nu, q), z)
+                z = dr.select(g > gamma_asymptotic(t), _reference.cornish_fisher(nu, q), z)
         ax = dr.abs(x)
         xc = dr.minimum(ax, 1e18)                    # √(a + x̃²) = |x̃| to 1e-36 above 1e18
         scale = dr.select(ax > 1e18, ax, dr.sqrt(dr.fma(xc, xc, k.a)))

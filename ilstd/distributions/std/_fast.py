@@ -214,9 +214,12 @@ def log2_x(m, inv_su, inv_sv, inv_a):
     ``y = (ρ²/a)/b`` and ``x = m_z²/b`` are two ratios with full relative precision, so
     ``log2_1m`` needs no rounding correction.  ``m_z`` is floored at 1e-30, as in ``log_x``,
     and ``x`` passed as ``(2⁶⁰ m_z)²/b`` (at most 2¹²⁰), a normal float32 down to the floor.
-    The derivative is taken unscaled, ``d log2 x = (2 dm_z/m_z − db/b)/ln 2``: the adjoint
-    ``1/(x ln 2)`` of the scaled ``x`` (down to 2⁻¹²⁰) would flush to zero in float32 reverse
-    mode at the small adjoints of a render.  Isotropic σ takes
+    The derivative is taken unscaled and cancellation-free, with ``y = (ρ²/a)/b``:
+    ``d log2 x = (2 dm_z/m_z − db/b)/ln 2 = (2 y dm_z/m_z − d(ρ²/a)/b)/ln 2`` (``b = m_z² + ρ²/a``;
+    the first form cancels ``2 dm_z/m_z`` against ``2 m_z dm_z/b`` and loses ``ε/y ~ ε γ``, which
+    the exponent γ − 2 then multiplies: the pdf's derivative along ``m`` was 2× off at γ = 10⁹);
+    the adjoint ``1/(x ln 2)`` of the scaled ``x`` (down to 2⁻¹²⁰) would flush to zero in
+    float32 reverse mode at the small adjoints of a render.  Isotropic σ takes
     ``ρ²/a = (m_x² + m_y²) · 1/(σ² a)``.
     """
     if inv_sv is inv_su:
@@ -227,5 +230,6 @@ def log2_x(m, inv_su, inv_sv, inv_a):
     b = dr.fma(mz, mz, rho2a)
     inv_b = 1 / b
     mzs = dr.detach(mz) * 1152921504606846976.0                 # 2⁶⁰
-    val = log2_1m(dr.square(mzs) * dr.detach(inv_b), dr.detach(rho2a * inv_b), shift=120)
-    return replace_grad(val, mz, 2 / (_LN2 * mz), b, -inv_b / _LN2), inv_b
+    y = dr.detach(rho2a * inv_b)
+    val = log2_1m(dr.square(mzs) * dr.detach(inv_b), y, shift=120)
+    return replace_grad(val, mz, 2 * y / (_LN2 * mz), rho2a, -inv_b / _LN2), inv_b

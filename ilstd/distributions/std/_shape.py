@@ -18,7 +18,8 @@ class STDShape:
 
     **Arguments:**
 
-    - ``gamma``: γ > 1.5, a Python float or a Dr.Jit array (one value, or one per lane).
+    - ``gamma``: γ > 1.5 or ``math.inf`` (Beckmann), a Python float or a Dr.Jit array (one
+      value, or one per lane).
     - ``float_type``: the float type of the kernels (default: that of ``gamma``; a Python
       float γ then means Python-float kernels).
     - ``tables``: :class:`~ilstd.distributions.SamplingTables` of ``float_type``, used by
@@ -39,7 +40,7 @@ class STDShape:
     def __init__(self, gamma: ArrayLike, float_type: type | None = None, *,
                  tables: SamplingTables | None = None, validate: bool = True) -> None:
         if validate:
-            check_range("gamma", gamma, gt=1.5)
+            check_range("gamma", gamma, gt=1.5, allow_inf=True)
         t = float_t(gamma) if float_type is None else \
             (float_t(float_type()) if dr.is_array_v(float_type) else float_type)
         self.gamma = gamma
