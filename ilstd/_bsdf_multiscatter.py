@@ -11,7 +11,7 @@ import mitsuba as mi
 
 from .distributions import STD
 from .il import InterfacedLambertian
-from .multiscatter import (CompensationSigmaStack, EnergyCompensation, RandomWalkIL, VGrooveWalkIL,
+from .multiscatter import (CompensationStack, EnergyCompensation, RandomWalkIL, VGrooveWalkIL,
                            key_from_samples)
 from .multiscatter._rng import hash_floats
 
@@ -31,9 +31,10 @@ def plugin_options(props, *, textured=False, gaf="smith"):
     """Read and check ``multiscatter`` and ``max_bounces`` from Mitsuba ``props``.
 
     Returns ``None`` for ``multiscatter='none'`` (single scattering), else a
-    :class:`PluginMultiscatter`.  ``textured``: γ or an anisotropic σ is a texture (not
-    supported by ``'compensate'``, whose tables are built per γ; a textured isotropic σ
-    uses a stack of tables over σ).
+    :class:`PluginMultiscatter`.  ``textured``: σ and γ are both textures, or an
+    anisotropic σ or γ is (not supported by ``'compensate'``, whose tables are built per
+    uniform parameter set; a textured isotropic σ or a textured γ uses a stack of tables
+    over that parameter).
     Raises ``ValueError`` with the allowed values for bad input.
     """
     mode = props.get("multiscatter", "none") if "multiscatter" in props else "none"
@@ -49,8 +50,9 @@ def plugin_options(props, *, textured=False, gaf="smith"):
         raise ValueError(f"ilstd: multiscatter={mode!r} needs a JIT variant (llvm_* or cuda_*), "
                          f"not {mi.variant()!r}")
     if mode == "compensate" and textured:
-        raise ValueError("ilstd: multiscatter='compensate' needs a uniform 'gamma' and an isotropic "
-                         "'sigma' (its albedo tables are built per γ); use 'walk' with these textures")
+        raise ValueError("ilstd: multiscatter='compensate' needs an isotropic 'sigma' and at most one "
+                         "of 'sigma' and 'gamma' textured (its albedo tables are built over one "
+                         "parameter); use 'walk' with these textures")
     return PluginMultiscatter(mode, bounces, gaf)
 
 
@@ -83,6 +85,7 @@ class PluginMultiscatter:
         self.max_bounces = max_bounces
         self.gaf = gaf
         self.compensation = None
+        self._per_lane = None     # 'sigma' or 'gamma' for the stack of a textured parameter
 
     def __repr__(self):
         return f"PluginMultiscatter({self.mode!r}, max_bounces={self.max_bounces})"
@@ -92,20 +95,25 @@ class PluginMultiscatter:
         """True when ``sample`` must follow the walk (mode ``'walk'``)."""
         return self.mode == "walk"
 
-    def update(self, dist, ni, r_i, gaf, body_samples, sigma_nodes=None, gamma=None):
+    def update(self, dist, ni, r_i, gaf, body_samples, per_lane=None, nodes=None, other=None):
         """Rebuild the compensation table (``'compensate'``): for the uniform distribution
-        ``dist``, or, for a textured σ (``dist`` ``None``), at the ``sigma_nodes``
-        (:class:`~ilstd._numerics.interpolation.LogNodes`) with the uniform ``gamma``."""
+        ``dist``, or, for a textured σ or γ (``dist`` ``None``; ``per_lane`` ``'sigma'`` or
+        ``'gamma'``), at the ``nodes`` (:class:`~ilstd._numerics.interpolation.LogNodes`) of
+        that parameter with the uniform ``other`` (γ or σ)."""
         if self.mode != "compensate":
             return
 
         def white(d):
             return InterfacedLambertian(d, ni, 1.0, gaf=gaf, body_samples=body_samples,
                                         r_i=r_i, validate=False)
+
+        def model_at(x):
+            x = dr.opaque(mi.Float, x)
+            return white(STD(x, other, validate=False) if per_lane == "sigma" else
+                         STD(other, x, validate=False))
+        self._per_lane = per_lane
         if dist is None:
-            self.compensation = CompensationSigmaStack(
-                white(STD(dr.opaque(mi.Float, 0.3), gamma, validate=False)),
-                lambda s: white(STD(dr.opaque(mi.Float, s), gamma, validate=False)), sigma_nodes)
+            self.compensation = CompensationStack(model_at(nodes.values()[1]), model_at, nodes)
             return
         ec = EnergyCompensation(white(dist))
         e, e_avg = ec.table()
@@ -122,8 +130,10 @@ class PluginMultiscatter:
         """The multiple-scattering ``f_ms · cos θo`` to add to the single scattering."""
         wi = si.wi
         if self.mode == "compensate":
-            if isinstance(self.compensation, CompensationSigmaStack):
-                return self.compensation.eval(wi, wo, model.distribution.sigma_u, kd=model.kd)
+            if isinstance(self.compensation, CompensationStack):
+                d = model.distribution
+                x = d.sigma_u if self._per_lane == "sigma" else d.gamma
+                return self.compensation.eval(wi, wo, x, kd=model.kd)
             return self.compensation.eval(wi, wo, kd=model.kd)
         key = hash_floats(wi.x, wi.y, wi.z, wo.x, wo.y, wo.z, si.p.x, si.p.y, si.p.z, seed=1)
         return self.walk(model).eval(wi, wo, key, min_order=2)

@@ -131,8 +131,8 @@ def read_properties(props) -> PluginProperties:
                              else RENDER_BODY_SAMPLES, 1, 4096)
     table_theta = _read_int(props, "table_theta", DEFAULT_TABLE_THETA, 2, 512)
     table_phi = _read_int(props, "table_phi", DEFAULT_TABLE_PHI, 2, 512)
-    multiscatter = plugin_options(props, gaf=gaf,
-                                  textured=isinstance(gamma, mi.Texture) or (anisotropic and textured))
+    both_textured = isinstance(sigma, mi.Texture) and isinstance(gamma, mi.Texture)
+    multiscatter = plugin_options(props, gaf=gaf, textured=(anisotropic and textured) or both_textured)
     return PluginProperties(anisotropic=anisotropic, sigma=sigma, sigma_u=sigma_u, sigma_v=sigma_v,
                             gamma=gamma, ni=ni, kd=kd, gaf=gaf, body=body, textured=textured,
                             use_table=use_table, use_stack=use_stack,

@@ -81,7 +81,7 @@ import mitsuba as mi
 from .distributions import GGX, STD, SamplingTables, STDShape
 from .fresnel import diffuse_reflectance_internal
 from ._numerics.interpolation import LogNodes
-from .il._body_stack import DEFAULT_LOG_SIGMA_STEP, BodyGammaStack, BodySigmaStack
+from .il._body_stack import DEFAULT_LOG_GAMMA_STEP, DEFAULT_LOG_SIGMA_STEP, BodyGammaStack, BodySigmaStack
 from .il._body_basis import BodyTableBasis
 from .il import InterfacedLambertian
 from . import sampling
@@ -199,22 +199,28 @@ def _define_class():
                 if self._tables is None:
                     self._tables = BodyTableBasis(self.gaf, self.body_samples, self.table_theta, self.table_phi)
                 self._table = self._tables.table(std_dist.sigma_u, std_dist.gamma, self._ni)
-            build_stack = self._use_stack and not self._kd_zero
-            # a textured isotropic σ at a uniform γ with 'compensate' (plugin_options checked)
-            ms_nodes = std_dist is None and self._ms is not None and self._ms.mode == "compensate"
-            sigma_range = self._sigma_texture_range() if build_stack or ms_nodes else None
-            if build_stack:
-                self._update_stack(BodySigmaStack, *sigma_range, dr.maximum(self.gamma, _GAMMA_MIN))
-            if self._use_gamma_stack and not self._kd_zero:
-                self._update_stack(BodyGammaStack, *self._gamma_texture_range(),
-                                   dr.maximum(self.sigma, _SIGMA_MIN))
+            # one textured parameter of an isotropic STD: a stack of tables over its range (the
+            # body's, when tabulated, and the compensation's; plugin_options checked the rest)
+            per_lane = None
+            if std_dist is None and not self.anisotropic:
+                per_lane = "gamma" if isinstance(self.gamma, mi.Texture) else "sigma"
+            if per_lane == "sigma":
+                stack = (BodySigmaStack, self._sigma_texture_range(), dr.maximum(self.gamma, _GAMMA_MIN), 0.0,
+                         DEFAULT_LOG_SIGMA_STEP)
+            elif per_lane == "gamma":
+                stack = (BodyGammaStack, self._gamma_texture_range(), dr.maximum(self.sigma, _SIGMA_MIN), 1.5,
+                         DEFAULT_LOG_GAMMA_STEP)
+            if (self._use_stack or self._use_gamma_stack) and not self._kd_zero:
+                cls, rng, other, _, _ = stack
+                self._update_stack(cls, *rng, other)
             if self._ms is not None:
-                nodes = gamma = None
-                if ms_nodes:
-                    # the albedo tables at the nodes of the body's σ stack
-                    nodes = LogNodes.covering(*sigma_range, DEFAULT_LOG_SIGMA_STEP)
-                    gamma = dr.maximum(self.gamma, _GAMMA_MIN)
-                self._ms.update(std_dist, self._ni, self._r_i, self.gaf, self.body_samples, nodes, gamma)
+                nodes = other = None
+                if per_lane is not None and self._ms.mode == "compensate":
+                    # the albedo tables at the nodes of the body's stack
+                    _, rng, other, offset, step = stack
+                    nodes = LogNodes.covering(*rng, step, offset)
+                self._ms.update(std_dist, self._ni, self._r_i, self.gaf, self.body_samples, per_lane, nodes,
+                                other)
 
         def _sigma_texture_range(self):
             """The σ range of a textured σ: the texture's values, at least ``STACK_SIGMA_MIN``."""

@@ -286,18 +286,21 @@ def test_plugin_multiscatter_options():
     def tex(v=0.4):
         return {"type": "bitmap", "data": mi.TensorXf(np.full((2, 2, 1), v, dtype=np.float32)), "raw": True}
     with pytest.raises(Exception, match="compensate"):
-        _plugin(sigma=0.5, gamma=tex(3.0), multiscatter="compensate")            # γ texture: walk only
+        _plugin(sigma=tex(), gamma=tex(3.0), multiscatter="compensate")          # σ and γ textured: walk only
     with pytest.raises(Exception, match="compensate"):
         _plugin(sigma_u=tex(), sigma_v=0.3, multiscatter="compensate")
     _plugin(sigma=0.5, gamma=tex(3.0), multiscatter="walk")                      # textures: fine for the walk
 
 
 @pytest.mark.slow
-def test_plugin_compensate_textured_sigma_matches_uniform_per_texel():
-    """A textured σ with multiscatter='compensate' (the σ stacks of the body and of the
-    albedo tables): per texel, f within 0.5 % of the uniform plugin at that σ, for a
-    Kd with one channel at 1 (where the compensation lobe matters most)."""
-    values = np.array([[0.15, 0.3], [0.6, 1.0]], np.float32)
+@pytest.mark.parametrize("name,values,uniform_params", [
+    ("sigma", [[0.15, 0.3], [0.6, 1.0]], {"gamma": 1.8}),
+    ("gamma", [[1.7, 2.2], [3.0, 4.5]], {"sigma": 0.4})])
+def test_plugin_compensate_textured_matches_uniform_per_texel(name, values, uniform_params):
+    """A textured σ or γ with multiscatter='compensate' (the stacks of the body and of the
+    albedo tables over that parameter): per texel, f within 0.5 % of the uniform plugin at
+    that value, for a Kd with one channel at 1 (where the compensation lobe matters most)."""
+    values = np.array(values, np.float32)
     tex = {"type": "bitmap", "bitmap": mi.Bitmap(values[..., None]), "raw": True,
            "filter_type": "nearest"}
     rng = np.random.default_rng(21)
@@ -307,9 +310,9 @@ def test_plugin_compensate_textured_sigma_matches_uniform_per_texel():
     d = np.stack([np.sin(th) * np.cos(ph), np.sin(th) * np.sin(ph), np.cos(th)], -1)
     wi, wo = d[0], d[1]
     for kd in ([0.7, 0.2, 1.0],):
-        textured = _plugin(sigma=tex, gamma=1.8, ni=1.5, kd=kd, multiscatter="compensate")
+        textured = _plugin(**{name: tex}, **uniform_params, ni=1.5, kd=kd, multiscatter="compensate")
         for (r, c), s in np.ndenumerate(values):
-            uniform = _plugin(sigma=float(s), gamma=1.8, ni=1.5, kd=kd, multiscatter="compensate")
+            uniform = _plugin(**{name: float(s)}, **uniform_params, ni=1.5, kd=kd, multiscatter="compensate")
             si = _si(wi)
             si.uv = mi.Point2f(mi.Float(np.full(n, (c + 0.5) / 2)), mi.Float(np.full(n, (r + 0.5) / 2)))
             wo_d = mi.Vector3f(*[mi.Float(x) for x in wo.T.astype(np.float32)])

@@ -35,7 +35,7 @@ from ..fresnel import diffuse_reflectance_external, fresnel_dielectric
 from ..il import InterfacedLambertian
 from ._facet import array2_t
 
-__all__ = ["EnergyCompensation", "CompensationSigmaStack", "energy_compensation", "albedo_grid",
+__all__ = ["EnergyCompensation", "CompensationStack", "energy_compensation", "albedo_grid",
            "single_albedo"]
 
 #: A Dr.Jit array (any backend and precision, with or without AD) or a Python float.
@@ -223,17 +223,17 @@ class EnergyCompensation:
         return (1 - self.E1(mu)) * self.rho_ms(kd)
 
 
-class CompensationSigmaStack:
-    """:class:`EnergyCompensation` for a per-lane σ at uniform γ and ni: the white albedo
-    tables ``E₁(μ_j)`` and ``E₁,avg`` at σ nodes equally spaced in log σ (``nodes``, a
-    :class:`~ilstd._numerics.interpolation.LogNodes`), interpolated per lane by the
-    Catmull-Rom cubic in log σ of the body's σ stack
+class CompensationStack:
+    """:class:`EnergyCompensation` for a per-lane σ (at uniform γ and ni) or a per-lane γ (at
+    uniform σ and ni): the white albedo tables ``E₁(μ_j)`` and ``E₁,avg`` at the nodes of the
+    body's stack (``nodes``, a :class:`~ilstd._numerics.interpolation.LogNodes`), interpolated
+    per lane by the same Catmull-Rom cubic
     (docs/theory/multiple-scattering.md#energy-compensation).  The interpolation is linear in the
     tables, so ``E₁,avg`` stays the exact mean of the interpolated ``E₁`` and the lobe
     stays energy-exact per lane.
 
-    ``model_at(σ)`` returns the single-scattering model at the node ``σ`` (its γ, ni, gaf,
-    body rule); ``model`` is the model whose ``ni``, ``r_i`` and ``kd`` the lobe uses.
+    ``model_at(x)`` returns the single-scattering model at the node value ``x`` (its σ, γ,
+    ni, gaf, body rule); ``model`` is the model whose ``ni``, ``r_i`` and ``kd`` the lobe uses.
     """
 
     def __init__(self, model: InterfacedLambertian,
@@ -246,9 +246,9 @@ class CompensationSigmaStack:
             e, e_avg = level.table()
             dr.make_opaque(*e, e_avg)
 
-    def _mix(self, sigma, fn):
+    def _mix(self, x, fn):
         """``Σ_j c_j fn(level_{k+j})`` per lane."""
-        first, weights = self.nodes.weights(sigma)
+        first, weights = self.nodes.weights(x)
         per_level = [fn(level) for level in self.levels]
         res = 0
         for j, c in enumerate(weights):
@@ -258,13 +258,13 @@ class CompensationSigmaStack:
             res = res + c * value
         return res
 
-    def eval(self, wi: _Array, wo: _Array, sigma: _Array, kd: _Array | None = None) -> _Array:
-        """``f_ms(wi, wo) · cos θo`` at the per-lane ``sigma``; ``kd`` as in
+    def eval(self, wi: _Array, wo: _Array, x: _Array, kd: _Array | None = None) -> _Array:
+        """``f_ms(wi, wo) · cos θo`` at the per-lane parameter ``x`` (σ or γ); ``kd`` as in
         :meth:`EnergyCompensation.rho_ms`."""
         ci, co = wi.z, wo.z
-        e_i = dr.clip(self._mix(sigma, lambda lv: lv.E1(ci)), 0, 1)
-        e_o = dr.clip(self._mix(sigma, lambda lv: lv.E1(co)), 0, 1)
-        e_avg = self._mix(sigma, lambda lv: lv.table()[1])
+        e_i = dr.clip(self._mix(x, lambda lv: lv.E1(ci)), 0, 1)
+        e_o = dr.clip(self._mix(x, lambda lv: lv.E1(co)), 0, 1)
+        e_avg = self._mix(x, lambda lv: lv.table()[1])
         val = (1 - e_i) * (1 - e_o) / (math.pi * dr.maximum(1 - e_avg, 1e-6)) * co
         return dr.select((ci > 0) & (co > 0), val * _rho_ms(self.model, kd, e_avg), 0)
 
