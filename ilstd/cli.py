@@ -146,7 +146,8 @@ def _cmd_plot(args):
         raise _CommandError(f"--theta-i values must be in [0, 90), got {args.theta_i}")
     if os.path.splitext(args.out)[1].lower() != ".png":
         raise _CommandError(f"--out must end in .png, got {args.out!r}")
-    import matplotlib
+    from ._optional import require
+    matplotlib = require("matplotlib", "matplotlib>=3.7", "ilstd plot")
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     import numpy as np
@@ -186,7 +187,10 @@ def _cmd_fit(args):
         raise _CommandError(f"--max-steps must be >= 1, got {args.max_steps}")
     if args.ni_max is not None and not args.ni_max > 1:
         raise _CommandError(f"--ni-max must be > 1, got {args.ni_max:g}")
-    from tqdm import tqdm
+    from ._optional import require
+    tqdm = require("tqdm", "tqdm>=4.60", "ilstd fit").tqdm
+    if args.out_png:
+        require("matplotlib", "matplotlib>=3.7", "ilstd fit --out-png")
     with tqdm(total=3, desc="ilstd fit", unit="stage", file=sys.stderr) as bar:
         bar.set_postfix_str("reading")
         from .data import load_rgl

@@ -3,11 +3,19 @@
 The solvers work on an unconstrained vector ``p``; the physical parameters follow by
 reparameterisation, so every bound holds by construction:
 
-    σ = exp(p_σ),   γ = γ_min + sinh²(p_γ),   ni = 1 + sinh²(p_ni),   Kd_c = (1 + sin p_c)/2
+    σ = exp(p_σ),   γ = 1 + 1/u,  u = u_max (1 + sin p_γ)/2,   ni = 1 + sinh²(p_ni),
+    Kd_c = (1 + sin p_c)/2
 
-(c = R, G, B; γ_min = 1.5 + 10⁻³).  The bounds γ_min, ni = 1, Kd = 0 and Kd = 1 are reached at
-*finite* p (with zero slope there, as MINUIT's transforms), and sinh² grows like e^{2p}/4, so
-large γ and ni keep a logarithmic scale.  Measured optima often sit on a bound (the vinyl
+(c = R, G, B; u_max = 1/(γ_min − 1), γ_min = 1.5 + 10⁻³).  γ lives in ``u = 1/(γ − 1) ∈ [0,
+u_max]``, which includes the Beckmann limit u = 0 (γ = ∞, reported as ``math.inf``).  The
+bounds γ_min, γ = ∞, ni = 1, Kd = 0 and Kd = 1 are reached at *finite* p (with zero slope
+there, as MINUIT's transforms), and sinh² grows like e^{2p}/4, so large ni keeps a
+logarithmic scale.
+
+The *regular* coordinates ``q = (σ, u, ni, Kd)`` (:func:`regular`) are those in which the
+model is smooth with a non-zero derivative at every bound: the Jacobian is taken in them
+(Dr.Jit forward mode) and chained to ``p`` by ``dq/dp``, and the covariance of the fit is
+computed in them (docs/theory/fitting.md#standard-errors).  Measured optima often sit on a bound (the vinyl
 film: γ → 1.5, Kd_b → 0, Kd_r → 1); with exp/sigmoid maps p ran off to ±∞ there and
 Levenberg–Marquardt's step-size test never passed (≈ 160 steps on cg_sunflower).
 
@@ -33,8 +41,8 @@ from ..il._body_samples import BodySampleBasis
 #: Kd columns are analytic, see :meth:`Model.value_and_jacobian`.
 _NONLINEAR = ("sigma", "gamma", "ni")
 
-__all__ = ["PARAM_NAMES", "LOSSES", "GAMMA_MIN", "to_physical", "d_physical", "to_unconstrained",
-           "Model"]
+__all__ = ["PARAM_NAMES", "LOSSES", "GAMMA_MIN", "U_MAX", "U_JACOBIAN", "to_physical", "d_physical",
+           "to_unconstrained", "regular", "Model"]
 
 #: Names of the entries of the full parameter vector, in order.
 PARAM_NAMES = ("sigma", "gamma", "ni", "kd_r", "kd_g", "kd_b")
@@ -45,6 +53,19 @@ LOSSES = ("l2", "log_cos")
 GAMMA_MIN = 1.5 + 1e-3
 _GAMMA_MIN = GAMMA_MIN
 _NI_MIN = 1.0
+#: Largest ``u = 1/(γ − 1)`` (γ = γ_min); u = 0 is γ = ∞.
+U_MAX = 1 / (GAMMA_MIN - 1)
+#: The γ column of the Jacobian is taken at ``max(u, U_JACOBIAN)`` (γ ≤ 10⁴ + 1).  Near u = 0
+#: the model is ``r₀ + r₁ u + O(u²)`` (the expansion around Beckmann,
+#: docs/theory/std.md#the-beckmann-limit), so the slope there is that at 0 to O(10⁻⁴), while
+#: the float32 rounding of ∂r/∂γ (~1e-16 absolute) times ``dγ/du = −1/u²`` would swamp it
+#: below ~10⁻⁶.
+U_JACOBIAN = 1e-4
+
+
+def _gamma_of_u(u):
+    """γ = 1 + 1/u (``math.inf`` at u = 0)."""
+    return math.inf if u <= 0 else 1 + 1 / u
 
 
 def to_physical(name, p, ni_max=None):
@@ -58,7 +79,9 @@ def to_physical(name, p, ni_max=None):
     if name == "sigma":
         return exp(p)
     if name == "gamma":
-        return _GAMMA_MIN + dr.square(sinh(p)) if arr else _GAMMA_MIN + sinh(p) ** 2
+        u = U_MAX * 0.5 * (1 + sin(p))
+        # u = 0: γ = ∞ (STD clamps γ to its Beckmann switch, so a huge finite value is the same)
+        return 1 + 1 / dr.maximum(u, 1e-30) if arr else _gamma_of_u(u)
     if name == "ni":
         return _NI_MIN + dr.square(sinh(p)) if arr else _NI_MIN + sinh(p) ** 2
     if name.startswith("kd"):
@@ -67,13 +90,18 @@ def to_physical(name, p, ni_max=None):
 
 
 def d_physical(name, p, ni_max=None):
-    """d(physical)/dp of :func:`to_physical` for a Python float or NumPy array."""
+    """d(physical)/dp of :func:`to_physical` for a Python float or NumPy array (γ:
+    ``−(du/dp)/u²``, ``−inf`` at u = 0)."""
     p = np.asarray(p, dtype=np.float64)
     if name == "ni" and ni_max is not None:
         return (ni_max - _NI_MIN) * 0.5 * np.cos(p)
     if name == "sigma":
         return np.exp(p)
-    if name in ("gamma", "ni"):
+    if name == "gamma":
+        u = U_MAX * 0.5 * (1 + np.sin(p))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return np.where(u > 0, -(U_MAX * 0.5 * np.cos(p)) / np.square(np.maximum(u, 1e-300)), -np.inf)
+    if name == "ni":
         return np.sinh(2 * p)
     if name.startswith("kd"):
         return 0.5 * np.cos(p)
@@ -87,6 +115,8 @@ def to_unconstrained(name, v, ni_max=None):
         if not _NI_MIN <= v <= ni_max:
             raise ValueError(f"'ni' must be in [1, {ni_max}], got {v!r}")
         return math.asin(2 * (v - _NI_MIN) / (ni_max - _NI_MIN) - 1)
+    if name == "gamma" and v == math.inf:
+        return -math.pi / 2
     if not math.isfinite(v):
         raise ValueError(f"{name!r} must be finite, got {v!r}")
     if name == "sigma":
@@ -96,7 +126,8 @@ def to_unconstrained(name, v, ni_max=None):
     if name == "gamma":
         if v <= 1.5:
             raise ValueError(f"'gamma' must be > 1.5, got {v!r}")
-        return math.asinh(math.sqrt(max(v - _GAMMA_MIN, 0.0)))
+        u = min(1 / (v - 1), U_MAX)
+        return math.asin(min(max(2 * u / U_MAX - 1, -1.0), 1.0))
     if name == "ni":
         if v < _NI_MIN:
             raise ValueError(f"'ni' must be >= 1, got {v!r}")
@@ -106,6 +137,20 @@ def to_unconstrained(name, v, ni_max=None):
             raise ValueError(f"{name!r} must be in [0, 1], got {v!r}")
         return math.asin(2 * v - 1)
     raise ValueError(f"unknown parameter {name!r}")
+
+
+def regular(name, p, ni_max=None):
+    """``(q, dq/dp)``: the regular coordinate of one parameter at the unconstrained ``p`` (a
+    Python float): σ, ``u = 1/(γ − 1)``, ni, Kd (all physical except γ's ``u``)."""
+    p = float(p)
+    if name == "gamma":
+        return U_MAX * 0.5 * (1 + math.sin(p)), U_MAX * 0.5 * math.cos(p)
+    return float(to_physical(name, p, ni_max)), float(d_physical(name, p, ni_max))
+
+
+def _from_regular(name, q):
+    """The physical value (Dr.Jit) of a regular coordinate ``q`` (Dr.Jit)."""
+    return 1 + 1 / dr.maximum(q, 1e-30) if name == "gamma" else q
 
 
 def make_brdf(sigma, gamma, ni, kd, *, gaf="smith", body_samples=DEFAULT_BODY_SAMPLES, body=None):
@@ -151,6 +196,7 @@ class Model:
         self.ni_max = ni_max
         self.n = wi.shape[0]
         self.n_out = 3 * self.n
+        self.wi_np, self.wo_np, self.f_np = wi, wo, np.asarray(f, dtype=np.float64)
         as_f = lambda c: Float(np.ascontiguousarray(c, dtype=np.float32))  # noqa: E731
         self.wi = Array3f(*[as_f(c) for c in wi.T])
         self.wo = Array3f(*[as_f(c) for c in wo.T])
@@ -222,30 +268,44 @@ class Model:
         """Residuals (3N,), channel-major, at the unconstrained free vector ``theta``."""
         return self.value_and_jacobian(theta, jacobian=False)[0]
 
-    def value_and_jacobian(self, theta, jacobian=True, dtype=np.float64):
+    def value_and_jacobian(self, theta, jacobian=True, dtype=np.float64, coords="solver"):
         """Residuals ``r`` (3N,) and Jacobian ``J`` (3N × n_free) at ``theta``.
 
+        ``coords``: ``"solver"`` (``theta`` unconstrained, ``J = ∂r/∂p``) or ``"regular"``
+        (``theta`` the regular coordinates of :func:`regular`, ``J = ∂r/∂q``).
+
         One Dr.Jit evaluation of the Kd-free pieces (:meth:`_parts`, scalar per sample) and
-        one forward-mode pass per free nonlinear parameter (σ, γ, ni; parameters enter as
-        opaque values, so no kernel is recompiled when they change).  The Kd columns are
-        analytic: ``∂f_c/∂Kd_c = B / (π ni² (1 − Kd_c r_i)²)``.  The residual transform and
-        the chain rule are applied in NumPy float64.
+        one forward-mode pass per free nonlinear parameter (σ, u, ni in regular coordinates;
+        parameters enter as opaque values, so no kernel is recompiled when they change); the
+        γ column is taken at ``max(u, U_JACOBIAN)`` (a second, value-only evaluation where
+        ``u`` is below it).  The Kd columns are analytic:
+        ``∂f_c/∂Kd_c = B / (π ni² (1 − Kd_c r_i)²)``.  The residual transform and the chain
+        rule ``∂r/∂p = ∂r/∂q · dq/dp`` are applied in NumPy float64.
         """
         y = self._y_full(theta)
-        ps, v = {}, {}
+        if coords == "solver":
+            q = {n: regular(n, y[n], self.ni_max) for n in self.free}
+        elif coords == "regular":
+            q = {n: (y[n], 1.0) for n in self.free}
+        else:
+            raise ValueError(f"'coords' must be 'solver' or 'regular', got {coords!r}")
+        v, ps = {}, {}
+        value_pass = not jacobian
         for name in _NONLINEAR:
-            if name in y:
-                ps[name] = dr.opaque(Float, y[name])
-                v[name] = to_physical(name, ps[name], self.ni_max)
+            if name in q:
+                qv = q[name][0]
+                q_ad = max(qv, U_JACOBIAN) if (name == "gamma" and jacobian) else qv
+                value_pass |= q_ad != qv
+                ps[name] = dr.opaque(Float, q_ad)
+                v[name] = _from_regular(name, ps[name])
             else:
                 v[name] = dr.opaque(Float, float(self.fixed[name]))
-        kd = [to_physical(c, y[c]) if c in y else float(self.fixed[c])
-              for c in ("kd_r", "kd_g", "kd_b")]
+        kd = [q[c][0] if c in q else float(self.fixed[c]) for c in ("kd_r", "kd_g", "kd_b")]
         grads = {}
         if jacobian and ps:
             for p in ps.values():
                 dr.enable_grad(p)
-            v = {n: (to_physical(n, ps[n], self.ni_max) if n in ps else v[n]) for n in _NONLINEAR}
+            v = {n: (_from_regular(n, ps[n]) if n in ps else v[n]) for n in _NONLINEAR}
             outs = self._parts(v)
             dr.eval(*outs)
             for name, p in ps.items():
@@ -254,32 +314,34 @@ class Model:
                 for o in outs:
                     dr.clear_grad(o)
             outs = [dr.detach(o) for o in outs]
-        else:
+        if value_pass:
             with dr.suspend_grad():
-                outs = self._parts(v)
+                vv = {n: (_from_regular(n, dr.opaque(Float, q[n][0])) if n in q else v[n])
+                      for n in _NONLINEAR}
+                outs = self._parts(vv)
                 dr.eval(*outs)
         fs, b, ri = [np.asarray(o.numpy(), dtype=np.float64) for o in outs]
         ri = float(ri.ravel()[0])
-        ni = float(to_physical("ni", y["ni"], self.ni_max)) if "ni" in y else float(self.fixed["ni"])
+        ni = q["ni"][0] if "ni" in q else float(self.fixed["ni"])
         f, bf, den, a = self._combine(fs, b, ri, ni, kd)
         r, drdf = self._residual_np(f)
         if not jacobian:
             return r.ravel(), None
         jac = np.zeros((3, self.n, len(self.free)), dtype)
+        kdv = np.asarray(kd, dtype=np.float64)[:, None]
         for j, name in enumerate(self.free):
             if name in grads:
                 dfs, db, dri = grads[name]
                 dri = float(np.ravel(dri)[0])
-                dni = float(d_physical("ni", y["ni"], self.ni_max)) if name == "ni" else 0.0
+                dni = 1.0 if name == "ni" else 0.0
                 # d bf_c = bf_c (−2 dni/ni) + Kd_c² dri / (π ni² den_c²)
-                kdv = np.asarray(kd, dtype=np.float64)[:, None]
                 dbf = bf * (-2 * dni / ni) + kdv * kdv * dri / (a * den * den)
                 df = dfs[None, :] + db[None, :] * bf + b[None, :] * dbf
             else:
                 c = ("kd_r", "kd_g", "kd_b").index(name)
                 df = np.zeros((3, self.n))
-                df[c] = b / (a * den[c, 0] ** 2) * float(d_physical(name, y[name]))
-            jac[:, :, j] = drdf * df
+                df[c] = b / (a * den[c, 0] ** 2)
+            jac[:, :, j] = drdf * df * q[name][1]
         return r.ravel(), jac.reshape(3 * self.n, -1)
 
     def residual(self, ps):

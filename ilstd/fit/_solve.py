@@ -10,7 +10,9 @@ import numpy as np
 import numpy.typing as npt
 
 from ..il import DEFAULT_BODY_SAMPLES, GAF_OPTIONS
-from ._model import GAMMA_MIN, LOSSES, PARAM_NAMES, Model, to_physical, to_unconstrained
+from ._metrics import log_cos_rmse, relative_l2_cos
+from ._model import GAMMA_MIN, LOSSES, PARAM_NAMES, U_MAX, Model, eval_brdf, to_physical, to_unconstrained
+from ._uncertainty import standard_errors
 
 __all__ = ["fit_brdf", "FitResult", "SOLVERS", "initial_guess"]
 
@@ -18,6 +20,16 @@ __all__ = ["fit_brdf", "FitResult", "SOLVERS", "initial_guess"]
 SOLVERS = ("lm", "dogleg", "bfgs", "adam")
 #: Keys accepted in ``init`` and ``fixed``.
 PUBLIC_NAMES = ("sigma", "gamma", "ni", "kd")
+
+#: A fitted ``u = 1/(γ − 1)`` below this (γ > ~10⁶) is moved to u = 0 (γ = ∞, Beckmann) when the
+#: loss there is no larger (to 1e-6 relative plus ``_SNAP_ATOL`` per residual, the float32
+#: rounding of the model): the float32
+#: model cannot tell such γ from ∞ (docs/theory/fitting.md#the-beckmann-limit).
+U_SNAP = 1e-6
+_SNAP_RTOL = 1e-6
+#: Per residual: ½ (3e-7)², the float32 rounding of a residual of order 1, for fits whose loss is
+#: at the rounding level itself (noise-free targets).
+_SNAP_ATOL = 5e-14
 
 _R_I_15 = 0.5963        # internal diffuse reflectance r_i of ni = 1.5
 _BODY_C = 0.92 / 2.25   # typical T_i T_o / ni² at ni = 1.5
@@ -36,7 +48,15 @@ class FitResult:
       initial guess, the last the final parameters; LM/dogleg evaluations of rejected
       trial steps are included; for Adam, the loss of every step's iterate);
     - ``solver``, ``loss_kind``, ``init`` (the starting parameters), ``fixed`` (names held fixed),
-      ``time_s``.
+      ``time_s``;
+    - ``stderr``: standard errors with the keys of ``params`` ('kd' a 3-tuple), physical
+      units, from the Gauss–Newton covariance ``s² (JᵀJ)⁺`` at the optimum,
+      ``s² = 2 loss/(N_res − N_free)`` (docs/theory/fitting.md#standard-errors); ``math.inf``
+      for a parameter at a bound (γ = ∞ included) or undetermined, 0.0 for a fixed one;
+    - ``metrics``: {'log_cos_rmse': :func:`~ilstd.fit.log_cos_rmse`, 'rel_l2_cos':
+      :func:`~ilstd.fit.relative_l2_cos`} of the fitted model on the data.
+
+    γ at the Beckmann limit is ``math.inf``.
     """
 
     params: dict[str, Any]
@@ -51,6 +71,8 @@ class FitResult:
     init: dict[str, Any]
     fixed: tuple[str, ...]
     time_s: float
+    stderr: dict[str, Any] = dataclasses.field(default_factory=dict)
+    metrics: dict[str, float] = dataclasses.field(default_factory=dict)
 
     @property
     def success(self) -> bool:
@@ -93,6 +115,8 @@ def _split_public(d, what):
 
 
 def _check_physical(name, v):
+    if name == "gamma" and v == math.inf:
+        return
     if not math.isfinite(v):
         raise ValueError(f"{name!r} must be finite, got {v!r}")
     lim = {"sigma": (0, None, False), "gamma": (1.5, None, False), "ni": (1.0, None, True)}
@@ -148,7 +172,8 @@ def fit_brdf(wi: npt.ArrayLike, wo: npt.ArrayLike, f: npt.ArrayLike, *,
 
     - ``wi``, ``wo``: N×3 unit directions in the local frame; ``f``: N×3 RGB f_r (no cosine).
     - ``init``: {'sigma', 'gamma', 'ni', 'kd'} (any subset); the rest from :func:`initial_guess`.
-    - ``fixed``: {name: value} held fixed, e.g. ``{'gamma': 2.0}`` (GGX).
+    - ``fixed``: {name: value} held fixed, e.g. ``{'gamma': 2.0}`` (GGX) or
+      ``{'gamma': math.inf}`` (Beckmann).
     - ``solver``: ``"lm"`` (optimistix Levenberg–Marquardt), ``"dogleg"`` or ``"bfgs"``
       (optx.minimise of ½‖r‖²), or ``"adam"``: ``mi.ad.Adam`` on the unconstrained
       parameters (Dr.Jit reverse-mode AD of ½‖r‖², no JAX), for many-parameter problems.
@@ -167,8 +192,9 @@ def fit_brdf(wi: npt.ArrayLike, wo: npt.ArrayLike, f: npt.ArrayLike, *,
       ``jax_enable_x64`` globally (pure_callback results are cast by the callback thread's
       global setting, so a local ``jax.enable_x64`` context is not enough).
     """
-    import jax
-    import optimistix as optx
+    from .._optional import require
+    jax = require("jax", "jax>=0.10", "ilstd.fit.fit_brdf")
+    optx = require("optimistix", "optimistix>=0.1.0", "ilstd.fit.fit_brdf")
 
     from ._bridge import make_residual_fn
 
@@ -213,7 +239,7 @@ def fit_brdf(wi: npt.ArrayLike, wo: npt.ArrayLike, f: npt.ArrayLike, *,
             if ni_max is not None:
                 start[n] = min(start[n], 1 + 0.99 * (ni_max - 1))
         elif n == "gamma":
-            start[n] = max(v, GAMMA_MIN + 0.01)
+            start[n] = min(max(v, GAMMA_MIN + 0.01), 1e3)
 
     lr_v = _check_lr(lr, lr_decay) if solver == "adam" else None
 
@@ -249,22 +275,42 @@ def fit_brdf(wi: npt.ArrayLike, wo: npt.ArrayLike, f: npt.ArrayLike, *,
 
 
 def _finish(model, free, fixed_v, y, status, steps, history, solver, loss, start, t0):
+    y = np.array(y, dtype=np.float64)
+    r = model.value(y)
+    total = 0.5 * float(np.dot(r, r))
+    if "gamma" in free:
+        # the Beckmann limit: a γ the float32 model cannot tell from ∞ is reported as ∞
+        i = free.index("gamma")
+        if U_MAX * 0.5 * (1 + math.sin(y[i])) < U_SNAP:
+            y_b = y.copy()
+            y_b[i] = -math.pi / 2
+            r_b = model.value(y_b)
+            if 0.5 * float(np.dot(r_b, r_b)) <= total * (1 + _SNAP_RTOL) + _SNAP_ATOL * r.size:
+                y, r, total = y_b, r_b, 0.5 * float(np.dot(r_b, r_b))
     # final loss at the returned parameters (also the last history entry)
-    r = model.value(y).reshape(3, -1)
+    r = r.reshape(3, -1)
     per_ch = tuple(float(0.5 * np.dot(rc, rc)) for rc in r)
     total = float(sum(per_ch))
     history.append(total)
-    elapsed = time.perf_counter() - t0
 
     phys = dict(fixed_v)
     for n, v in zip(free, y):
         phys[n] = float(to_physical(n, float(v), model.ni_max))
-    return FitResult(params=_public(phys), loss=total, loss_per_channel=per_ch, steps=steps,
+    se, _ = standard_errors(model, free, y, total)
+    se_all = {n: 0.0 for n in PARAM_NAMES}
+    se_all.update(se)
+    params = _public(phys)
+    f_fit = eval_brdf(model.wi_np, model.wo_np, params["sigma"], params["gamma"], params["ni"], params["kd"],
+                      gaf=model.gaf, body_samples=model.body_samples)
+    metrics = {"log_cos_rmse": log_cos_rmse(model.wi_np, model.wo_np, model.f_np, f_fit),
+               "rel_l2_cos": relative_l2_cos(model.wi_np, model.wo_np, model.f_np, f_fit)}
+    elapsed = time.perf_counter() - t0
+    return FitResult(params=params, loss=total, loss_per_channel=per_ch, steps=steps,
                      status=status, message=_MESSAGES.get(status, status), history=tuple(history),
                      solver=solver, loss_kind=loss, init=_public(start),
                      fixed=tuple(k for k in PUBLIC_NAMES if k in fixed_v
                                  or (k == "kd" and "kd_r" in fixed_v)),
-                     time_s=elapsed)
+                     time_s=elapsed, stderr=_public(se_all), metrics=metrics)
 
 
 def _float_above(name, v, lo, what):
