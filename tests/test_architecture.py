@@ -66,7 +66,7 @@ def _in(module: str, room: str) -> bool:
 
 
 #: room -> rooms (or top-level packages) it must not import
-_ALL = ("ilstd._numerics", "ilstd._validate", "ilstd.distributions", "ilstd.fresnel", "ilstd.il",
+_ALL = ("ilstd._numerics", "ilstd._validate", "ilstd._optional", "ilstd.distributions", "ilstd.fresnel", "ilstd.il",
         "ilstd.sampling", "ilstd.multiscatter", "ilstd.bsdf", "ilstd._bsdf", "ilstd.data",
         "ilstd.fit", "ilstd.preview", "ilstd.cli", "ilstd.merl_bsdf")
 
@@ -82,6 +82,7 @@ _NO_JAX = ("jax", "optimistix")
 RULES = {
     "ilstd._numerics": _except("ilstd._numerics") + ("mitsuba",) + _NO_JAX,
     "ilstd._validate": _except("ilstd._validate") + _NO_JAX,
+    "ilstd._optional": _except("ilstd._optional") + _NO_JAX,
     "ilstd.distributions": _except("ilstd._numerics", "ilstd._validate", "ilstd.distributions")
     + _NO_JAX,
     "ilstd.fresnel": _except("ilstd._numerics", "ilstd._validate", "ilstd.fresnel") + _NO_JAX,

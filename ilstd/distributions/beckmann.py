@@ -89,7 +89,7 @@ class Beckmann(MicrofacetDistribution):
         return dr.erfinv(dr.clip(2 * u - 1, -1 + eps, 1 - eps))
 
 
-def excess(c, s):
+def excess(c: ArrayLike, s: ArrayLike) -> ArrayLike:
     """Beckmann's projected-area excess ``A = cos θ · Λ = (s e^{−μ²}/√π − c erfc μ)/2`` at
     unit roughness, ``μ = c/s`` (docs/theory/std.md#limits), free of cancellation.
 

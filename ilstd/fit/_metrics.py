@@ -9,9 +9,8 @@ import numpy.typing as npt
 __all__ = ["log_cos_rmse", "relative_l2_cos"]
 
 
-def _arrays(wi, wo, f_meas, f_fit):
-    wi, wo = (np.asarray(a, dtype=np.float64) for a in (wi, wo))
-    f_meas, f_fit = (np.asarray(a, dtype=np.float64) for a in (f_meas, f_fit))
+def _arrays(wi_in, wo_in, f_meas_in, f_fit_in) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    wi, wo, f_meas, f_fit = (np.asarray(a, dtype=np.float64) for a in (wi_in, wo_in, f_meas_in, f_fit_in))
     n = wi.shape[0] if wi.ndim == 2 else -1
     for name, a in (("wi", wi), ("wo", wo), ("f_meas", f_meas), ("f_fit", f_fit)):
         if a.ndim != 2 or a.shape[0] != n or a.shape[0] == 0 or \
@@ -36,9 +35,9 @@ def log_cos_rmse(wi: npt.ArrayLike, wo: npt.ArrayLike, f_meas: npt.ArrayLike,
     Source: J. Löw, J. Kronander, A. Ynnerman, J. Unger, "BRDF models for accurate and
     efficient rendering of glossy surfaces", ACM TOG 31(1), 2012 (docs/references.md).
     """
-    wi, wo, f_meas, f_fit = _arrays(wi, wo, f_meas, f_fit)
-    c = np.clip(wi[:, 2], 0, None)[:, None]
-    d = np.log1p(c * np.clip(f_meas, 0, None)) - np.log1p(c * np.clip(f_fit, 0, None))
+    wi_a, _, fm, ff = _arrays(wi, wo, f_meas, f_fit)
+    c = np.clip(wi_a[:, 2], 0, None)[:, None]
+    d = np.log1p(c * np.clip(fm, 0, None)) - np.log1p(c * np.clip(ff, 0, None))
     return float(math.sqrt(np.mean(d * d)))
 
 
@@ -51,10 +50,10 @@ def relative_l2_cos(wi: npt.ArrayLike, wo: npt.ArrayLike, f_meas: npt.ArrayLike,
     radiance of the sampled directions) relative to its size (docs/theory/fitting.md#metrics).
     ``inf`` where the measured norm is 0 and the fitted one not, 0 where both are.
     """
-    wi, wo, f_meas, f_fit = _arrays(wi, wo, f_meas, f_fit)
-    c = np.clip(wo[:, 2], 0, None)[:, None]
-    num = float(np.linalg.norm(c * (f_fit - f_meas)))
-    den = float(np.linalg.norm(c * f_meas))
+    _, wo_a, fm, ff = _arrays(wi, wo, f_meas, f_fit)
+    c = np.clip(wo_a[:, 2], 0, None)[:, None]
+    num = float(np.linalg.norm(c * (ff - fm)))
+    den = float(np.linalg.norm(c * fm))
     if den == 0:
         return 0.0 if num == 0 else math.inf
     return num / den

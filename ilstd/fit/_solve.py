@@ -258,7 +258,7 @@ def fit_brdf(wi: npt.ArrayLike, wo: npt.ArrayLike, f: npt.ArrayLike, *,
         dt = np.float64 if x64 else np.float32
         r_fn = make_residual_fn(model, on_eval=history.append, dtype=dt)
         y0 = jnp.asarray(np.array([to_unconstrained(n, start[n], ni_max) for n in free], dtype=dt))
-        sol: optx.Solution
+        sol: Any
         if solver == "lm":
             sol = optx.least_squares(lambda y, _: r_fn(y), optx.LevenbergMarquardt(rtol, atol),
                                      y0, max_steps=max_steps, throw=False)
