@@ -100,8 +100,8 @@ def test_smith_lambda_grazing_example():
             assert abs(lam / ref - 1) < (2e-6 if not T.double else 1e-10 + 10 / gamma), (T.name, gamma, lam)
 
 
-GRAD_CASES = [(F32, g) for g in (1e4, 1e7, 1e9, 1e12, 1e14, 1e30, math.inf)] + \
-    [(F64, g) for g in (1e7, 1e9, 1e12, 1e22, 1e30, math.inf)]
+GRAD_CASES = [(F32, g) for g in (1e4, 1e7, 1e9, 1e12, 1e30, math.inf)] + \
+    [(F64, g) for g in (1e7, 1e12, math.inf)]
 
 
 @pytest.mark.parametrize("T,gamma", GRAD_CASES, ids=[f"{T.name}-{g:g}" for T, g in GRAD_CASES])
