@@ -195,3 +195,23 @@ def test_plugin_optimiser_steps_project():
     want = np.asarray(fresh.eval(ctx, si, _vec(wo)))
     assert np.max(np.abs(got / want - 1)) < 1e-3
     assert math.isfinite(float(np.sum(got)))
+
+
+def test_plugin_at_the_beckmann_limit_with_gradients():
+    """γ = ∞ with gradients enabled: finite values (the table's AD attachment at γ = ∞ is
+    a zero, not ∞ − ∞), finite gradients, the values of γ = 10¹³."""
+    bsdf = mi.load_dict({"type": "ilstd", "sigma": 0.3, "gamma": math.inf, "kd": 0.5})
+    params = mi.traverse(bsdf)
+    for k in ("sigma", "gamma", "ni"):
+        dr.enable_grad(params[k])
+    params.update()
+    wi, wo = _directions(64, seed=4)
+    si = dr.zeros(mi.SurfaceInteraction3f)
+    si.wi = _vec(wi)
+    value = bsdf.eval(mi.BSDFContext(), si, _vec(wo))
+    dr.backward(dr.sum(value, axis=None))
+    grads = [float(dr.grad(params[k])[0]) for k in ("sigma", "gamma", "ni")]
+    assert all(math.isfinite(g) for g in grads) and grads[1] == 0
+    near = mi.load_dict({"type": "ilstd", "sigma": 0.3, "gamma": 1e13, "kd": 0.5})
+    np.testing.assert_allclose(np.asarray(dr.detach(value)),
+                               np.asarray(near.eval(mi.BSDFContext(), si, _vec(wo))), rtol=1e-6)

@@ -13,7 +13,7 @@ from typing import Any
 
 import drjit as dr
 
-__all__ = ["ArrayLike", "float_t", "float64_t", "to_float", "to_float64", "as_type", "log1p",
+__all__ = ["ArrayLike", "tangent", "float_t", "float64_t", "to_float", "to_float64", "as_type", "log1p",
            "expm1", "replace_grad", "safe_sqrt", "tiny", "is_double", "lgamma64", "log1p_sq",
            "hypot"]
 
@@ -80,6 +80,12 @@ def to_float64(t, value):
 def tiny(t) -> float:
     """A small positive number that is still a normal float of type ``t``."""
     return 1e-300 if is_double(t) else 1e-37
+
+
+def tangent(p):
+    """``p − detach(p)``: a zero that carries the derivative of ``p``, and 0 where ``p`` is not
+    finite (``∞ − ∞`` would make the primal NaN; γ = ∞ is the Beckmann limit)."""
+    return dr.select(dr.isfinite(dr.detach(p)), p - dr.detach(p), 0)
 
 
 def replace_grad(value, x, dvalue_dx, *more):

@@ -15,6 +15,8 @@ accepted when ``max |r − A c| ≤ value_tol`` and, for every parameter, the el
 """
 from __future__ import annotations
 
+import math
+
 import drjit as dr
 import numpy as np
 
@@ -59,6 +61,8 @@ class SnapshotProjection:
 
 def elasticities_close(approx, exact, p, tol):
     """``rms(p (approx − exact)) ≤ tol · max(rms(p · exact), 1)``: the elasticities agree to
-    ``tol`` relative, or ``tol`` absolute where they are below 1."""
+    ``tol`` relative, or ``tol`` absolute where they are below 1 (the derivatives themselves
+    where ``p`` is not finite, as γ = ∞)."""
+    p = p if math.isfinite(p) else 1.0
     rms = lambda x: float(np.sqrt(np.mean(np.square(x))))     # noqa: E731
     return rms(p * (approx - exact)) <= tol * max(rms(p * exact), 1.0)

@@ -21,6 +21,7 @@ from __future__ import annotations
 import drjit as dr
 import numpy as np
 
+from .._numerics.arrays import tangent
 from .._numerics.reduced_basis import SnapshotProjection
 from ._body_basis import DEFAULT_CHECK_ENTRIES, DEFAULT_JACOBIAN_TOL, DEFAULT_MAX_SNAPSHOTS, DEFAULT_VALUE_TOL
 from ._body_quadrature import PolarBodyRule
@@ -122,7 +123,7 @@ class _AttachedBody:
         self._basis = basis
         for k, col in cols.items():
             p = params[k]
-            log_b = log_b + col * (p - dr.detach(p))
+            log_b = log_b + col * tangent(p)
         self._b = dr.exp(log_b)
 
     def integral(self, model, wi, wo):

@@ -47,6 +47,7 @@ import math
 
 import drjit as dr
 
+from .._numerics.arrays import tangent
 from ..fresnel import fresnel_dielectric
 from ._body_quadrature import PolarBodyRule
 
@@ -261,7 +262,7 @@ class BodyTable:
         for k, coef in self._cols.items():
             p = params[k]
             if dr.grad_enabled(p):
-                value = t(value) + coef * (p - dr.detach(p))
+                value = t(value) + coef * tangent(p)
         values = dr.gather(t, value, self._full_idx)
         dr.make_opaque(values)
         return values
