@@ -2,14 +2,14 @@
 
     ilstd render --sigma 0.2 --gamma 4 --ni 1.5 --kd 0.6 0.3 0.1 --out preview.png
     ilstd plot   --sigma 0.3 --gamma 2 --theta-i 0 30 60 --out lobes.png
-    ilstd fit    cg_sunflower_rgb.bsdf --out-json fit.json --out-png fit.png
+    ilstd fit    cg_sunflower_rgb.bsdf paper_white_rgb.bsdf --out report/ --workers 2
 
-Argument errors print one line (``ilstd: error: ...``) and exit with status 2.
+Argument errors print one line (``ilstd: error: ...``) and exit with status 2; ``ilstd fit``
+exits with status 1 when any file failed (its row in ``summary.csv`` says why).
 """
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import os
 import sys
@@ -179,82 +179,56 @@ def _cmd_plot(args):
 
 # -------------------------------------------------------------------- fit
 def _cmd_fit(args):
-    if not os.path.isfile(args.file):
-        raise _CommandError(f"no such file: {args.file}")
-    if args.fix_gamma is not None and args.fix_gamma <= 1.5:
-        raise _CommandError(f"--fix-gamma/--gamma must be > 1.5, got {args.fix_gamma:g}")
+    from .report import BatchOptions, MissingExtraError, material_name, parse_gamma, run_batch
+    from .report._batch import SUPPORTED_SUFFIXES
+    for path in args.files:
+        if not os.path.isfile(path):
+            raise _CommandError(f"no such file: {path}")
+        if os.path.splitext(path)[1].lower() not in SUPPORTED_SUFFIXES:
+            raise _CommandError(f"{path}: unsupported format; expected {' or '.join(SUPPORTED_SUFFIXES)}")
+    names = [material_name(p) for p in args.files]
+    dup = sorted({n for n in names if names.count(n) > 1})
+    if dup:
+        raise _CommandError(f"several files are named {dup[0]!r} (the records would collide)")
+    if args.workers < 1:
+        raise _CommandError(f"--workers must be >= 1, got {args.workers}")
+    try:
+        gamma = parse_gamma(args.gamma)
+    except ValueError:
+        raise _CommandError(f"--gamma must be 'free', a number > 1.5 or 'inf', got {args.gamma!r}")
     if args.max_steps is not None and args.max_steps < 1:
         raise _CommandError(f"--max-steps must be >= 1, got {args.max_steps}")
+    if args.max_samples is not None and args.max_samples < 10:
+        raise _CommandError(f"--max-samples must be >= 10, got {args.max_samples}")
     if args.ni_max is not None and not args.ni_max > 1:
         raise _CommandError(f"--ni-max must be > 1, got {args.ni_max:g}")
-    from ._optional import require
-    tqdm = require("tqdm", "tqdm>=4.60", "ilstd fit").tqdm
-    if args.out_png:
-        require("matplotlib", "matplotlib>=3.7", "ilstd fit --out-png")
-    with tqdm(total=3, desc="ilstd fit", unit="stage", file=sys.stderr) as bar:
-        bar.set_postfix_str("reading")
-        from .data import load_rgl
-        try:
-            data = load_rgl(args.file)
-        except ValueError as e:
-            raise _CommandError(f"{args.file}: {e}")
-        bar.update(1)
-        bar.set_postfix_str(f"fitting {len(data)} samples")
-        _set_variant(args.variant)
-        from .fit import fit_brdf
-        fixed = {"gamma": args.fix_gamma} if args.fix_gamma is not None else None
-        res = fit_brdf(data.wi, data.wo, data.f, fixed=fixed, solver=args.solver, loss=args.loss,
-                       max_steps=args.max_steps, ni_max=args.ni_max)
-        bar.update(1)
-        bar.set_postfix_str("writing")
-        summary = {"file": os.path.abspath(args.file), "samples": len(data), "params": res.params,
-                   "loss": float(res.loss), "loss_per_channel": [float(x) for x in res.loss_per_channel],
-                   "steps": int(res.steps), "status": str(res.message), "solver": args.solver,
-                   "loss_kind": args.loss, "fixed": fixed or {}, "ni_max": args.ni_max}
-        _out_dir(args.out_json)
-        with open(args.out_json, "w") as fh:
-            json.dump(summary, fh, indent=2, default=float)
-        if args.out_png:
-            _plot_fit_slices(data, res, args.out_png)
-        bar.update(1)
-    p = res.params
-    print(f"fit of {os.path.basename(args.file)} ({len(data)} samples, {args.solver}, {res.steps} steps, "
-          f"{res.message}):")
-    print(f"  sigma = {p['sigma']:.4g}   gamma = {p['gamma']:.4g}   ni = {p['ni']:.4g}   "
-          f"kd = ({', '.join(f'{k:.4g}' for k in p['kd'])})   loss = {res.loss:.4g}")
-    print(args.out_json)
-    if args.out_png:
-        print(args.out_png)
+    if args.spp < 1 or args.resolution < 8:
+        raise _CommandError("--spp must be >= 1 and --resolution >= 8")
+    _set_variant(args.variant)
+    options = BatchOptions(gamma=gamma, max_samples=args.max_samples, max_steps=args.max_steps,
+                           solver=args.solver, loss=args.loss, ni_max=args.ni_max,
+                           resolution=args.resolution, spp=args.spp, variant=args.variant)
+    try:
+        records = run_batch(args.files, args.out, options, workers=args.workers,
+                            scheduler=args.scheduler, resume=args.resume)
+    except MissingExtraError as e:
+        raise _CommandError(str(e))
+    failed = [r for r in records if r["status"] != "ok"]
+    for r in records:
+        if r["status"] == "ok":
+            p = r["fits"]["primary"]["params"]
+            print(f"{r['name']}: sigma = {p['sigma']:.4g}  gamma = {p['gamma']:.4g}  ni = {p['ni']:.4g}  "
+                  f"kd = ({', '.join(f'{k:.4g}' for k in p['kd'])})")
+        else:
+            print(f"{r['name']}: error: {r['error']}")
+    print(os.path.join(args.out, "index.html"))
+    if failed:
+        raise _BatchFailed(f"{len(failed)} of {len(records)} file(s) failed: "
+                           f"{', '.join(r['name'] for r in failed)} (see {os.path.join(args.out, 'summary.csv')})")
 
 
-def _plot_fit_slices(data, res, out):
-    """Measured against fitted f_r in the plane of incidence, one panel per θi slice."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    import numpy as np
-    from .fit import eval_brdf
-    p = res.params
-    f_fit = np.asarray(eval_brdf(data.wi, data.wo, p['sigma'], p['gamma'], p['ni'], p['kd']))
-    slices = np.unique(data.slice_index)
-    fig, axes = plt.subplots(1, len(slices), figsize=(3 * len(slices), 3), squeeze=False)
-    for ax, j in zip(axes[0], slices):
-        sel = data.slice_index == j
-        wo = data.wo[sel]
-        inplane = np.abs(wo[:, 1]) < 0.08
-        th = np.degrees(np.arctan2(wo[inplane, 0], wo[inplane, 2]))
-        order = np.argsort(th)
-        for c, col in enumerate(("r", "g", "b")):
-            ax.plot(th[order], data.f[sel][inplane][order, c], col + ".", ms=3)
-            ax.plot(th[order], f_fit[sel][inplane][order, c], col + "-", lw=1)
-        ax.set_yscale("log")
-        ax.set_title(f"θi = {np.degrees(data.theta_i[sel][0]):.0f}°", fontsize=9)
-        ax.set_xlabel("θo (°)")
-    axes[0][0].set_ylabel("f_r: measured (dots), fitted (lines)")
-    fig.tight_layout()
-    _out_dir(out)
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
+class _BatchFailed(Exception):
+    """Some files of a batch failed (reported as one line, exit status 1)."""
 
 
 # ------------------------------------------------------------------- main
@@ -279,10 +253,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--variant", default="llvm_ad_rgb")
     p.add_argument("--out", default="ilstd_lobes.png")
     p.set_defaults(func=_cmd_plot)
-    f = sub.add_parser("fit", help="fit σ, γ, ni, Kd to a measured RGL .bsdf file")
-    f.add_argument("file", help="an RGL tensor_file .bsdf (isotropic, RGB)")
-    f.add_argument("--fix-gamma", "--gamma", dest="fix_gamma", type=float, default=None,
-                   help="hold γ fixed (2 = GGX, 100 ≈ Beckmann)")
+    f = sub.add_parser("fit", help="fit measured files (RGL .bsdf, MERL .binary) into a report")
+    f.add_argument("files", nargs="+", metavar="FILE", help="RGL .bsdf or MERL .binary files")
+    f.add_argument("--out", required=True, metavar="DIR",
+                   help="output directory: <name>.json per file, summary.csv, index.html")
+    f.add_argument("--workers", type=int, default=1,
+                   help="fit in parallel on a local Dask cluster of N processes (default 1)")
+    f.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                   help="run the fits on an existing Dask scheduler (e.g. tcp://host:8786)")
+    f.add_argument("--gamma", default="free",
+                   help="γ of the primary fit: free (default), a number > 1.5, or inf (Beckmann)")
+    f.add_argument("--resume", action="store_true",
+                   help="skip files whose JSON in DIR records a completed fit")
+    f.add_argument("--max-samples", type=int, default=None,
+                   help="fit at most N samples per file (evenly strided)")
     f.add_argument("--solver", choices=("lm", "dogleg", "bfgs", "adam"), default="lm",
                    help="optimistix LM (default), Dogleg, BFGS, or mi.ad.Adam")
     f.add_argument("--loss", choices=("log_cos", "l2"), default="log_cos")
@@ -290,9 +274,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="solver step limit (default 200; Adam 1500)")
     f.add_argument("--ni-max", type=float, default=None,
                    help="upper bound of ni (e.g. 1.8 for paper, whose data cannot identify ni)")
+    f.add_argument("--resolution", type=int, default=128, help="render size in pixels (default 128)")
+    f.add_argument("--spp", type=int, default=16, help="render samples per pixel (default 16)")
     f.add_argument("--variant", default="llvm_ad_rgb")
-    f.add_argument("--out-json", default="ilstd_fit.json")
-    f.add_argument("--out-png", default="ilstd_fit.png")
     f.set_defaults(func=_cmd_fit)
     return ap
 
@@ -309,6 +293,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except _CommandError as e:
         print(f"ilstd: error: {e}", file=sys.stderr)
         return 2
+    except _BatchFailed as e:
+        print(f"ilstd: error: {e}", file=sys.stderr)
+        return 1
     except (ValueError, RuntimeError, OSError) as e:
         msg = str(e).strip().splitlines()
         print(f"ilstd: error: {msg[-1] if msg else type(e).__name__}", file=sys.stderr)
