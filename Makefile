@@ -47,7 +47,7 @@ venv: $(STAMP)
 # when the stamp is missing and the venv lacks them, or when pyproject.toml changed.
 $(STAMP): pyproject.toml
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
-	@if [ -e $(STAMP) ] || ! $(PY) -c "import ilstd, drjit, mitsuba, pytest, scipy, matplotlib, tqdm, sphinx, myst_parser, mypy" 2>/dev/null; then \
+	@if [ -e $(STAMP) ] || ! $(PY) -c "import ilstd, drjit, mitsuba, pytest, scipy, matplotlib, tqdm, sphinx, myst_parser, mypy, dask, distributed" 2>/dev/null; then \
 	    echo "installing ilstd[$(EXTRAS)] into $(VENV)"; \
 	    $(PY) -m pip install --upgrade pip && $(PY) -m pip install -e ".[$(EXTRAS)]"; \
 	fi

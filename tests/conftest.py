@@ -1,6 +1,8 @@
 """Shared fixtures: the 'llvm_ad_rgb' variant, float32 / float64 Dr.Jit types, the
 location of the measured data, and the known failures."""
 import os
+import shutil
+import subprocess
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -135,3 +137,27 @@ def public_modules():
         if not any(part.startswith("_") for part in info.name.split(".")):
             names.append(info.name)
     return sorted(names)
+
+
+# ----------------------------------------------------------------------------------
+# Headless Chromium, for the page tests (the documentation and the fit report).
+CHROMIUM = next((p for p in ("/usr/bin/chromium", shutil.which("chromium"),
+                             shutil.which("chromium-browser")) if p and os.path.exists(p)), None)
+
+
+def chromium(url: str, tmp_path, *args: str, timeout: float = 120) -> str:
+    """Run headless Chromium on ``url`` with ``args`` (e.g. ``--dump-dom``); returns stdout.
+
+    Skips the calling test where there is no Chromium (fails it under ``CI=true``)."""
+    if CHROMIUM is None:
+        if _under_ci():
+            pytest.fail("no Chromium (/usr/bin/chromium) to render the page with")
+        pytest.skip("no Chromium (/usr/bin/chromium) to render the page with")
+    profile = tmp_path / "chromium-profile"
+    proc = subprocess.run(
+        [CHROMIUM, "--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
+         "--disable-component-update", "--disable-sync", "--no-first-run",
+         f"--user-data-dir={profile}", *args, url],
+        capture_output=True, text=True, timeout=timeout)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    return proc.stdout

@@ -6,7 +6,6 @@ import sys
 import numpy as np
 import pytest
 
-from conftest import measured_data_file
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -28,8 +27,12 @@ def run(*args, timeout=600):
     (["render", "--out", "x.jpg"], ("--out", ".png", ".exr")),
     (["render", "--bogus"], ("--bogus",)),
     (["plot", "--theta-i", "95"], ("--theta-i", "[0, 90)")),
-    (["fit", "/nonexistent.bsdf"], ("/nonexistent.bsdf",)),
-    (["fit", "/nonexistent.bsdf", "--solver", "newton"], ("--solver", "newton")),
+    (["fit", "/nonexistent.bsdf", "--out", "o"], ("/nonexistent.bsdf",)),
+    (["fit", "/nonexistent.bsdf", "--out", "o", "--solver", "newton"], ("--solver", "newton")),
+    (["fit", "/nonexistent.bsdf"], ("--out",)),
+    (["fit", "--out", "o"], ("FILE",)),
+    (["fit", __file__, "--out", "o"], ("unsupported format", ".bsdf", ".binary")),
+    (["fit", __file__.replace(".py", ".bsdf"), "--out", "o"], ("no such file",)),
     (["frobnicate"], ("frobnicate",)),
 ])
 def test_argument_errors_are_one_line(args, keys):
@@ -42,11 +45,33 @@ def test_argument_errors_are_one_line(args, keys):
 
 
 def test_malformed_data_file_is_one_line(tmp_path):
+    """A file that cannot be read is a failed row (exit 1, one line), not a traceback."""
     bad = tmp_path / "bad.bsdf"
     bad.write_bytes(b"not a tensor file at all")
-    r = run("fit", str(bad), "--out-json", str(tmp_path / "f.json"))
-    assert r.returncode == 2 and "Traceback" not in r.stderr
-    assert r.stderr.strip().splitlines()[-1].startswith("ilstd: error:")
+    r = run("fit", str(bad), "--out", str(tmp_path / "out"))
+    assert r.returncode == 1 and "Traceback" not in r.stderr, r.stderr
+    last = r.stderr.strip().splitlines()[-1]
+    assert last.startswith("ilstd: error:") and "1 of 1" in last and "bad" in last, last
+    assert "status" in (tmp_path / "out" / "summary.csv").read_text()
+
+
+@pytest.mark.parametrize("extra, keys", [
+    (["--gamma", "0.9"], ("--gamma", "free", "inf")),
+    (["--gamma", "ggx"], ("--gamma", "ggx")),
+    (["--max-steps", "0"], ("--max-steps", ">= 1")),
+    (["--ni-max", "1"], ("--ni-max", "> 1")),
+    (["--workers", "0"], ("--workers", ">= 1")),
+    (["--max-samples", "3"], ("--max-samples", ">= 10")),
+])
+def test_fit_bad_options_are_one_line(extra, keys, tmp_path):
+    good = tmp_path / "m.bsdf"
+    good.write_bytes(b"")
+    r = run("fit", str(good), "--out", str(tmp_path / "o"), *extra)
+    assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("ilstd: error:"), lines
+    assert all(k in lines[0] for k in keys), lines[0]
+    assert not (tmp_path / "o").exists()
 
 
 def test_help_lists_subcommands():
@@ -88,42 +113,3 @@ def test_plot_writes_png(tmp_path):
     assert img.std() > 0.01
     out2 = tmp_path / "polar.png"
     assert run("plot", "--polar", "--out", str(out2)).returncode == 0
-
-
-@pytest.mark.slow
-def test_fit_writes_json_and_png(tmp_path):
-    path = str(measured_data_file("paper_white_rgb"))
-    js, png = tmp_path / "fit.json", tmp_path / "fit.png"
-    r = run("fit", path, "--max-steps", "15", "--out-json", str(js), "--out-png", str(png))
-    assert r.returncode == 0, r.stderr
-    import json
-    summary = json.loads(js.read_text())
-    p = summary["params"]
-    assert p["sigma"] > 0 and p["gamma"] > 1.5 and p["ni"] >= 1 and len(p["kd"]) == 3
-    assert summary["samples"] > 5000 and np.isfinite(summary["loss"])
-    assert _png(png).std() > 0.01
-    assert "sigma" in r.stdout
-
-
-@pytest.mark.slow
-@pytest.mark.parametrize("extra", [["--gamma", "0.9"], ["--max-steps", "0"], ["--ni-max", "1"]])
-def test_fit_bad_options_are_one_line(extra, tmp_path):
-    path = str(measured_data_file("paper_white_rgb"))
-    r = run("fit", path, *extra, "--out-json", str(tmp_path / "f.json"))
-    assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
-    assert r.stderr.strip().splitlines()[-1].startswith("ilstd: error:")
-
-
-@pytest.mark.slow
-def test_fit_adam_fixed_gamma(tmp_path):
-    """``--solver adam --gamma 2``: γ stays 2 in the JSON, the loss falls below the start."""
-    path = str(measured_data_file("paper_white_rgb"))
-    import json
-    js, png = tmp_path / "fit.json", tmp_path / "fit.png"
-    r = run("fit", path, "--solver", "adam", "--gamma", "2", "--max-steps", "30",
-            "--out-json", str(js), "--out-png", str(png))
-    assert r.returncode == 0, r.stderr
-    s = json.loads(js.read_text())
-    assert s["solver"] == "adam" and s["params"]["gamma"] == 2.0 and s["fixed"] == {"gamma": 2.0}
-    assert s["steps"] == 30 and np.isfinite(s["loss"])
-    assert _png(png).std() > 0.01

@@ -13,18 +13,15 @@ import importlib
 import inspect
 import os
 import re
-import shutil
 import subprocess
 import sys
 
 import pytest
 
-from conftest import public_modules
+from conftest import chromium, public_modules
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 DOCS = os.path.join(ROOT, "docs")
-CHROMIUM = next((p for p in ("/usr/bin/chromium", shutil.which("chromium"),
-                             shutil.which("chromium-browser")) if p and os.path.exists(p)), None)
 ON_CI = os.environ.get("CI", "").lower() in ("1", "true", "yes")
 
 
@@ -74,18 +71,7 @@ def test_sphinx_build_has_no_warnings(built_docs):
 
 
 def _dump_dom(path, tmp_path):
-    if CHROMIUM is None:
-        if ON_CI:
-            pytest.fail("no Chromium to render the documentation with")
-        pytest.skip("no Chromium (/usr/bin/chromium) to render the documentation with")
-    profile = tmp_path / "chromium-profile"
-    proc = subprocess.run(
-        [CHROMIUM, "--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
-         "--disable-component-update", "--disable-sync", "--no-first-run",
-         f"--user-data-dir={profile}", "--dump-dom", "file://" + str(path)],
-        capture_output=True, text=True, timeout=120)
-    assert proc.returncode == 0, proc.stderr[-2000:]
-    return proc.stdout
+    return chromium("file://" + str(path), tmp_path, "--dump-dom")
 
 
 def test_pages_render_with_api_entries_and_math(built_docs, tmp_path):

@@ -227,6 +227,9 @@ def run_batch(files: Sequence[str | os.PathLike], out_dir: str | os.PathLike,
     from ._html import write_index
     from ._records import write_summary_csv
     require_extras("matplotlib", "tqdm")
+    on_dask = scheduler is not None or workers > 1
+    if on_dask:
+        require_extras("dask", "distributed")
     out_dir = os.fspath(out_dir)
     os.makedirs(out_dir, exist_ok=True)
     names = [material_name(f) for f in files]
@@ -242,8 +245,7 @@ def run_batch(files: Sequence[str | os.PathLike], out_dir: str | os.PathLike,
     todo = [os.fspath(f) for f, n in zip(files, names) if n not in records]
     report = on_record or (lambda r: None)
     with _progress(len(files), len(records)) as bar:
-        if scheduler is not None or (workers > 1 and len(todo) > 1):
-            require_extras("dask", "distributed")
+        if on_dask and (scheduler is not None or len(todo) > 1):
             parallel = dataclasses.replace(options, threads=1)
             for rec in _run_on_dask(todo, out_dir, parallel, workers, scheduler):
                 records[rec["name"]] = rec
