@@ -11,7 +11,8 @@ and checked against the dependency rules:
 - the IL model knows nothing of sampling, multiple scattering, the plugin, fitting or the
   command line; sampling and multiple scattering know nothing of the plugin or fitting;
 - the data readers and the preview scene import nothing of ilstd; the plugin of measured MERL
-  tables imports only the data readers;
+  tables imports only the data readers; the batch report uses the library but not the command
+  line;
 - no part of the library imports the command line, and only fitting imports JAX.
 """
 from __future__ import annotations
@@ -68,7 +69,7 @@ def _in(module: str, room: str) -> bool:
 #: room -> rooms (or top-level packages) it must not import
 _ALL = ("ilstd._numerics", "ilstd._validate", "ilstd._optional", "ilstd.distributions", "ilstd.fresnel", "ilstd.il",
         "ilstd.sampling", "ilstd.multiscatter", "ilstd.bsdf", "ilstd._bsdf", "ilstd.data",
-        "ilstd.fit", "ilstd.preview", "ilstd.cli", "ilstd.merl_bsdf")
+        "ilstd.fit", "ilstd.preview", "ilstd.report", "ilstd.cli", "ilstd.merl_bsdf")
 
 
 def _except(*allowed):
@@ -100,6 +101,7 @@ RULES = {
                   "ilstd.preview", "ilstd.cli"),
     "ilstd.preview": _except("ilstd.preview") + _NO_JAX,
     "ilstd.merl_bsdf": _except("ilstd.data", "ilstd.merl_bsdf") + _NO_JAX,
+    "ilstd.report": ("ilstd.cli",) + _NO_JAX,
 }
 
 
