@@ -127,8 +127,8 @@ def _fit_summary(res) -> dict[str, Any]:
 def _fits(wi, wo, f, options: BatchOptions) -> dict[str, Any]:
     """{'primary', 'ggx', 'beckmann'} -> FitResult (see the module docstring)."""
     from ..fit import fit_brdf
-    kw = dict(max_steps=options.max_steps, solver=options.solver, loss=options.loss,
-              ni_max=options.ni_max)
+    kw: dict[str, Any] = dict(max_steps=options.max_steps, solver=options.solver,
+                              loss=options.loss, ni_max=options.ni_max)
     out = {k: fit_brdf(wi, wo, f, fixed={"gamma": g}, **kw) for k, g in COMPARISON_GAMMAS.items()}
     same = [k for k, g in COMPARISON_GAMMAS.items() if g == options.gamma]
     if same:
