@@ -73,6 +73,9 @@ class BatchOptions:
     - ``gamma``: γ of the primary fit: None (free), a number > 1.5, or ``math.inf``;
     - ``max_samples``: fit at most this many samples (evenly strided over the file's order);
     - ``max_steps``, ``solver``, ``loss``, ``ni_max``: passed to :func:`ilstd.fit.fit_brdf`;
+    - ``merl_stride``: a MERL file is fitted at every ``merl_stride``-th of its measured bin
+      centres (``load_merl(sampling="bins")``: the tabulated values at the directions they were
+      tabulated for, no nearest-bin error); its figures show the default grid of exact slices;
     - ``resolution``, ``spp``, ``seed``: the renders of the measured and the fitted material;
     - ``variant``: the Mitsuba variant each process selects; ``threads``: Dr.Jit's thread count
       in the task's process (None leaves it).
@@ -84,6 +87,7 @@ class BatchOptions:
     solver: str = "lm"
     loss: str = "log_cos"
     ni_max: float | None = None
+    merl_stride: int = 20
     resolution: int = 128
     spp: int = 16
     seed: int = 0
@@ -95,6 +99,8 @@ class BatchOptions:
             raise ValueError(f"'gamma' must be None, > 1.5 or inf, got {self.gamma!r}")
         if self.max_samples is not None and self.max_samples < 10:
             raise ValueError(f"'max_samples' must be >= 10, got {self.max_samples!r}")
+        if self.merl_stride < 1:
+            raise ValueError(f"'merl_stride' must be >= 1, got {self.merl_stride!r}")
         if self.resolution < 8 or self.spp < 1:
             raise ValueError(f"'resolution' must be >= 8 and 'spp' >= 1, got "
                              f"{self.resolution!r}, {self.spp!r}")
@@ -175,8 +181,10 @@ def _fit_and_draw(path, out_dir, name, options):
     from ._figures import plot_polar, plot_slices
     from ._renders import render_comparison
     data = load_brdf(path)
-    sel = _subsample(len(data), options.max_samples)
-    results = _fits(data.wi[sel], data.wo[sel], data.f[sel], options)
+    fit_data = (load_brdf(path, sampling="bins", stride=options.merl_stride)
+                if os.path.splitext(path)[1].lower() == ".binary" else data)
+    sel = _subsample(len(fit_data), options.max_samples)
+    results = _fits(fit_data.wi[sel], fit_data.wo[sel], fit_data.f[sel], options)
     fits = {k: _fit_summary(results[k]) for k in ("primary", "ggx", "beckmann")}
     asset_dir = os.path.join(out_dir, name)
     os.makedirs(asset_dir, exist_ok=True)
@@ -187,7 +195,7 @@ def _fit_and_draw(path, out_dir, name, options):
                                 spp=options.spp, seed=options.seed)
     images.update(renders["images"])
     return {"format": os.path.splitext(path)[1].lstrip("."), "description": data.description,
-            "samples": int(len(sel)), "samples_total": int(len(data)), "fits": fits,
+            "samples": int(len(sel)), "samples_total": int(len(fit_data)), "fits": fits,
             "image_rel_diff": renders["image_rel_diff"],
             "images": {k: os.path.relpath(v, out_dir).replace(os.sep, "/") for k, v in images.items()},
             "options": dataclasses.asdict(options)}
