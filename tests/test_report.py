@@ -28,13 +28,16 @@ def one_thread():
 
 @pytest.fixture(scope="module")
 def inputs(tmp_path_factory):
-    """Two measured files and a truncated (corrupted) copy of the second."""
+    """Two measured files, a truncated (corrupted) copy of the second, and a MERL file with a
+    wrong header."""
     d = tmp_path_factory.mktemp("inputs")
     good = [str(measured_data_file(n)) for n in GOOD]
     broken = d / "broken_rgb.bsdf"
     with open(good[1], "rb") as fh:
         broken.write_bytes(fh.read()[: 200_000])
-    return good + [str(broken)]
+    merl = d / "broken_merl.binary"
+    merl.write_bytes(np.array([90, 90, 90], "<i4").tobytes() + bytes(800))
+    return good + [str(broken), str(merl)]
 
 
 def _fit(files, out, *extra):
@@ -61,12 +64,14 @@ def _loads(path):
 
 def test_failed_file_is_recorded_and_the_others_finish(batch):
     status, out = batch
-    assert status == 1                                 # one file failed
+    assert status == 1                                 # two files failed
     rows = _rows(out)
-    assert list(rows) == [*GOOD, "broken_rgb"]
+    assert list(rows) == [*GOOD, "broken_rgb", "broken_merl"]
     bad = rows["broken_rgb"]
     assert bad["status"] == "error" and "truncated" in bad["error"] and "\n" not in bad["error"]
     assert _loads(out / "broken_rgb.json")["error"] == bad["error"]
+    merl = rows["broken_merl"]
+    assert merl["status"] == "error" and "ValueError" in merl["error"] and "\n" not in merl["error"]
     for name in GOOD:
         assert rows[name]["status"] == "ok" and rows[name]["error"] == ""
         rec = _loads(out / f"{name}.json")
@@ -98,7 +103,7 @@ def test_records_are_standard_json_with_inf_as_text(batch):
 
 def test_resume_skips_completed_files(batch, inputs, tmp_path):
     _, out = batch
-    stamps = {n: os.stat(out / f"{n}.json").st_mtime_ns for n in (*GOOD, "broken_rgb")}
+    stamps = {n: os.stat(out / f"{n}.json").st_mtime_ns for n in (*GOOD, "broken_rgb", "broken_merl")}
     status = _fit(inputs, out, "--resume")
     assert status == 1
     after = {n: os.stat(out / f"{n}.json").st_mtime_ns for n in stamps}
@@ -194,3 +199,29 @@ def test_dask_workers_give_the_serial_results(batch, inputs, tmp_path):
             assert np.allclose(pb["kd"], pa["kd"], rtol=1e-4)
         for img in b["images"].values():
             assert (tmp_path / img).is_file()
+
+
+@pytest.mark.slow
+def test_synthetic_merl_parameters_are_recovered(tmp_path):
+    """A MERL file written from known IL-STD parameters: the γ-free fit gives them back
+    within 0.5 %, the fixed-γ fits are worse, and the MERL render is compared."""
+    from ilstd.data import save_merl
+    from ilstd.fit import eval_brdf
+    from ilstd.report import BatchOptions, fit_material
+    known = {"sigma": 0.15, "gamma": 3.0, "ni": 1.5, "kd": (0.5, 0.3, 0.1)}
+
+    def brdf(wi, wo, block=20000):
+        return np.concatenate([eval_brdf(wi[i:i + block], wo[i:i + block], known["sigma"],
+                                         known["gamma"], known["ni"], known["kd"])
+                               for i in range(0, len(wi), block)])
+    path = tmp_path / "synthetic.binary"
+    save_merl(path, brdf)
+    rec = fit_material(path, tmp_path / "out", BatchOptions(max_samples=1200, resolution=16, spp=2))
+    assert rec["status"] == "ok", rec.get("error")
+    p = rec["fits"]["primary"]["params"]
+    for n in ("sigma", "gamma", "ni"):
+        assert p[n] == pytest.approx(known[n], rel=5e-3), (n, p[n])
+    assert np.allclose(p["kd"], known["kd"], rtol=5e-3), p["kd"]
+    rmse = {k: rec["fits"][k]["metrics"]["log_cos_rmse"] for k in ("primary", "ggx", "beckmann")}
+    assert rmse["primary"] < 0.1 * min(rmse["ggx"], rmse["beckmann"]), rmse
+    assert 0 < rec["image_rel_diff"] < 1 and (tmp_path / "out" / rec["images"]["render_measured"]).is_file()
