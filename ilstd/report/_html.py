@@ -21,7 +21,9 @@ th:first-child, td:first-child { text-align: left; }
 section { border-top: 2px solid #888; margin-top: 1.5em; }
 figure { display: inline-block; margin: 0.3em; vertical-align: top; }
 figcaption { font-size: 0.8em; text-align: center; }
-.error { color: #a00; }
+img { max-width: 100%; }
+img.render { width: 192px; image-rendering: pixelated; }
+td.error, .error { color: #a00; text-align: left; }
 """
 
 
@@ -46,8 +48,9 @@ def _fit_table(fits: Mapping[str, Mapping[str, Any]]) -> str:
     return "<table>" + head + "".join(rows) + "</table>"
 
 
-def _figure(src: str, caption: str) -> str:
-    return (f'<figure><img src="{html.escape(src)}" alt="{html.escape(caption)}">'
+def _figure(src: str, caption: str, css_class: str = "") -> str:
+    cls = f' class="{css_class}"' if css_class else ""
+    return (f'<figure><img{cls} src="{html.escape(src)}" alt="{html.escape(caption)}">'
             f"<figcaption>{html.escape(caption)}</figcaption></figure>")
 
 
@@ -64,7 +67,7 @@ def _section(record: Mapping[str, Any]) -> str:
              _fit_table(record["fits"]), "<div>"]
     parts += [_figure(images[k], c) for k, c in _IMAGES]
     parts.append("</div><div>")
-    parts += [_figure(images[k], c) for k, c in _RENDERS]
+    parts += [_figure(images[k], c, "render") for k, c in _RENDERS]
     parts.append("</div></section>")
     return "\n".join(parts)
 
@@ -82,8 +85,10 @@ def _overview(records: Sequence[Mapping[str, Any]]) -> str:
                      format_value(r["image_rel_diff"])]
             cells = [cells[0]] + [html.escape(c) for c in cells[1:]]
         else:
-            cells = [f'<a href="#{name}">{name}</a>',
-                     f'<span class="error">{html.escape(r.get("error", "error"))}</span>'] + [""] * 5
+            cells = [f'<a href="#{name}">{name}</a>', "error"]
+            rows.append("<tr>" + "".join(f"<td>{c}</td>" for c in cells)
+                        + f'<td class="error" colspan="5">{html.escape(r.get("error", ""))}</td></tr>')
+            continue
         rows.append("<tr>" + "".join(f"<td>{c}</td>" for c in cells) + "</tr>")
     head = ("<tr><th>material</th><th>status</th><th>γ</th><th>log-cos RMSE (fit)</th>"
             "<th>GGX</th><th>Beckmann</th><th>image diff.</th></tr>")
