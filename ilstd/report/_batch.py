@@ -170,8 +170,16 @@ def fit_material(path: str | os.PathLike, out_dir: str | os.PathLike,
         _prepare_process(options)
         record.update(_fit_and_draw(path, out_dir, name, options))
         record["status"] = "ok"
+        write_record(record_path(out_dir, name), record)     # ValueError on a NaN
     except Exception as exc:        # one bad file must not stop the batch
-        record = {"name": name, "file": path, "status": "error", "error": _one_line(exc)}
+        return _failed(path, out_dir, exc)
+    return record
+
+
+def _failed(path: str, out_dir: str, exc: BaseException) -> dict[str, Any]:
+    """Write and return the error record of ``path``."""
+    name = material_name(path)
+    record = {"name": name, "file": os.path.abspath(path), "status": "error", "error": _one_line(exc)}
     write_record(record_path(out_dir, name), record)
     return record
 
@@ -282,9 +290,12 @@ def _run_on_dask(files, out_dir, options, workers, scheduler):
                                dashboard_address=None)
         client = Client(cluster)
     try:
-        futures = [client.submit(fit_material, f, out_dir, options, pure=False) for f in files]
+        futures = {client.submit(fit_material, f, out_dir, options, pure=False): f for f in files}
         for fut in as_completed(futures):
-            yield fut.result()
+            try:
+                yield fut.result()
+            except Exception as exc:    # the task itself records its errors: this is the worker
+                yield _failed(futures[fut], out_dir, exc)
     finally:
         client.close()
         if cluster is not None:
