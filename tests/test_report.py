@@ -160,7 +160,7 @@ def test_report_page_loads_with_every_image(batch, tmp_path):
     _, out = batch
     page = (out / "index.html").read_text(encoding="utf-8")
     assert "http://" not in page and "https://" not in page
-    srcs = re.findall(r'<img src="([^"]+)"', page)
+    srcs = re.findall(r'<img[^>]*\bsrc="([^"]+)"', page)
     assert len(srcs) == 5 * len(GOOD)
     for src in srcs:
         assert not os.path.isabs(src) and (out / src).is_file(), src
