@@ -104,19 +104,21 @@ def write_page(records, out, command):
         "(`FitResult.stderr`, ∞ where a parameter is not determined by the data); the metrics "
         "are those of `FitResult.metrics` on the fitted samples; *image diff.* is "
         "Σ|a − b| / Σ a over the sphere's pixels of the measured (a) and the γ-free fit's (b) "
-        "render, Monte Carlo noise included.", "",
+        "render, Monte Carlo noise included; *noise floor* is the same between two renders of "
+        "the measured material with different seeds.", "",
         "Regenerate this page and its images with:", "",
         f"    {command}", "",
         "## Overview", "",
-        "| material | samples fitted | log-cos RMSE γ free | GGX | Beckmann | best fixed γ | image diff. |",
-        "|---|---|---|---|---|---|---|",
+        "| material | samples fitted | log-cos RMSE γ free | GGX | Beckmann | best fixed γ | image diff. | noise floor |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for r in records:
         m = {k: r["fits"][k]["metrics"]["log_cos_rmse"] for k in ("primary", "ggx", "beckmann")}
         best = "GGX" if m["ggx"] <= m["beckmann"] else "Beckmann"
         lines.append(f"| [{r['name']}](#{r['name'].replace('_', '-')}) | {r['samples']} of "
                      f"{r['samples_total']} | {_v(m['primary'])} | {_v(m['ggx'])} | "
-                     f"{_v(m['beckmann'])} | {best} | {_v(r['image_rel_diff'])} |")
+                     f"{_v(m['beckmann'])} | {best} | {_v(r['image_rel_diff'])} | "
+                     f"{_v(r['image_rel_noise'])} |")
     lines.append("")
     for r in records:
         rel = _copy_images(r, out)

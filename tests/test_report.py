@@ -92,6 +92,7 @@ def test_failed_file_is_recorded_and_the_others_finish(batch):
         assert float(rows[name]["kd_b"]) == pytest.approx(p["params"]["kd"][2], rel=1e-12)
         assert float(rows[name]["log_cos_rmse"]) == pytest.approx(p["metrics"]["log_cos_rmse"])
         assert 0 < rec["image_rel_diff"] == pytest.approx(float(rows[name]["image_rel_diff"]))
+        assert 0 < rec["image_rel_noise"] == pytest.approx(float(rows[name]["image_rel_noise"]))
 
 
 def test_records_are_standard_json_with_inf_as_text(batch):
@@ -224,4 +225,6 @@ def test_synthetic_merl_parameters_are_recovered(tmp_path):
     assert np.allclose(p["kd"], known["kd"], rtol=5e-3), p["kd"]
     rmse = {k: rec["fits"][k]["metrics"]["log_cos_rmse"] for k in ("primary", "ggx", "beckmann")}
     assert rmse["primary"] < 0.1 * min(rmse["ggx"], rmse["beckmann"]), rmse
-    assert 0 < rec["image_rel_diff"] < 1 and (tmp_path / "out" / rec["images"]["render_measured"]).is_file()
+    # an exact fit: the renders differ by their noise (and the table's nearest-bin lookup)
+    assert 0 < rec["image_rel_diff"] < 1.5 * rec["image_rel_noise"], rec
+    assert (tmp_path / "out" / rec["images"]["render_measured"]).is_file()

@@ -204,7 +204,7 @@ def _fit_and_draw(path, out_dir, name, options):
     images.update(renders["images"])
     return {"format": os.path.splitext(path)[1].lstrip("."), "description": data.description,
             "samples": int(len(sel)), "samples_total": int(len(fit_data)), "fits": fits,
-            "image_rel_diff": renders["image_rel_diff"],
+            "image_rel_diff": renders["image_rel_diff"], "image_rel_noise": renders["image_rel_noise"],
             "images": {k: os.path.relpath(v, out_dir).replace(os.sep, "/") for k, v in images.items()},
             "options": dataclasses.asdict(options)}
 

@@ -63,7 +63,8 @@ def _section(record: Mapping[str, Any]) -> str:
     parts = [f'<section id="{name}"><h2>{name}</h2>',
              f"<p>{html.escape(record.get('description', ''))} ({record['samples']} of "
              f"{record['samples_total']} samples fitted; image-space difference "
-             f"{format_value(record['image_rel_diff'])})</p>",
+             f"{format_value(record['image_rel_diff'])}, noise floor "
+             f"{format_value(record['image_rel_noise'])})</p>",
              _fit_table(record["fits"]), "<div>"]
     parts += [_figure(images[k], c) for k, c in _IMAGES]
     parts.append("</div><div>")
@@ -82,16 +83,16 @@ def _overview(records: Sequence[Mapping[str, Any]]) -> str:
             cells = [f'<a href="#{name}">{name}</a>', "ok", format_value(p["params"]["gamma"]),
                      format_value(m["log_cos_rmse"]), format_value(r["fits"]["ggx"]["metrics"]["log_cos_rmse"]),
                      format_value(r["fits"]["beckmann"]["metrics"]["log_cos_rmse"]),
-                     format_value(r["image_rel_diff"])]
+                     format_value(r["image_rel_diff"]), format_value(r["image_rel_noise"])]
             cells = [cells[0]] + [html.escape(c) for c in cells[1:]]
         else:
             cells = [f'<a href="#{name}">{name}</a>', "error"]
             rows.append("<tr>" + "".join(f"<td>{c}</td>" for c in cells)
-                        + f'<td class="error" colspan="5">{html.escape(r.get("error", ""))}</td></tr>')
+                        + f'<td class="error" colspan="6">{html.escape(r.get("error", ""))}</td></tr>')
             continue
         rows.append("<tr>" + "".join(f"<td>{c}</td>" for c in cells) + "</tr>")
     head = ("<tr><th>material</th><th>status</th><th>γ</th><th>log-cos RMSE (fit)</th>"
-            "<th>GGX</th><th>Beckmann</th><th>image diff.</th></tr>")
+            "<th>GGX</th><th>Beckmann</th><th>image diff.</th><th>noise floor</th></tr>")
     return "<table>" + head + "".join(rows) + "</table>"
 
 
@@ -103,7 +104,8 @@ def write_index(path: str, records: Sequence[Mapping[str, Any]]) -> None:
             f"<title>ilstd fit report</title><style>{_STYLE}</style></head><body>\n"
             f"<h1>ilstd fit report</h1>\n<p>IL-STD fits of {len(records)} measured file(s). "
             f"Metrics: log-cos RMSE of log(1 + f cos θo); relative L2 of f cos θo; image "
-            f"difference Σ|a − b| / Σ a over the sphere's pixels (a measured, b fitted render). "
+            f"difference Σ|a − b| / Σ a over the sphere's pixels (a measured, b fitted render), "
+            f"and its noise floor, the same between two renders of the measured material. "
             f"The difference image shows mean<sub>RGB</sub>|a − b| relative to the mean measured "
             f"value (white = 50 %).</p>\n{_overview(records)}\n{body}\n</body></html>\n")
     with open(path, "w", encoding="utf-8") as fh:

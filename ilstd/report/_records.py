@@ -75,9 +75,9 @@ def _fit_columns(prefix: str) -> list[str]:
 
 
 #: Columns of ``summary.csv``: the primary fit's parameters, their standard errors and metrics,
-#: the image-space difference, and the metrics of the GGX and Beckmann fits.
+#: the image-space difference and its noise floor, and the metrics of the GGX and Beckmann fits.
 SUMMARY_COLUMNS = (["name", "file", "status", "error", "samples"] + _fit_columns("")
-                   + _fit_columns("stderr_") + ["log_cos_rmse", "rel_l2_cos", "image_rel_diff"]
+                   + _fit_columns("stderr_") + ["log_cos_rmse", "rel_l2_cos", "image_rel_diff", "image_rel_noise"]
                    + [f"{k}_{m}" for k in ("ggx", "beckmann") for m in ("log_cos_rmse", "rel_l2_cos")])
 
 
@@ -96,7 +96,8 @@ def _summary_row(record: Mapping[str, Any]) -> dict[str, Any]:
         row.update(_flat_params(primary["params"], ""))
         row.update(_flat_params(primary["stderr"], "stderr_"))
         row.update(primary["metrics"])
-        row["image_rel_diff"] = record.get("image_rel_diff", "")
+        row["image_rel_diff"] = record["image_rel_diff"]
+        row["image_rel_noise"] = record["image_rel_noise"]
         for kind in ("ggx", "beckmann"):
             for m, v in record["fits"][kind]["metrics"].items():
                 row[f"{kind}_{m}"] = v

@@ -11,8 +11,9 @@ Image-space difference (a = measured render, b = fitted render, linear RGB, over
     image_rel_diff = Σ_P |a − b| / Σ_P a
 
 i.e. the mean absolute difference relative to the mean measured radiance on the sphere. It
-includes the Monte Carlo noise of both renders (about ``1/√spp`` of the pixel values before
-averaging over pixels).
+includes the Monte Carlo noise of both renders, so its noise floor is reported beside it:
+``image_rel_noise``, the same quantity between two renders of the measured material with
+different seeds. A fit is as good as the renders can tell when the two are close.
 """
 from __future__ import annotations
 
@@ -86,12 +87,14 @@ def render_comparison(path: str, params: Mapping[str, Any], out_dir: str, *, res
     """Render the measured file and the fitted ``params``; write three PNGs into ``out_dir``.
 
     Returns ``{"images": {"render_measured", "render_fit", "render_diff"}: paths,
-    "image_rel_diff": float}`` (see the module docstring).
+    "image_rel_diff": float, "image_rel_noise": float}`` (see the module docstring).
     """
     a = _render(measured_plugin(path), resolution, spp, seed)
+    a_again = _render(measured_plugin(path), resolution, spp, seed + 1)
     b = _render(fitted_plugin(params), resolution, spp, seed)
     mask = _render({"type": "diffuse"}, resolution, 1, seed, integrator="aov")[..., 0] > 0
     images = {"render_measured": _write_png(a, os.path.join(out_dir, "render_measured.png")),
               "render_fit": _write_png(b, os.path.join(out_dir, "render_fit.png")),
               "render_diff": _write_diff_png(a, b, mask, os.path.join(out_dir, "render_diff.png"))}
-    return {"images": images, "image_rel_diff": image_rel_diff(a, b, mask)}
+    return {"images": images, "image_rel_diff": image_rel_diff(a, b, mask),
+            "image_rel_noise": image_rel_diff(a, a_again, mask)}
