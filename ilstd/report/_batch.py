@@ -11,10 +11,11 @@ one-line reason.
 from __future__ import annotations
 
 import dataclasses
+import logging
 import math
 import os
 import sys
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -228,13 +229,13 @@ def _progress(total: int, initial: int):
 
 def run_batch(files: Sequence[str | os.PathLike], out_dir: str | os.PathLike,
               options: BatchOptions = BatchOptions(), *, workers: int = 1,
-              scheduler: str | None = None, resume: bool = False,
-              on_record: Callable[[dict[str, Any]], None] | None = None) -> list[dict[str, Any]]:
+              scheduler: str | None = None, resume: bool = False) -> list[dict[str, Any]]:
     """Fit ``files`` into ``out_dir`` and write ``summary.csv`` and ``index.html``.
 
     - ``workers > 1`` (with more than one file to fit) runs the tasks on a Dask
       ``LocalCluster`` of ``workers`` processes with one thread each (and Dr.Jit's thread
-      count set to 1 in them); ``scheduler`` connects to an existing Dask scheduler instead.
+      count set to 1 in them); ``scheduler`` connects to an existing Dask scheduler instead
+      (its workers write into ``out_dir`` and read the files: they need a shared file system).
     - ``resume``: files whose record in ``out_dir`` is a completed fit are not fitted again
       (failed ones are retried).
 
@@ -246,7 +247,7 @@ def run_batch(files: Sequence[str | os.PathLike], out_dir: str | os.PathLike,
     on_dask = scheduler is not None or workers > 1
     if on_dask:
         require_extras("dask", "distributed")
-    out_dir = os.fspath(out_dir)
+    out_dir = os.path.abspath(os.fspath(out_dir))
     os.makedirs(out_dir, exist_ok=True)
     names = [material_name(f) for f in files]
     dup = sorted({n for n in names if names.count(n) > 1})
@@ -258,20 +259,17 @@ def run_batch(files: Sequence[str | os.PathLike], out_dir: str | os.PathLike,
             r = _resumable(out_dir, n)
             if r is not None:
                 records[n] = r
-    todo = [os.fspath(f) for f, n in zip(files, names) if n not in records]
-    report = on_record or (lambda r: None)
+    todo = [os.path.abspath(os.fspath(f)) for f, n in zip(files, names) if n not in records]
     with _progress(len(files), len(records)) as bar:
         if on_dask and (scheduler is not None or len(todo) > 1):
             parallel = dataclasses.replace(options, threads=1)
             for rec in _run_on_dask(todo, out_dir, parallel, workers, scheduler):
                 records[rec["name"]] = rec
-                report(rec)
                 bar.update(1)
         else:
             for f in todo:
                 rec = fit_material(f, out_dir, options)
                 records[rec["name"]] = rec
-                report(rec)
                 bar.update(1)
     ordered = [records[n] for n in names]
     write_summary_csv(os.path.join(out_dir, "summary.csv"), ordered)
@@ -286,8 +284,8 @@ def _run_on_dask(files, out_dir, options, workers, scheduler):
         client = Client(scheduler)
         cluster = None
     else:
-        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                               dashboard_address=None)
+        cluster = LocalCluster(n_workers=min(workers, len(files)), threads_per_worker=1,
+                               processes=True, dashboard_address=None, silence_logs=logging.ERROR)
         client = Client(cluster)
     try:
         futures = {client.submit(fit_material, f, out_dir, options, pure=False): f for f in files}
