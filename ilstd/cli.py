@@ -257,22 +257,22 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("files", nargs="+", metavar="FILE", help="RGL .bsdf or MERL .binary files")
     f.add_argument("--out", required=True, metavar="DIR",
                    help="output directory: <name>.json per file, summary.csv, index.html")
-    f.add_argument("--workers", type=int, default=1,
+    f.add_argument("--workers", type=int, default=1, metavar="N",
                    help="fit in parallel on a local Dask cluster of N processes (default 1)")
     f.add_argument("--scheduler", default=None, metavar="ADDRESS",
                    help="run the fits on an existing Dask scheduler (e.g. tcp://host:8786)")
-    f.add_argument("--gamma", default="free",
+    f.add_argument("--gamma", default="free", metavar="free|G|inf",
                    help="γ of the primary fit: free (default), a number > 1.5, or inf (Beckmann)")
     f.add_argument("--resume", action="store_true",
                    help="skip files whose JSON in DIR records a completed fit")
-    f.add_argument("--max-samples", type=int, default=None,
+    f.add_argument("--max-samples", type=int, default=None, metavar="N",
                    help="fit at most N samples per file (evenly strided)")
     f.add_argument("--solver", choices=("lm", "dogleg", "bfgs", "adam"), default="lm",
                    help="optimistix LM (default), Dogleg, BFGS, or mi.ad.Adam")
     f.add_argument("--loss", choices=("log_cos", "l2"), default="log_cos")
-    f.add_argument("--max-steps", type=int, default=None,
+    f.add_argument("--max-steps", type=int, default=None, metavar="N",
                    help="solver step limit (default 200; Adam 1500)")
-    f.add_argument("--ni-max", type=float, default=None,
+    f.add_argument("--ni-max", type=float, default=None, metavar="X",
                    help="upper bound of ni (e.g. 1.8 for paper, whose data cannot identify ni)")
     f.add_argument("--resolution", type=int, default=128, help="render size in pixels (default 128)")
     f.add_argument("--spp", type=int, default=16, help="render samples per pixel (default 16)")
