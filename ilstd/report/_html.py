@@ -103,7 +103,7 @@ def write_index(path: str, records: Sequence[Mapping[str, Any]]) -> None:
     page = (f'<!DOCTYPE html>\n<html lang="en"><head><meta charset="utf-8">'
             f"<title>ilstd fit report</title><style>{_STYLE}</style></head><body>\n"
             f"<h1>ilstd fit report</h1>\n<p>IL-STD fits of {len(records)} measured file(s). "
-            f"Metrics: log-cos RMSE of log(1 + f cos θo); relative L2 of f cos θo; image "
+            f"Metrics: log-cos RMSE of ln(1 + cos θi f) (Löw et al. 2012); relative L2 of f cos θo; image "
             f"difference Σ|a − b| / Σ a over the sphere's pixels (a measured, b fitted render), "
             f"and its noise floor, the same between two renders of the measured material. "
             f"The difference image shows mean<sub>RGB</sub>|a − b| relative to the mean measured "
