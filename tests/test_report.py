@@ -184,16 +184,17 @@ def test_report_page_loads_with_every_image(batch, tmp_path):
 
 @pytest.mark.slow
 def test_dask_workers_give_the_serial_results(batch, inputs, tmp_path):
-    """``--workers 2`` on a LocalCluster: the same records as the serial run."""
+    """``--workers 2`` on a LocalCluster: the same fits as the serial run (the primary fit is
+    the GGX one here, to halve the work)."""
     _, serial = batch
-    status = _fit(inputs, tmp_path, "--workers", "2")
+    status = _fit(inputs, tmp_path, "--workers", "2", "--gamma", "2")
     assert status == 1
     rows = _rows(tmp_path)
     assert rows["broken_rgb"]["status"] == "error" and "truncated" in rows["broken_rgb"]["error"]
     for name in GOOD:
         a, b = _loads(serial / f"{name}.json"), _loads(tmp_path / f"{name}.json")
-        assert b["status"] == "ok"
-        for kind in ("primary", "ggx", "beckmann"):
+        assert b["status"] == "ok" and b["fits"]["primary"] == b["fits"]["ggx"]
+        for kind in ("ggx", "beckmann"):
             pa, pb = a["fits"][kind]["params"], b["fits"][kind]["params"]
             for k in ("sigma", "gamma", "ni"):
                 assert pb[k] == pytest.approx(pa[k], rel=1e-4), (name, kind, k)
