@@ -7,7 +7,7 @@ give those parameters back. All are fitted by the batch of ``ilstd fit``
 (:func:`ilstd.report.run_batch`) into ``--out``; the figures and renders of each material are
 copied into ``docs/measured-comparison/<name>/`` and the tables written from the records.
 
-    python examples/compare_measured.py [--data ../shared/data/rgl] [--out out/compare]
+    python examples/compare_measured.py [--data $ILSTD_DATA_DIR] [--out out/compare]
         [--workers 2] [--max-samples 4000]
 """
 from __future__ import annotations
@@ -22,7 +22,7 @@ import numpy as np
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)
-DATA = os.path.join(ROOT, "..", "shared", "data", "rgl")
+DATA = os.environ.get("ILSTD_DATA_DIR", os.path.join(ROOT, "..", "shared", "data", "rgl"))
 DOCS = os.path.join(ROOT, "docs")
 PAGE = os.path.join(DOCS, "measured-comparison.md")
 IMAGE_DIR = os.path.join(DOCS, "measured-comparison")
