@@ -61,7 +61,8 @@ def _fit_rows(rec):
         fit = rec["fits"][k]
         p, e, m = fit["params"], fit["stderr"], fit["metrics"]
         kd = ", ".join(_v(a, b) for a, b in zip(p["kd"], e["kd"]))
-        rows.append(f"| {label} | {_v(p['sigma'], e['sigma'])} | {_v(p['gamma'], e['gamma'])} | "
+        gamma = f"{_v(p['gamma'])} (fixed)" if "gamma" in fit["fixed"] else _v(p["gamma"], e["gamma"])
+        rows.append(f"| {label} | {_v(p['sigma'], e['sigma'])} | {gamma} | "
                     f"{_v(p['ni'], e['ni'])} | {kd} | {_v(m['log_cos_rmse'])} | "
                     f"{_v(m['rel_l2_cos'])} | {_v(fit['loss'])} |")
     return rows

@@ -42,7 +42,8 @@ def _fit_table(fits: Mapping[str, Mapping[str, Any]]) -> str:
         fit = fits[key]
         p, e, m = fit["params"], fit["stderr"], fit["metrics"]
         kd = ", ".join(format_value(v, s) for v, s in zip(p["kd"], e["kd"]))
-        cells = [label] + [format_value(p[n], e[n]) for n in ("sigma", "gamma", "ni")] + [
+        cells = [label] + [f"{format_value(p[n])} (fixed)" if n in fit["fixed"] else
+                           format_value(p[n], e[n]) for n in ("sigma", "gamma", "ni")] + [
             kd, format_value(m["log_cos_rmse"]), format_value(m["rel_l2_cos"])]
         rows.append("<tr>" + "".join(f"<td>{html.escape(c)}</td>" for c in cells) + "</tr>")
     return "<table>" + head + "".join(rows) + "</table>"
