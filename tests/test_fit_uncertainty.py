@@ -164,20 +164,17 @@ def test_missing_solver_package_names_pip(monkeypatch, module, pip):
         fit_brdf(wi, wi, np.ones((4, 3)))
 
 
-@pytest.mark.parametrize("module,pip,argv", [
-    ("tqdm", "pip install 'tqdm>=4.60'", []),
-    ("matplotlib", "pip install 'matplotlib>=3.7'", ["--out-png", "x.png"]),
-])
-def test_cli_missing_package_names_pip(monkeypatch, tmp_path, module, pip, argv):
+@pytest.mark.parametrize("module", ["tqdm", "matplotlib"])
+def test_cli_missing_package_names_pip(monkeypatch, tmp_path, capsys, module):
     import sys
 
     from ilstd import cli
     data = tmp_path / "m.bsdf"
     data.write_bytes(b"not read")
     monkeypatch.setitem(sys.modules, module, None)
-    with pytest.raises(ImportError, match=pip):
-        cli._cmd_fit(cli.build_parser().parse_args(["fit", str(data), "--out-json", str(tmp_path / "f.json"),
-                                               *argv]))
+    assert cli.main(["fit", str(data), "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and module in err[0] and "pip install 'ilstd[report]'" in err[0], err
 
 
 def test_gamma_coordinate_round_trip_and_jacobian():

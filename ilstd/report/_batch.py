@@ -37,16 +37,12 @@ class MissingExtraError(ImportError):
 
 def require_extras(*modules: str) -> None:
     """Import ``modules``; raise :class:`MissingExtraError` naming ``pip install 'ilstd[report]'``."""
-    import importlib
-    missing = []
+    from .._optional import require
     for m in modules:
         try:
-            importlib.import_module(m)
-        except ImportError:
-            missing.append(m)
-    if missing:
-        raise MissingExtraError(f"the batch report needs {', '.join(missing)}: "
-                                f"pip install 'ilstd[report]'")
+            require(m, "ilstd[report]", "the batch report")
+        except ImportError as exc:
+            raise MissingExtraError(str(exc)) from None
 
 
 def parse_gamma(text: str | float) -> float | None:
