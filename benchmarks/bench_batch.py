@@ -95,6 +95,10 @@ def main(argv=None):
         "",
         f"Ratio workers 2 / workers 1: **{t2 / t1:.2f}** (speed-up {t1 / t2:.2f}×).",
         "",
+        "Little is gained on two shared cores: with `--workers 1` Dr.Jit already runs on both "
+        "cores, each Dask worker compiles its own kernels (Dr.Jit and JAX) where the serial run "
+        "compiles once for all files, and three files split 2 + 1 over two workers.",
+        "",
     ]
     text = "\n".join(lines)
     print(text)
