@@ -195,3 +195,17 @@ def test_gamma_coordinate_round_trip_and_jacobian():
         assert math.isclose(du, fd_u, rel_tol=1e-6, abs_tol=1e-12)
     assert to_unconstrained("gamma", 1.5005) == math.pi / 2          # below γ_min: at u_max
     assert regular("gamma", math.pi / 2)[0] == U_MAX
+
+
+def test_covariance_of_a_large_fit():
+    """``covariance`` of 200 000 residuals (a full measured file has ~65 000): the normal
+    equations' ``s² (JᵀJ)⁻¹`` of a well-conditioned Jacobian, in memory of the order of J
+    itself (no N × N factor)."""
+    from ilstd.fit._uncertainty import covariance
+    rng = np.random.default_rng(3)
+    jac = rng.normal(size=(200_000, 6)) * np.array([1.0, 10.0, 0.1, 3.0, 1.0, 0.5])
+    loss = 123.0
+    cov, undetermined = covariance(jac, loss, 6)
+    want = 2 * loss / (jac.shape[0] - 6) * np.linalg.inv(jac.T @ jac)
+    np.testing.assert_allclose(cov, want, rtol=1e-8, atol=0)
+    assert not undetermined.any()

@@ -45,7 +45,9 @@ def covariance(jac, loss, n_params):
     zero = ~(scale > 0) | ~np.isfinite(scale)
     scale = np.where(zero, 1.0, scale)
     js = np.where(zero[None, :], 0.0, jac / scale[None, :])
-    _, sv, vt = np.linalg.svd(js, full_matrices=True)
+    # every right singular vector (n_params of them); U only as wide as needed: a full U of a
+    # large fit would be N_res × N_res
+    _, sv, vt = np.linalg.svd(js, full_matrices=n_res < n_params)
     sv = np.concatenate([sv, np.zeros(n_params - sv.size)])
     keep = sv > RCOND * (sv[0] if sv.size and sv[0] > 0 else 1.0)
     vk = vt[keep]
