@@ -20,7 +20,7 @@ import math
 import drjit as dr
 import numpy as np
 
-__all__ = ["SnapshotProjection", "elasticities_close"]
+__all__ = ["SnapshotProjection", "check_settings", "elasticities_close"]
 
 
 class SnapshotProjection:
@@ -57,6 +57,12 @@ class SnapshotProjection:
             out = dr.fma(dr.opaque(t, float(ck)), vec, out)
         dr.eval(out)
         return out
+
+
+def check_settings(owner, check_name, n_check, value_tol, jacobian_tol, max_snapshots):
+    """Raise ValueError (naming ``owner``) unless the counts are ≥ 1 and the tolerances > 0."""
+    if n_check < 1 or max_snapshots < 1 or not (value_tol > 0 and jacobian_tol > 0):
+        raise ValueError(f"{owner}: {check_name} and max_snapshots must be >= 1 and the tolerances > 0")
 
 
 def elasticities_close(approx, exact, p, tol):

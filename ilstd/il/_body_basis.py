@@ -31,7 +31,7 @@ from __future__ import annotations
 import drjit as dr
 import numpy as np
 
-from .._numerics.reduced_basis import SnapshotProjection
+from .._numerics.reduced_basis import SnapshotProjection, check_settings
 from ..fresnel import fresnel_dielectric
 from ._body_table import DEFAULT_BUILD_SAMPLES, DEFAULT_TABLE_PHI, DEFAULT_TABLE_THETA, BodyTable
 
@@ -60,9 +60,8 @@ class BodyTableBasis:
                  n_phi=DEFAULT_TABLE_PHI, *, check_entries=DEFAULT_CHECK_ENTRIES,
                  value_tol=DEFAULT_VALUE_TOL, jacobian_tol=DEFAULT_JACOBIAN_TOL,
                  max_snapshots=DEFAULT_MAX_SNAPSHOTS):
-        if check_entries < 1 or max_snapshots < 1 or not (value_tol > 0 and jacobian_tol > 0):
-            raise ValueError("BodyTableBasis: check_entries and max_snapshots must be >= 1 and "
-                             "the tolerances > 0")
+        check_settings("BodyTableBasis", "check_entries", check_entries, value_tol, jacobian_tol,
+                       max_snapshots)
         self.gaf, self.body_samples = gaf, body_samples
         self.n_theta, self.n_phi = int(n_theta), int(n_phi)
         self.check_entries = int(check_entries)

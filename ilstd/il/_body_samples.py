@@ -22,7 +22,7 @@ import drjit as dr
 import numpy as np
 
 from .._numerics.arrays import tangent
-from .._numerics.reduced_basis import SnapshotProjection
+from .._numerics.reduced_basis import SnapshotProjection, check_settings
 from ._body_basis import DEFAULT_CHECK_ENTRIES, DEFAULT_JACOBIAN_TOL, DEFAULT_MAX_SNAPSHOTS, DEFAULT_VALUE_TOL
 from ._body_quadrature import PolarBodyRule
 
@@ -43,9 +43,8 @@ class BodySampleBasis:
     def __init__(self, wi, wo, gaf="smith", body_samples=480, *, check_samples=DEFAULT_CHECK_ENTRIES,
                  value_tol=DEFAULT_VALUE_TOL, jacobian_tol=DEFAULT_JACOBIAN_TOL,
                  max_snapshots=DEFAULT_MAX_SNAPSHOTS):
-        if check_samples < 1 or max_snapshots < 1 or not (value_tol > 0 and jacobian_tol > 0):
-            raise ValueError("BodySampleBasis: check_samples and max_snapshots must be >= 1 and "
-                             "the tolerances > 0")
+        check_settings("BodySampleBasis", "check_samples", check_samples, value_tol, jacobian_tol,
+                       max_snapshots)
         self.wi, self.wo = wi, wo
         self.gaf = gaf
         self.rule = PolarBodyRule(body_samples)
