@@ -201,26 +201,38 @@ def _define_class():
                 self._table = self._tables.table(std_dist.sigma_u, std_dist.gamma, self._ni)
             # one textured parameter of an isotropic STD: a stack of tables over its range (the
             # body's, when tabulated, and the compensation's; plugin_options checked the rest)
-            per_lane = None
-            if std_dist is None and not self.anisotropic:
-                per_lane = "gamma" if isinstance(self.gamma, mi.Texture) else "sigma"
-            if per_lane == "sigma":
-                stack = (BodySigmaStack, self._sigma_texture_range(), dr.maximum(self.gamma, _GAMMA_MIN), 0.0,
-                         DEFAULT_LOG_SIGMA_STEP)
-            elif per_lane == "gamma":
-                stack = (BodyGammaStack, self._gamma_texture_range(), dr.maximum(self.sigma, _SIGMA_MIN), 1.5,
-                         DEFAULT_LOG_GAMMA_STEP)
-            if (self._use_stack or self._use_gamma_stack) and not self._kd_zero:
+            per_lane = self._textured_parameter()
+            use_stack = (self._use_stack or self._use_gamma_stack) and not self._kd_zero
+            compensate = per_lane is not None and self._ms is not None and self._ms.mode == "compensate"
+            stack = self._stack_settings(per_lane) if use_stack or compensate else None
+            if use_stack:
                 cls, rng, other, _, _ = stack
                 self._update_stack(cls, *rng, other)
             if self._ms is not None:
                 nodes = other = None
-                if per_lane is not None and self._ms.mode == "compensate":
+                if compensate:
                     # the albedo tables at the nodes of the body's stack
                     _, rng, other, offset, step = stack
                     nodes = LogNodes.covering(*rng, step, offset)
                 self._ms.update(std_dist, self._ni, self._r_i, self.gaf, self.body_samples, per_lane, nodes,
                                 other)
+
+        def _textured_parameter(self):
+            """``'sigma'`` or ``'gamma'`` when exactly that one of an isotropic STD's σ and γ
+            is a texture (what a stack of tables covers), else ``None``."""
+            if self.anisotropic:
+                return None
+            textured = [n for n in ("sigma", "gamma") if isinstance(getattr(self, n), mi.Texture)]
+            return textured[0] if len(textured) == 1 else None
+
+        def _stack_settings(self, per_lane):
+            """``(stack class, range, uniform other parameter, node offset, node step)`` of the
+            textured parameter ``per_lane``."""
+            if per_lane == "sigma":
+                return (BodySigmaStack, self._sigma_texture_range(), dr.maximum(self.gamma, _GAMMA_MIN), 0.0,
+                        DEFAULT_LOG_SIGMA_STEP)
+            return (BodyGammaStack, self._gamma_texture_range(), dr.maximum(self.sigma, _SIGMA_MIN), 1.5,
+                    DEFAULT_LOG_GAMMA_STEP)
 
         def _sigma_texture_range(self):
             """The σ range of a textured σ: the texture's values, at least ``STACK_SIGMA_MIN``."""

@@ -282,3 +282,18 @@ def test_plugin_textured_gamma_follows_the_texture():
         got = _eval(textured, wi, wo, uv)
         want = _eval(_gamma_plugin(float(g)), wi, wo, uv)
         assert np.all(np.abs(got / want - 1) < 5e-3), (g, np.abs(got / want - 1).max())
+
+
+def test_plugin_sigma_and_gamma_both_textured_use_the_quadrature():
+    """σ and γ both textured: no stack covers them; the plugin evaluates the body rule and
+    equals the uniform plugin's own body rule at the texels' constant values."""
+    def const(v):
+        return {"type": "bitmap", "bitmap": mi.Bitmap(np.full((2, 2, 1), v, np.float32)), "raw": True}
+    rng = np.random.default_rng(24)
+    wi, wo = _directions(rng, 64)
+    uv = rng.uniform(0, 1, (64, 2))
+    both = mi.load_dict({"type": "ilstd", "sigma": const(0.3), "gamma": const(2.5), "ni": 1.5, "kd": 0.6})
+    assert "(quadrature)" in str(both)
+    want = mi.load_dict({"type": "ilstd", "sigma": 0.3, "gamma": 2.5, "ni": 1.5, "kd": 0.6,
+                         "body": "quadrature"})
+    np.testing.assert_allclose(_eval(both, wi, wo, uv), _eval(want, wi, wo, uv), rtol=1e-4)
