@@ -18,6 +18,29 @@ each φ circle is split there and every piece gets its own Gauss–Legendre rule
 in τ the panels break (with geometric grading) at θm = π/2 − θi and π/2 − θo,
 where those switch points appear.  Accuracy ~1e-7 relative or better.
 
+Anisotropic roughness: wherever ``sigma`` is accepted it may also be a pair
+``(sigma_u, sigma_v)`` (σu along x, σv along y).  The slopes divided by (σu, σv)
+follow the unit-roughness isotropic STD, so
+
+    D(m) = P22(m_x/(σu m_z), m_y/(σv m_z)) / (σu σv m_z⁴),
+
+Smith Λ(v) is the isotropic Λ at the projected roughness
+σ(φv) = √(σu² cos²φv + σv² sin²φv) of v's azimuth, and the V-cavity G is the
+same function of m.  The body quadrature then uses the polar coordinates of the
+unit-roughness slope: m ∝ (σu ρ cos φ, σv ρ sin φ, 1), ``ρ = sinh τ``,
+
+    D(m) dω_m = (1/π) (1 + ρ²/(γ−1))^(−γ) ρ cosh τ √(1 + ρ² σ(φ)²) dτ dφ.
+
+With the stretched direction (σu v_x, σv v_y) = r_v (cos ψv, sin ψv), v·m ∝
+ρ r_v cos(φ − ψv) + v_z: the mask χ⁺(v·m) switches at cos(φ − ψv) = −v_z/(ρ r_v),
+the V-cavity ratio 2 m_z v_z/(v·m) crosses 1 at cos(φ − ψv) = v_z/(ρ r_v) (τ
+breakpoints at ρ = v_z/r_v), and the two ratios cross where
+σu P cos φ + σv Q sin φ = 0, (P, Q) the x, y parts of o_z i − i_z o.  The φ
+dependence of σ(φ) and of m has complex singularities at a distance
+atanh(σmin/σmax) from the axis of the smaller σ, so the φ circle is also split
+with geometric grading towards those two azimuths.  A scalar ``sigma`` takes the
+isotropic code unchanged.
+
 Conventions: local frame, n = (0, 0, 1); i and o point away from the surface.
 """
 from __future__ import annotations
@@ -62,25 +85,46 @@ def r_internal(n):
 
 
 # ---------------------------------------------------------------------- STD
+def _is_pair(sigma):
+    """True for an anisotropic roughness ``(sigma_u, sigma_v)``."""
+    return np.ndim(sigma) == 1
+
+
 def std_D(m, sigma, gamma):
-    """Seed Eq. 5, log1p form: 1/(π σ² cos⁴θ) exp(−γ log1p(tan²θ / ((γ−1)σ²)))."""
+    """Seed Eq. 5, log1p form: 1/(π σ² cos⁴θ) exp(−γ log1p(tan²θ / ((γ−1)σ²))).
+
+    For ``sigma = (σu, σv)``: 1/(π σu σv cos⁴θ) exp(−γ log1p((x̃²/σu² + ỹ²/σv²)/(γ−1))),
+    x̃ = m_x/m_z, ỹ = m_y/m_z."""
     m = np.asarray(m, dtype=np.float64)
     cz = m[..., 2]
     ok = cz > 0
     czs = np.where(ok, cz, 1.0)
+    if _is_pair(sigma):
+        su, sv = (float(x) for x in sigma)
+        r2 = ((m[..., 0] / su) ** 2 + (m[..., 1] / sv) ** 2) / (czs * czs)
+        val = np.exp(-gamma * np.log1p(r2 / (gamma - 1))) / (math.pi * su * sv * czs ** 4)
+        return np.where(ok, val, 0.0)
     tan2 = (m[..., 0] ** 2 + m[..., 1] ** 2) / (czs * czs)
     val = np.exp(-gamma * np.log1p(tan2 / ((gamma - 1) * sigma * sigma))) / (math.pi * sigma ** 2 * czs ** 4)
     return np.where(ok, val, 0.0)
 
 
-def std_lambda(cos_t, sigma, gamma):
+def std_lambda(cos_t, sigma, gamma, phi=None):
     """Smith Λ of STD (the definition of docs/theory/std.md#smith-lambda, integrated in closed form):
 
         Λ = t w^(γ−3/2) K1 a/(2γ−3) − ½ I_w(γ−1, ½),   t = σ tanθ, a = γ−1,
         w = a t²/(1 + a t²),  K1 = Γ(γ−½)/(Γ(γ−1) √(π a)).
 
     (With μ = 1/t: ∫_μ^∞ (x−μ) P2 dx = [−J]_μ^∞ − μ·tail(μ), J and tail of the
-    1-D Student-t marginal P2 = K1 (1 + x²/a)^(½−γ).)"""
+    1-D Student-t marginal P2 = K1 (1 + x²/a)^(½−γ).)
+
+    For ``sigma = (σu, σv)`` the direction's azimuth ``phi`` is needed: Λ is the
+    isotropic Λ at the projected roughness σ(φ) = √(σu² cos²φ + σv² sin²φ)."""
+    if _is_pair(sigma):
+        if phi is None:
+            raise ValueError("std_lambda: an anisotropic sigma needs the azimuth phi")
+        su, sv = (float(x) for x in sigma)
+        sigma = np.sqrt((su * np.cos(phi)) ** 2 + (sv * np.sin(phi)) ** 2)
     c = np.clip(np.asarray(cos_t, dtype=np.float64), 0.0, 1.0)
     s = np.sqrt(np.maximum(1 - c * c, 0))
     a = gamma - 1.0
@@ -93,8 +137,12 @@ def std_lambda(cos_t, sigma, gamma):
     return np.where(c <= 0, np.inf, np.where(t == 0, 0.0, lam))
 
 
-def std_lambda_quad(cos_t, sigma, gamma):
-    """Λ by 1-D adaptive quadrature of the definition (1/μ) ∫_μ^∞ (x − μ) P2(x) dx."""
+def std_lambda_quad(cos_t, sigma, gamma, phi=None):
+    """Λ by 1-D adaptive quadrature of the definition (1/μ) ∫_μ^∞ (x − μ) P2(x) dx
+    (``sigma = (σu, σv)``: at the projected roughness of the azimuth ``phi``)."""
+    if _is_pair(sigma):
+        su, sv = (float(x) for x in sigma)
+        sigma = math.sqrt((su * math.cos(phi)) ** 2 + (sv * math.sin(phi)) ** 2)
     a = gamma - 1.0
     mu = cos_t / (sigma * math.sqrt(1 - cos_t * cos_t))
     k1 = math.exp(special.gammaln(gamma - 0.5) - special.gammaln(gamma - 1)) / math.sqrt(math.pi * a)
@@ -113,8 +161,12 @@ def G2(i, o, m, sigma, gamma, gaf):
         with np.errstate(divide="ignore", invalid="ignore"):
             g = np.minimum(1.0, np.minimum(2 * m[..., 2] * co / om, 2 * m[..., 2] * ci / im))
         return np.where(vis, g, 0.0)
-    li = std_lambda(ci, sigma, gamma)
-    lo = std_lambda(co, sigma, gamma)
+    if _is_pair(sigma):
+        li = std_lambda(ci, sigma, gamma, np.arctan2(i[..., 1], i[..., 0]))
+        lo = std_lambda(co, sigma, gamma, np.arctan2(o[..., 1], o[..., 0]))
+    else:
+        li = std_lambda(ci, sigma, gamma)
+        lo = std_lambda(co, sigma, gamma)
     if gaf == "smith":
         g = 1 / (1 + li + lo)
     elif gaf == "smith_separable":
@@ -170,7 +222,10 @@ def body_integral_of(h_fun, i, o, sigma, gamma, n_tau=16, n_phi=24):
     """∫ h(m) D(m) dω_m over the upper hemisphere of m, for h(m) with kinks only
     where χ⁺(i·m), χ⁺(o·m) or the V-cavity ratios switch (see module docstring).
 
-    ``h_fun(m)`` takes an (..., 3) array of normals."""
+    ``h_fun(m)`` takes an (..., 3) array of normals; ``sigma`` a float or a pair
+    ``(sigma_u, sigma_v)``."""
+    if _is_pair(sigma):
+        return _body_integral_anisotropic(h_fun, i, o, sigma, gamma, n_tau, n_phi)
     i, o = np.asarray(i, float), np.asarray(o, float)
     a = gamma - 1.0
     ti, to = math.acos(min(i[2], 1)), math.acos(min(o[2], 1))
@@ -216,6 +271,82 @@ def body_integral_of(h_fun, i, o, sigma, gamma, n_tau=16, n_phi=24):
     sm = sin_m[:, None, None]
     m = np.stack([sm * np.cos(phi), sm * np.sin(phi), np.broadcast_to(cos_m[:, None, None], phi.shape)], axis=-1)
     val = h_fun(m)
+    inner = np.sum(val * wphi, axis=(1, 2))
+    return float(np.sum(inner * radial * wtau))
+
+
+def _phi_grading(sigma, ratio=0.3):
+    """Fixed φ split points of an anisotropic σ: towards the axis of the smaller σ
+    (φ = π/2, 3π/2 for σu > σv), points at ± (π/2) ratio^k, k ≥ 1, down to the distance
+    atanh(σmin/σmax) of the complex singularities of σ(φ) from that axis."""
+    su, sv = (float(x) for x in sigma)
+    q = min(su, sv) / max(su, sv)
+    if q == 1.0:
+        return []
+    eps = math.atanh(q)
+    c = 0.5 * math.pi if su > sv else 0.0
+    pts = []
+    d = 0.5 * math.pi * ratio
+    while True:
+        for cc in (c, c + math.pi):
+            pts += [cc - d, cc + d]
+        if d <= eps:
+            break
+        d *= ratio
+    return pts
+
+
+def _body_integral_anisotropic(h_fun, i, o, sigma, gamma, n_tau, n_phi):
+    """``body_integral_of`` for ``sigma = (σu, σv)``: the polar coordinates (ρ = sinh τ, φ)
+    of the unit-roughness slope, m ∝ (σu ρ cos φ, σv ρ sin φ, 1) (module docstring)."""
+    i, o = np.asarray(i, float), np.asarray(o, float)
+    su, sv = (float(x) for x in sigma)
+    a = gamma - 1.0
+    # stretched directions (σu v_x, σv v_y) = r (cos ψ, sin ψ): v·m ∝ ρ r cos(φ − ψ) + v_z
+    dirs = []
+    for v in (i, o):
+        r = math.hypot(su * v[0], sv * v[1])
+        dirs.append((v[2], r, math.atan2(sv * v[1], su * v[0]), math.hypot(v[0], v[1]) > 1e-12))
+    # τ breakpoints where the φ switch points appear: ρ = v_z / r
+    bps = [math.asinh(vz / r) for vz, r, _, tilted in dirs if tilted]
+    core = max([math.asinh(math.sqrt(a)) + 4.0] + [b + 1.0 for b in bps])
+    tmax = max(core + 2, math.asinh(math.sqrt(a)) + 40.0 / (2 * gamma - 3) + 2.0)
+    lo, hi = _tau_panels(bps, tmax, core)
+    x, wx = _gl(n_tau)
+    tau = (0.5 * (hi - lo)[:, None] * (x[None] + 1) + lo[:, None]).ravel()
+    wtau = (0.5 * (hi - lo)[:, None] * wx[None]).ravel()
+    rho = np.sinh(tau)
+    # log form: ρ² overflows at large τ when γ is near 3/2
+    big = rho > 1e100
+    log1p_r2 = np.where(big, 2 * np.log(np.where(big, rho, 1.0)) - math.log(a), np.log1p(np.where(big, 0.0, rho) ** 2 / a))
+    radial = np.exp(-gamma * log1p_r2 + np.log(rho) + np.logaddexp(tau, -tau) - math.log(2)) / math.pi
+    # φ breakpoints per τ node
+    cands = [np.full_like(tau, p) for p in _phi_grading(sigma)]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        for vz, r, psi, tilted in dirs:
+            if not tilted:
+                continue
+            for c in (-vz / (rho * r), vz / (rho * r)):      # χ⁺ edge; V-cavity ratio = 1
+                ok = np.abs(c) < 1
+                ac = np.arccos(np.clip(c, -1, 1))
+                cands.append(np.where(ok, psi + ac, 0.0))
+                cands.append(np.where(ok, psi - ac, 0.0))
+    P = o[2] * i[0] - i[2] * o[0]
+    Q = o[2] * i[1] - i[2] * o[1]
+    if abs(P) + abs(Q) > 1e-14:                              # V-cavity ratios cross
+        p0 = math.atan2(-su * P, sv * Q)
+        cands += [np.full_like(tau, p0), np.full_like(tau, p0 + math.pi)]
+    br = np.mod(np.stack(cands, axis=1), 2 * math.pi)
+    br = np.sort(np.concatenate([np.zeros((tau.size, 1)), br, np.full((tau.size, 1), 2 * math.pi)], axis=1), axis=1)
+    a0, a1 = br[:, :-1], br[:, 1:]                          # (Nτ, K) intervals
+    y, wy = _gl(n_phi)
+    phi = 0.5 * (a1 - a0)[..., None] * (y + 1) + a0[..., None]        # (Nτ, K, nφ)
+    wphi = 0.5 * (a1 - a0)[..., None] * wy
+    r3 = rho[:, None, None]
+    cx, cy = su * r3 * np.cos(phi), sv * r3 * np.sin(phi)
+    nrm = np.hypot(1.0, np.hypot(cx, cy))                  # 1/cos θm = √(1 + ρ² σ(φ)²)
+    m = np.stack([cx / nrm, cy / nrm, np.broadcast_to(1 / nrm, phi.shape)], axis=-1)
+    val = h_fun(m) * nrm
     inner = np.sum(val * wphi, axis=(1, 2))
     return float(np.sum(inner * radial * wtau))
 
