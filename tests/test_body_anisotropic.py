@@ -1,0 +1,236 @@
+"""ilstd's anisotropic body term against the independent brute force of ``bsdf_reference``
+(its anisotropic extension is checked in ``tests/test_reference_anisotropic.py``).
+
+Random points (:func:`anisotropic_points`): σu, σv log-uniform in [0.02, 1] with
+σv/σu within 1/8 … 8, γ in [1.55, 1000] (log-uniform in γ − 3/2), ni in [1, 2.5],
+θi, θo ≤ 87° (a third of the pairs with both in 75–87°), uniform azimuths, the three
+masking functions.
+
+- the kernel-level evaluator (:func:`ilstd_body`: ``InterfacedLambertian(...).body_integral``
+  with :func:`body_evaluator`, float32) within 0.5 % of the reference ``B``;
+- its forward-mode derivatives in σu, σv, γ and ni within 1 % of central differences of
+  the reference, as elasticities ∂ log B/∂ log p (or 0.01 where they are below 1);
+- the plugin ``ilstd`` with ``sigma_u``/``sigma_v`` (:func:`plugin_f`) within 0.5 % of the
+  reference ``f = f_s + f_b``, with its default per-eval body rule and with 480 nodes.
+
+To test another anisotropic body evaluator, change :func:`body_evaluator` (an object with
+``integral(model, wi, wo)``) or :func:`ilstd_body`.
+"""
+import math
+
+import numpy as np
+import pytest
+
+import drjit as dr
+import mitsuba as mi
+from drjit.llvm.ad import Array3f, Float
+
+import bsdf_reference as R
+from conftest import tiered
+from ilstd.distributions import STD
+from ilstd.il import InterfacedLambertian
+from ilstd.il._body_quadrature import PolarBodyRule
+
+GAFS = ("smith", "smith_separable", "vcavity")
+#: The reference's body rule here: within 1e-7 of its converged value
+#: (``test_reference_anisotropic.py::test_body_quadrature_has_converged_at_grazing_pairs``).
+REF_QUAD = dict(n_tau=12, n_phi=16)
+TOLERANCE = 5e-3
+KD = 0.7
+
+
+def anisotropic_points(seed, n):
+    """``n`` random points: a dict of arrays ``sigma_u``, ``sigma_v``, ``gamma``, ``ni``,
+    ``wi``, ``wo`` (n × 3) and ``gaf`` (strings), drawn as in the module docstring.  Every
+    third point (from the first) has both θ in 75–87°; the GAF cycles every three points."""
+    rng = np.random.default_rng(seed)
+    lo, hi = math.log(0.02), math.log(1.0)
+    su, sv = np.empty(n), np.empty(n)
+    for k in range(n):
+        while True:
+            a, b = np.exp(rng.uniform(lo, hi, 2))
+            if max(a, b) / min(a, b) <= 8.0:
+                break
+        su[k], sv[k] = a, b
+    gamma = 1.5 + np.exp(rng.uniform(math.log(0.05), math.log(998.5), n))
+    ni = rng.uniform(1.0, 2.5, n)
+    tlo = np.where(np.arange(n) % 3 == 0, 75.0, 0.0)
+    th = np.radians(rng.uniform(tlo[:, None], 87.0, (n, 2)))
+    ph = rng.uniform(0, 2 * np.pi, (n, 2))
+    d = np.stack([np.sin(th) * np.cos(ph), np.sin(th) * np.sin(ph), np.cos(th)], -1)
+    gaf = np.array([GAFS[(k // 3) % 3] for k in range(n)])
+    return dict(sigma_u=su, sigma_v=sv, gamma=gamma, ni=ni, wi=d[:, 0], wo=d[:, 1], gaf=gaf)
+
+
+def _subset(points, sel):
+    return {k: v[sel] for k, v in points.items()}
+
+
+def _vec(a):
+    return Array3f(*[Float(np.ascontiguousarray(c)) for c in np.asarray(a, np.float32).T])
+
+
+def body_evaluator():
+    """The anisotropic body evaluator under test: the 480-node polar rule."""
+    return PolarBodyRule(480)
+
+
+def _ilstd_body_of_one_gaf(p, gaf, params=None):
+    """``B`` of the points ``p`` (all of masking ``gaf``) as a Dr.Jit array; ``params``: the
+    per-lane Dr.Jit parameters ``(su, sv, gamma, ni)`` (default: from ``p``)."""
+    if params is None:
+        params = [Float(p[k]) for k in ("sigma_u", "sigma_v", "gamma", "ni")]
+    su, sv, g, ni = params
+    model = InterfacedLambertian(STD((su, sv), g), ni, 1.0, gaf=gaf, body=body_evaluator())
+    return model.body_integral(_vec(p["wi"]), _vec(p["wo"]))
+
+
+def ilstd_body(points):
+    """ilstd's ``B(i, o) = f_b / body factor`` at the points (NumPy array, in order)."""
+    out = np.empty(len(points["gaf"]))
+    for gaf in GAFS:
+        sel = points["gaf"] == gaf
+        if sel.any():
+            out[sel] = _ilstd_body_of_one_gaf(_subset(points, sel), gaf).numpy()
+    return out
+
+
+def reference_body(points, k, **change):
+    """The reference ``B`` of point ``k``, with parameters replaced by ``change``."""
+    args = dict(sigma=(points["sigma_u"][k], points["sigma_v"][k]), gamma=points["gamma"][k],
+                ni=points["ni"][k])
+    for name, v in change.items():
+        if name in ("sigma_u", "sigma_v"):
+            su, sv = args["sigma"]
+            args["sigma"] = (v, sv) if name == "sigma_u" else (su, v)
+        else:
+            args[name] = v
+    i, o, gaf = points["wi"][k], points["wo"][k], points["gaf"][k]
+    return R.body_integral_of(R._body_h(i, o, args["sigma"], args["gamma"], args["ni"], gaf), i, o,
+                              args["sigma"], args["gamma"], **REF_QUAD)
+
+
+def _describe(points, k, got, want):
+    i, o = points["wi"][k], points["wo"][k]
+    th = np.degrees(np.arccos([i[2], o[2]]))
+    ph = np.degrees(np.arctan2([i[1], o[1]], [i[0], o[0]])) % 360
+    return (f"σu={points['sigma_u'][k]:.4g} σv={points['sigma_v'][k]:.4g} γ={points['gamma'][k]:.4g} "
+            f"ni={points['ni'][k]:.3f} {points['gaf'][k]} θi={th[0]:.2f}° φi={ph[0]:.1f}° "
+            f"θo={th[1]:.2f}° φo={ph[1]:.1f}°: {got:.6g} vs {want:.6g} ({got / want - 1:+.2%})")
+
+
+def _worst(points, got, want, count=5):
+    rel = np.abs(got / want - 1)
+    order = np.argsort(rel)[::-1][:count]
+    return (f"max {rel.max():.3%}, p95 {np.percentile(rel, 95):.3%}; worst:\n  " +
+            "\n  ".join(_describe(points, k, got[k], want[k]) for k in order))
+
+
+_REFERENCE = {}
+
+
+def reference_bodies(seed, n):
+    """The points of ``(seed, n)`` and their reference ``B`` (computed once per session)."""
+    if (seed, n) not in _REFERENCE:
+        points = anisotropic_points(seed, n)
+        _REFERENCE[seed, n] = points, np.array([reference_body(points, k) for k in range(n)])
+    return _REFERENCE[seed, n]
+
+
+# ------------------------------------------------------------------ the kernel-level evaluator
+@pytest.mark.parametrize("seed,n", [(20, 60), pytest.param(21, 240, marks=pytest.mark.slow)])
+def test_body_matches_reference(seed, n):
+    points, want = reference_bodies(seed, n)
+    got = ilstd_body(points)
+    rel = np.abs(got / want - 1)
+    assert rel.max() <= TOLERANCE, _worst(points, got, want)
+
+
+def test_points_cover_the_ranges():
+    p = anisotropic_points(20, 300)
+    ratio = p["sigma_v"] / p["sigma_u"]
+    assert p["sigma_u"].min() >= 0.02 and p["sigma_v"].max() <= 1.0
+    assert ratio.max() <= 8 and ratio.min() >= 1 / 8 and ratio.max() > 5 and ratio.min() < 1 / 5
+    assert 1.55 <= p["gamma"].min() < 1.7 and p["gamma"].max() > 100
+    th = np.degrees(np.arccos(np.stack([p["wi"][:, 2], p["wo"][:, 2]])))
+    assert th.max() <= 87 and np.all(th[:, ::3] >= 75)
+    assert set(p["gaf"]) == set(GAFS)
+
+
+@pytest.mark.slow
+def test_body_derivatives_match_reference_differences():
+    n = 21
+    points = anisotropic_points(22, n)
+    points["ni"] = np.maximum(points["ni"], 1.002)      # room for the central difference
+    names = ("sigma_u", "sigma_v", "gamma", "ni")
+    got = {name: np.empty(n) for name in names}
+    for gaf in GAFS:
+        sel = points["gaf"] == gaf
+        p = _subset(points, sel)
+        params = [Float(p[k]) for k in names]
+        dr.enable_grad(*params)
+        for name, x in zip(names, params):
+            y = _ilstd_body_of_one_gaf(p, gaf, params)
+            dr.forward_from(x, flags=dr.ADFlag.ClearInterior | dr.ADFlag.ClearInput)
+            got[name][sel] = dr.grad(y).numpy()
+    bad = []
+    for k in range(n):
+        value = reference_body(points, k)
+        for name in names:
+            x = points[name][k]
+            h = 1e-3 * (x if name.startswith("sigma") else min(1.0, x - 1.5) if name == "gamma" else 1.0)
+            want = (reference_body(points, k, **{name: x + h}) - reference_body(points, k, **{name: x - h})) / (2 * h)
+            # the elasticity ∂ log B/∂ log p within 1 %, or within 0.01 where it is below 1
+            scale = value / x
+            if abs(got[name][k] - want) > 0.01 * max(abs(want), scale):
+                bad.append(f"{name}: elasticity {got[name][k] / scale:.5f} vs {want / scale:.5f} at "
+                           + _describe(points, k, value, value))
+    assert not bad, "\n".join(bad)
+
+
+# ------------------------------------------------------------------ the plugin
+def plugin_f(points, kd=KD, **props):
+    """The plugin's ``f = eval / cos θo`` (the first channel; ``kd`` grey) at the points, one
+    BSDF per point, with the extra plugin properties ``props``."""
+    out = np.empty(len(points["gaf"]))
+    for k in range(len(out)):
+        bsdf = mi.load_dict({"type": "ilstd", "sigma_u": float(points["sigma_u"][k]),
+                             "sigma_v": float(points["sigma_v"][k]), "gamma": float(points["gamma"][k]),
+                             "ni": float(points["ni"][k]), "kd": kd, "gaf": str(points["gaf"][k]), **props})
+        si = dr.zeros(mi.SurfaceInteraction3f, 1)
+        si.wi = _vec(points["wi"][k:k + 1])
+        si.n = mi.Vector3f(0, 0, 1)
+        si.sh_frame = mi.Frame3f(si.n)
+        f = bsdf.eval(mi.BSDFContext(), si, _vec(points["wo"][k:k + 1]))
+        out[k] = f.numpy()[0, 0] / points["wo"][k, 2]
+    return out
+
+
+def reference_f(points, bodies, kd=KD):
+    """The reference ``f = f_s + f_b`` from the reference bodies ``B``."""
+    out = np.empty(len(bodies))
+    for k in range(len(out)):
+        ni = points["ni"][k]
+        fac = kd / (math.pi * ni * ni * (1 - kd * R.r_internal(ni)))
+        spec = R.specular(points["wi"][k], points["wo"][k], (points["sigma_u"][k], points["sigma_v"][k]),
+                          points["gamma"][k], ni, points["gaf"][k])
+        out[k] = spec + fac * bodies[k]
+    return out
+
+
+#: Plugin settings under test: its default per-eval body rule, and 480 nodes.
+PLUGIN_MODES = {"default": {}, "body_samples=480": {"body_samples": 480}}
+
+
+@pytest.mark.parametrize(*tiered("mode,n", [(m, n) for m in PLUGIN_MODES for n in (24, 60)],
+                                 fast=[(m, 24) for m in PLUGIN_MODES]))
+def test_plugin_matches_reference(mode, n):
+    """The first ``n`` of the 60 points of the kernel-level test (loading a plugin takes
+    ~0.4 s: one per point)."""
+    points, bodies = reference_bodies(20, 60)
+    sel = np.arange(n)
+    points, bodies = _subset(points, sel), bodies[sel]
+    got = plugin_f(points, **PLUGIN_MODES[mode])
+    want = reference_f(points, bodies)
+    rel = np.abs(got / want - 1)
+    assert rel.max() <= TOLERANCE, _worst(points, got, want)
