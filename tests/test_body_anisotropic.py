@@ -158,21 +158,21 @@ def test_points_cover_the_ranges():
 
 
 @pytest.mark.slow
-def test_body_derivatives_match_reference_differences():
-    n = 21
-    points = anisotropic_points(22, n)
+@pytest.mark.parametrize("gaf", GAFS)
+def test_body_derivatives_match_reference_differences(gaf):
+    """The 8 points of masking ``gaf`` among 24 points."""
+    points = anisotropic_points(22, 24)
+    points = _subset(points, points["gaf"] == gaf)
     points["ni"] = np.maximum(points["ni"], 1.002)      # room for the central difference
+    n = len(points["gaf"])
     names = ("sigma_u", "sigma_v", "gamma", "ni")
-    got = {name: np.empty(n) for name in names}
-    for gaf in GAFS:
-        sel = points["gaf"] == gaf
-        p = _subset(points, sel)
-        params = [Float(p[k]) for k in names]
-        dr.enable_grad(*params)
-        for name, x in zip(names, params):
-            y = _ilstd_body_of_one_gaf(p, gaf, params)
-            dr.forward_from(x, flags=dr.ADFlag.ClearInterior | dr.ADFlag.ClearInput)
-            got[name][sel] = dr.grad(y).numpy()
+    got = {}
+    params = [Float(points[k]) for k in names]
+    dr.enable_grad(*params)
+    for name, x in zip(names, params):                  # forward mode, one parameter at a time
+        y = _ilstd_body_of_one_gaf(points, gaf, params)
+        dr.forward_from(x, flags=dr.ADFlag.ClearInterior | dr.ADFlag.ClearInput)
+        got[name] = dr.grad(y).numpy()
     bad = []
     for k in range(n):
         value = reference_body(points, k)
