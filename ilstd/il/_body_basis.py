@@ -35,7 +35,7 @@ from .._numerics.reduced_basis import SnapshotProjection, check_settings
 from ..fresnel import fresnel_dielectric
 from ._body_table import DEFAULT_BUILD_SAMPLES, DEFAULT_TABLE_PHI, DEFAULT_TABLE_THETA, BodyTable
 
-__all__ = ["BodyTableBasis"]
+__all__ = ["BodyTableBasis", "rule_at_entries", "check_entries_of"]
 
 #: Check entries of the projection, and its acceptance thresholds
 #: (docs/accuracy.md#reduced-basis).
@@ -103,12 +103,7 @@ class BodyTableBasis:
         first = self.snapshots[0]
         t = type(first._base)
         if self._check is None:
-            wi, wo, _ = first.grid.nodes(t)
-            n_half = dr.width(first._base)
-            m = min(self.check_entries, n_half)
-            idx = np.sort(np.random.default_rng(0x1757D).choice(n_half, m, replace=False))
-            ui = dr.uint32_array_t(t)(np.asarray(idx, np.uint32))
-            self._check = (ui, dr.gather(type(wi), wi, ui), dr.gather(type(wo), wo, ui))
+            self._check = check_entries_of(first.grid, t, self.check_entries)
         vectors = []
         for snap in self.snapshots:
             vectors.append(snap._base)
@@ -130,25 +125,42 @@ class BodyTableBasis:
 
     def _rule_at_checks(self, template, params, diff):
         """``log R`` of the polar rule at the check entries and its derivatives in the
-        parameters ``diff`` (forward mode), as float64 NumPy arrays; the rule evaluates
-        its nodes as one wide array (one kernel per pass)."""
-        from ..distributions import STD
-        from ._model import InterfacedLambertian
-        t = type(template._base)
+        parameters ``diff`` (:func:`rule_at_entries`)."""
         _, wi, wo = self._check
-        ps = [t(dr.detach(p)) for p in params]
-        dr.make_opaque(*ps)
-        for k in diff:
-            dr.enable_grad(ps[k])
-        model = InterfacedLambertian(STD(ps[0], ps[1], validate=False), ps[2], 1.0, gaf=self.gaf,
-                                     body_samples=self.body_samples, body=template.rule, validate=False)
-        trans = (1 - fresnel_dielectric(wi.z, ps[2])) * (1 - fresnel_dielectric(wo.z, ps[2]))
-        log_r = dr.log(dr.maximum(model.body_integral(wi, wo) / trans, 1e-30))
-        value = np.asarray(dr.detach(log_r), np.float64)
-        jac = {}
-        for k in diff:
-            dr.forward_from(ps[k], flags=dr.ADFlag.ClearInterior | dr.ADFlag.ClearInput)
-            g = np.asarray(dr.grad(log_r), np.float64)
-            dr.clear_grad(log_r)
-            jac[k] = np.where(np.isfinite(g), g, 0.0)
-        return value, jac
+        return rule_at_entries(self.gaf, self.body_samples, template.rule, wi, wo, params, diff)
+
+
+def check_entries_of(grid, t, n_check):
+    """``(indices, wi, wo)`` of ``n_check`` entries of the half table of ``grid`` (array type
+    ``t``), drawn once at random with a fixed seed."""
+    wi, wo, _ = grid.nodes(t)
+    n_half = dr.width(wi.z)
+    m = min(n_check, n_half)
+    idx = np.sort(np.random.default_rng(0x1757D).choice(n_half, m, replace=False))
+    ui = dr.uint32_array_t(t)(np.asarray(idx, np.uint32))
+    return ui, dr.gather(type(wi), wi, ui), dr.gather(type(wo), wo, ui)
+
+
+def rule_at_entries(gaf, body_samples, rule, wi, wo, params, diff):
+    """``log R`` of the polar rule ``rule`` at the table entries ``(wi, wo)`` for ``params``
+    = [σ, γ, ni] and its derivatives in the parameters ``diff`` (forward mode), as float64
+    NumPy arrays; the rule evaluates its nodes as one wide array (one kernel per pass)."""
+    from ..distributions import STD
+    from ._model import InterfacedLambertian
+    t = type(wi.z)
+    ps = [t(dr.detach(p)) for p in params]
+    dr.make_opaque(*ps)
+    for k in diff:
+        dr.enable_grad(ps[k])
+    model = InterfacedLambertian(STD(ps[0], ps[1], validate=False), ps[2], 1.0, gaf=gaf,
+                                 body_samples=body_samples, body=rule, validate=False)
+    trans = (1 - fresnel_dielectric(wi.z, ps[2])) * (1 - fresnel_dielectric(wo.z, ps[2]))
+    log_r = dr.log(dr.maximum(model.body_integral(wi, wo) / trans, 1e-30))
+    value = np.asarray(dr.detach(log_r), np.float64)
+    jac = {}
+    for k in diff:
+        dr.forward_from(ps[k], flags=dr.ADFlag.ClearInterior | dr.ADFlag.ClearInput)
+        g = np.asarray(dr.grad(log_r), np.float64)
+        dr.clear_grad(log_r)
+        jac[k] = np.where(np.isfinite(g), g, 0.0)
+    return value, jac
