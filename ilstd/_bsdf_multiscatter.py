@@ -11,7 +11,7 @@ import mitsuba as mi
 
 from .distributions import STD
 from .il import InterfacedLambertian
-from .multiscatter import (CompensationStack, EnergyCompensation, RandomWalkIL, VGrooveWalkIL,
+from .multiscatter import (CompensationStack, CompensationStack2D, EnergyCompensation, RandomWalkIL, VGrooveWalkIL,
                            key_from_samples)
 from .multiscatter._rng import hash_floats
 
@@ -31,10 +31,10 @@ def plugin_options(props, *, textured=False, gaf="smith"):
     """Read and check ``multiscatter`` and ``max_bounces`` from Mitsuba ``props``.
 
     Returns ``None`` for ``multiscatter='none'`` (single scattering), else a
-    :class:`PluginMultiscatter`.  ``textured``: σ and γ are both textures, or an
-    anisotropic σ or γ is (not supported by ``'compensate'``, whose tables are built per
-    uniform parameter set; a textured isotropic σ or a textured γ uses a stack of tables
-    over that parameter).
+    :class:`PluginMultiscatter`.  ``textured``: an anisotropic σ or γ is a texture (not
+    supported by ``'compensate'``, whose tables are built per uniform parameter set; a
+    textured isotropic σ, a textured γ or both use a stack of tables over those
+    parameters).
     Raises ``ValueError`` with the allowed values for bad input.
     """
     mode = props.get("multiscatter", "none") if "multiscatter" in props else "none"
@@ -50,9 +50,9 @@ def plugin_options(props, *, textured=False, gaf="smith"):
         raise ValueError(f"ilstd: multiscatter={mode!r} needs a JIT variant (llvm_* or cuda_*), "
                          f"not {mi.variant()!r}")
     if mode == "compensate" and textured:
-        raise ValueError("ilstd: multiscatter='compensate' needs an isotropic 'sigma' and at most one "
-                         "of 'sigma' and 'gamma' textured (its albedo tables are built over one "
-                         "parameter); use 'walk' with these textures")
+        raise ValueError("ilstd: multiscatter='compensate' needs an isotropic 'sigma' when 'sigma' or "
+                         "'gamma' is textured (its albedo tables are built over σ and γ); use 'walk' "
+                         "with these textures")
     return PluginMultiscatter(mode, bounces, gaf)
 
 
@@ -85,7 +85,7 @@ class PluginMultiscatter:
         self.max_bounces = max_bounces
         self.gaf = gaf
         self.compensation = None
-        self._per_lane = None     # 'sigma' or 'gamma' for the stack of a textured parameter
+        self._per_lane = None     # 'sigma', 'gamma' or 'sigma_gamma': the textured parameters
 
     def __repr__(self):
         return f"PluginMultiscatter({self.mode!r}, max_bounces={self.max_bounces})"
@@ -99,7 +99,8 @@ class PluginMultiscatter:
         """Rebuild the compensation table (``'compensate'``): for the uniform distribution
         ``dist``, or, for a textured σ or γ (``dist`` ``None``; ``per_lane`` ``'sigma'`` or
         ``'gamma'``), at the ``nodes`` (:class:`~ilstd._numerics.interpolation.LogNodes`) of
-        that parameter with the uniform ``other`` (γ or σ)."""
+        that parameter with the uniform ``other`` (γ or σ); for σ and γ both textured
+        (``per_lane`` ``'sigma_gamma'``), at the tensor grid of ``nodes`` = (σ nodes, γ nodes)."""
         if self.mode != "compensate":
             return
 
@@ -112,6 +113,14 @@ class PluginMultiscatter:
             return white(STD(x, other, validate=False) if per_lane == "sigma" else
                          STD(other, x, validate=False))
         self._per_lane = per_lane
+        if per_lane == "sigma_gamma":
+            def model_at_2d(s, g):
+                return white(STD(dr.opaque(mi.Float, s), dr.opaque(mi.Float, g), validate=False))
+            sigma_nodes, gamma_nodes = nodes
+            self.compensation = CompensationStack2D(model_at_2d(*sigma_nodes.values()[1:2],
+                                                                *gamma_nodes.values()[1:2]),
+                                                    model_at_2d, sigma_nodes, gamma_nodes)
+            return
         if dist is None:
             self.compensation = CompensationStack(model_at(nodes.values()[1]), model_at, nodes)
             return
@@ -130,6 +139,9 @@ class PluginMultiscatter:
         """The multiple-scattering ``f_ms · cos θo`` to add to the single scattering."""
         wi = si.wi
         if self.mode == "compensate":
+            if isinstance(self.compensation, CompensationStack2D):
+                d = model.distribution
+                return self.compensation.eval(wi, wo, d.sigma_u, d.gamma, kd=model.kd)
             if isinstance(self.compensation, CompensationStack):
                 d = model.distribution
                 x = d.sigma_u if self._per_lane == "sigma" else d.gamma

@@ -23,7 +23,7 @@ __all__ = ["PluginProperties", "read_properties", "is_constant_zero", "KNOWN_KEY
 BODY_OPTIONS = ("table", "quadrature")
 
 #: Nodes of the body rule when the plugin evaluates it per eval (``body='quadrature'`` and
-#: the fallback for textured or anisotropic σ): inside a render's loop the rule is unrolled
+#: the fallback for an anisotropic σ and the ``scalar_*`` variants): inside a render's loop the rule is unrolled
 #: into the kernel, so it uses fewer nodes than the 0.5 % rule (docs/accuracy.md#body-quadrature).
 RENDER_BODY_SAMPLES = 180
 #: Every property name the plugin reads.
@@ -42,7 +42,8 @@ class PluginProperties:
     is tabulated (``body='table'`` with uniform, isotropic σ, γ on a JIT variant);
     ``use_stack``: the body term is a stack of tables over σ (``body='table'`` with a
     textured isotropic σ and a uniform γ on a JIT variant); ``use_gamma_stack``: a stack
-    over γ (a textured γ and a uniform isotropic σ);
+    over γ (a textured γ and a uniform isotropic σ); ``use_sigma_gamma_stack``: a stack
+    over σ × γ (both textured, isotropic);
     ``multiscatter``: ``None`` for single scattering.
     """
 
@@ -59,6 +60,7 @@ class PluginProperties:
     use_table: bool
     use_stack: bool
     use_gamma_stack: bool
+    use_sigma_gamma_stack: bool
     body_samples: int
     table_theta: int
     table_phi: int
@@ -126,17 +128,19 @@ def read_properties(props) -> PluginProperties:
         not isinstance(gamma, mi.Texture) and dr.is_jit_v(mi.Float)
     use_gamma_stack = body == "table" and not anisotropic and isinstance(gamma, mi.Texture) and \
         not isinstance(sigma, mi.Texture) and dr.is_jit_v(mi.Float)
-    tabulated = use_table or use_stack or use_gamma_stack
+    both_textured = isinstance(sigma, mi.Texture) and isinstance(gamma, mi.Texture)
+    use_sigma_gamma_stack = body == "table" and not anisotropic and both_textured and dr.is_jit_v(mi.Float)
+    tabulated = use_table or use_stack or use_gamma_stack or use_sigma_gamma_stack
     body_samples = _read_int(props, "body_samples", DEFAULT_BUILD_SAMPLES if tabulated
                              else RENDER_BODY_SAMPLES, 1, 4096)
     table_theta = _read_int(props, "table_theta", DEFAULT_TABLE_THETA, 2, 512)
     table_phi = _read_int(props, "table_phi", DEFAULT_TABLE_PHI, 2, 512)
-    both_textured = isinstance(sigma, mi.Texture) and isinstance(gamma, mi.Texture)
-    multiscatter = plugin_options(props, gaf=gaf, textured=(anisotropic and textured) or both_textured)
+    multiscatter = plugin_options(props, gaf=gaf, textured=anisotropic and textured)
     return PluginProperties(anisotropic=anisotropic, sigma=sigma, sigma_u=sigma_u, sigma_v=sigma_v,
                             gamma=gamma, ni=ni, kd=kd, gaf=gaf, body=body, textured=textured,
                             use_table=use_table, use_stack=use_stack,
-                            use_gamma_stack=use_gamma_stack, body_samples=body_samples,
+                            use_gamma_stack=use_gamma_stack,
+                            use_sigma_gamma_stack=use_sigma_gamma_stack, body_samples=body_samples,
                             table_theta=table_theta, table_phi=table_phi,
                             multiscatter=multiscatter)
 

@@ -36,9 +36,10 @@
        (θi, θo, φ), built with AD at load time and in ``parameters_changed``
        (``BodyTable`` of :mod:`ilstd.il`); a textured isotropic σ with a uniform γ
        interpolates a stack of such tables over the texture's σ range (cubic in
-       log σ), and a textured γ with a uniform σ a stack over γ's range (cubic in
-       log(γ − 3/2)).  Both need a JIT variant; σ and γ both textured,
-       ``sigma_u``/``sigma_v`` and ``scalar_*`` variants fall back to the quadrature.  ``quadrature``
+       log σ), a textured γ with a uniform σ a stack over γ's range (cubic in
+       log(γ − 3/2)), and σ and γ both textured a stack over both ranges (bicubic).
+       They need a JIT variant; ``sigma_u``/``sigma_v`` and ``scalar_*`` variants fall
+       back to the quadrature.  ``quadrature``
        evaluates the polar product rule at every eval (the reference).
    * - ``body_samples``
      - integer
@@ -55,7 +56,7 @@
        default), ``walk`` (stochastic Smith random walk, or V-groove walk for
        ``gaf='vcavity'``: unbiased but noisy eval, gradients of the single
        scattering only) or ``compensate`` (deterministic, differentiable
-       energy compensation; uniform γ, σ uniform or a texture).  See :mod:`ilstd.multiscatter`.
+       energy compensation; isotropic σ, σ and γ uniform or textures).  See :mod:`ilstd.multiscatter`.
    * - ``max_bounces``
      - integer
      - Collisions followed by ``multiscatter='walk'`` (default 64; γ < 2 needs
@@ -82,6 +83,7 @@ from .distributions import GGX, STD, SamplingTables, STDShape
 from .fresnel import diffuse_reflectance_internal
 from ._numerics.interpolation import LogNodes
 from .il._body_stack import DEFAULT_LOG_GAMMA_STEP, DEFAULT_LOG_SIGMA_STEP, BodyGammaStack, BodySigmaStack
+from .il._body_stack2d import BodySigmaGammaStack
 from .il._body_basis import BodyTableBasis
 from .il import InterfacedLambertian
 from . import sampling
@@ -129,6 +131,7 @@ def _define_class():
             self.gamma, self.ni, self.kd = p.gamma, p.ni, p.kd
             self.gaf, self.body = p.gaf, p.body
             self._use_table, self._use_stack, self._use_gamma_stack = p.use_table, p.use_stack, p.use_gamma_stack
+            self._use_sigma_gamma_stack = p.use_sigma_gamma_stack
             self.body_samples, self.table_theta, self.table_phi = p.body_samples, p.table_theta, p.table_phi
             self._table = None
             self._tables = None       # the BodyTableBasis that gives self._table
@@ -199,18 +202,25 @@ def _define_class():
                 if self._tables is None:
                     self._tables = BodyTableBasis(self.gaf, self.body_samples, self.table_theta, self.table_phi)
                 self._table = self._tables.table(std_dist.sigma_u, std_dist.gamma, self._ni)
-            # one textured parameter of an isotropic STD: a stack of tables over its range (the
+            # textured parameters of an isotropic STD: a stack of tables over their ranges (the
             # body's, when tabulated, and the compensation's; plugin_options checked the rest)
             per_lane = self._textured_parameter()
-            use_stack = (self._use_stack or self._use_gamma_stack) and not self._kd_zero
+            use_stack = (self._use_stack or self._use_gamma_stack or self._use_sigma_gamma_stack) and \
+                not self._kd_zero
             compensate = per_lane is not None and self._ms is not None and self._ms.mode == "compensate"
             stack = self._stack_settings(per_lane) if use_stack or compensate else None
-            if use_stack:
+            if use_stack and per_lane == "sigma_gamma":
+                self._update_stack_2d(*stack)
+            elif use_stack:
                 cls, rng, other, _, _ = stack
                 self._update_stack(cls, *rng, other)
             if self._ms is not None:
                 nodes = other = None
-                if compensate:
+                if compensate and per_lane == "sigma_gamma":
+                    # the albedo tables at the nodes of the body's σ × γ stack
+                    nodes = (LogNodes.covering(*stack[0], DEFAULT_LOG_SIGMA_STEP),
+                             LogNodes.covering(*stack[1], DEFAULT_LOG_GAMMA_STEP, 1.5))
+                elif compensate:
                     # the albedo tables at the nodes of the body's stack
                     _, rng, other, offset, step = stack
                     nodes = LogNodes.covering(*rng, step, offset)
@@ -219,15 +229,18 @@ def _define_class():
 
         def _textured_parameter(self):
             """``'sigma'`` or ``'gamma'`` when exactly that one of an isotropic STD's σ and γ
-            is a texture (what a stack of tables covers), else ``None``."""
+            is a texture, ``'sigma_gamma'`` when both are (what a stack of tables covers),
+            else ``None``."""
             if self.anisotropic:
                 return None
             textured = [n for n in ("sigma", "gamma") if isinstance(getattr(self, n), mi.Texture)]
-            return textured[0] if len(textured) == 1 else None
+            return "_".join(textured) or None
 
         def _stack_settings(self, per_lane):
             """``(stack class, range, uniform other parameter, node offset, node step)`` of the
-            textured parameter ``per_lane``."""
+            textured parameter ``per_lane``; for ``'sigma_gamma'`` ``(σ range, γ range)``."""
+            if per_lane == "sigma_gamma":
+                return self._sigma_texture_range(), self._gamma_texture_range()
             if per_lane == "sigma":
                 return (BodySigmaStack, self._sigma_texture_range(), dr.maximum(self.gamma, _GAMMA_MIN), 0.0,
                         DEFAULT_LOG_SIGMA_STEP)
@@ -256,6 +269,19 @@ def _define_class():
             else:
                 self._stack = cls(lo, hi, other, self._ni, self.gaf, self.body_samples,
                                   self.table_theta, self.table_phi)
+
+        def _update_stack_2d(self, sigma_range, gamma_range):
+            """The σ × γ stack over ``sigma_range`` × ``gamma_range``, re-attached when it still
+            covers them at the same ni, else rebuilt (its built slices start the new one's
+            projection basis)."""
+            old = self._stack if isinstance(self._stack, BodySigmaGammaStack) else None
+            if old is not None and old.can_rebind(*sigma_range, *gamma_range, self._ni):
+                old.rebind(self._ni)
+                return
+            self._stack = None
+            self._stack = BodySigmaGammaStack(*sigma_range, *gamma_range, self._ni, self.gaf, self.body_samples,
+                                              self.table_theta, self.table_phi,
+                                              basis=old.built_slices if old is not None else ())
 
         def _gamma_is_two(self):
             """True when γ is a uniform, exact 2.0 that carries no gradient (checked at load
@@ -361,10 +387,21 @@ def _define_class():
         def eval_diffuse_reflectance(self, si, active=True):
             return self.kd.eval(si, active)
 
+        def _body_kind(self):
+            """How the body term is evaluated, for :meth:`to_string`."""
+            if self._table is not None:
+                return "table"
+            for cls, kind in ((BodySigmaStack, "σ stack"), (BodyGammaStack, "γ stack"),
+                              (BodySigmaGammaStack, "σ × γ stack")):
+                if isinstance(self._stack, cls):
+                    return kind
+            tabulated = self._use_table or self._use_stack or self._use_gamma_stack or self._use_sigma_gamma_stack
+            return "none: Kd = 0" if tabulated else "quadrature"
+
         def to_string(self):
             rough = ", ".join(f"{n}={getattr(self, n)}" for n in self._roughness_params())
             return (f"ILSTD[{rough}, gamma={self.gamma}, ni={self.ni}, kd={self.kd}, "
-                    f"gaf='{self.gaf}', body='{self.body}' ({'table' if self._table is not None else 'σ stack' if isinstance(self._stack, BodySigmaStack) else 'γ stack' if self._stack is not None else 'none: Kd = 0' if self._use_table or self._use_stack or self._use_gamma_stack else 'quadrature'}), "
+                    f"gaf='{self.gaf}', body='{self.body}' ({self._body_kind()}), "
                     f"body_samples={self.body_samples}]")
 
     return ILSTDBSDF

@@ -284,16 +284,17 @@ def test_plugin_textured_gamma_follows_the_texture():
         assert np.all(np.abs(got / want - 1) < 5e-3), (g, np.abs(got / want - 1).max())
 
 
-def test_plugin_sigma_and_gamma_both_textured_use_the_quadrature():
-    """σ and γ both textured: no stack covers them; the plugin evaluates the body rule and
-    equals the uniform plugin's own body rule at the texels' constant values."""
+def test_plugin_sigma_and_gamma_both_textured_use_the_sigma_gamma_stack():
+    """σ and γ both textured: the plugin interpolates the σ × γ stack; constant textures give
+    the uniform plugin's f within the projection's check (1e-3 in log R) plus rounding
+    (tests/test_body_stack2d.py covers varying textures)."""
     def const(v):
         return {"type": "bitmap", "bitmap": mi.Bitmap(np.full((2, 2, 1), v, np.float32)), "raw": True}
     rng = np.random.default_rng(24)
     wi, wo = _directions(rng, 64)
     uv = rng.uniform(0, 1, (64, 2))
-    both = mi.load_dict({"type": "ilstd", "sigma": const(0.3), "gamma": const(2.5), "ni": 1.5, "kd": 0.6})
-    assert "(quadrature)" in str(both)
-    want = mi.load_dict({"type": "ilstd", "sigma": 0.3, "gamma": 2.5, "ni": 1.5, "kd": 0.6,
-                         "body": "quadrature"})
-    np.testing.assert_allclose(_eval(both, wi, wo, uv), _eval(want, wi, wo, uv), rtol=1e-4)
+    grid = {"table_theta": 16, "table_phi": 16}
+    both = mi.load_dict({"type": "ilstd", "sigma": const(0.3), "gamma": const(2.5), "ni": 1.5, "kd": 0.6, **grid})
+    assert "(σ × γ stack)" in str(both)
+    want = mi.load_dict({"type": "ilstd", "sigma": 0.3, "gamma": 2.5, "ni": 1.5, "kd": 0.6, **grid})
+    np.testing.assert_allclose(_eval(both, wi, wo, uv), _eval(want, wi, wo, uv), rtol=1.5e-3)

@@ -286,8 +286,6 @@ def test_plugin_multiscatter_options():
     def tex(v=0.4):
         return {"type": "bitmap", "data": mi.TensorXf(np.full((2, 2, 1), v, dtype=np.float32)), "raw": True}
     with pytest.raises(Exception, match="compensate"):
-        _plugin(sigma=tex(), gamma=tex(3.0), multiscatter="compensate")          # σ and γ textured: walk only
-    with pytest.raises(Exception, match="compensate"):
         _plugin(sigma_u=tex(), sigma_v=0.3, multiscatter="compensate")
     _plugin(sigma=0.5, gamma=tex(3.0), multiscatter="walk")                      # textures: fine for the walk
 

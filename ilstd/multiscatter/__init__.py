@@ -16,6 +16,7 @@ The walks are detached from AD; use the compensation for gradients.  Nothing her
 knows the Mitsuba plugin: its ``multiscatter`` option lives beside the plugin.
 """
 from ._compensation import CompensationStack as CompensationStack
+from ._compensation import CompensationStack2D as CompensationStack2D
 from ._compensation import EnergyCompensation as EnergyCompensation
 from ._compensation import albedo_grid as albedo_grid
 from ._compensation import energy_compensation as energy_compensation
@@ -27,6 +28,6 @@ from ._smith import RandomWalkIL as RandomWalkIL
 from ._smith import invC1 as invC1
 from ._vgroove import VGrooveWalkIL as VGrooveWalkIL
 
-__all__ = ["RandomWalkIL", "VGrooveWalkIL", "EnergyCompensation", "CompensationStack", "energy_compensation",
+__all__ = ["RandomWalkIL", "VGrooveWalkIL", "EnergyCompensation", "CompensationStack", "CompensationStack2D", "energy_compensation",
            "single_albedo", "albedo_grid", "C1", "invC1", "key_from_samples",
            "key_from_directions"]

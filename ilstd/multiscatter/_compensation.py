@@ -35,8 +35,8 @@ from ..fresnel import diffuse_reflectance_external, fresnel_dielectric
 from ..il import InterfacedLambertian
 from ._facet import array2_t
 
-__all__ = ["EnergyCompensation", "CompensationStack", "energy_compensation", "albedo_grid",
-           "single_albedo"]
+__all__ = ["EnergyCompensation", "CompensationStack", "CompensationStack2D", "energy_compensation",
+           "albedo_grid", "single_albedo"]
 
 #: A Dr.Jit array (any backend and precision, with or without AD) or a Python float.
 _Array = Any
@@ -265,6 +265,80 @@ class CompensationStack:
         e_i = dr.clip(self._mix(x, lambda lv: lv.E1(ci)), 0, 1)
         e_o = dr.clip(self._mix(x, lambda lv: lv.E1(co)), 0, 1)
         e_avg = self._mix(x, lambda lv: lv.table()[1])
+        val = (1 - e_i) * (1 - e_o) / (math.pi * dr.maximum(1 - e_avg, 1e-6)) * co
+        return dr.select((ci > 0) & (co > 0), val * _rho_ms(self.model, kd, e_avg), 0)
+
+
+class CompensationStack2D:
+    """:class:`EnergyCompensation` for a per-lane σ *and* γ (at a uniform ni): the white albedo
+    tables ``E₁(μ_j)`` and ``E₁,avg`` at the tensor grid of the body stack's nodes
+    (``sigma_nodes`` × ``gamma_nodes``, :class:`~ilstd._numerics.interpolation.LogNodes`),
+    interpolated per lane by the tensor Catmull-Rom cubic of
+    :class:`~ilstd.il._body_stack2d.BodySigmaGammaStack`,
+
+        E₁(μ; σ, γ) = Σ_{a,b} c_a c_b E₁(μ; σ_{k+a}, γ_{l+b}),
+
+    each level's ``E₁(μ)`` piecewise linear in μ as in :meth:`EnergyCompensation.E1`
+    (docs/theory/multiple-scattering.md#energy-compensation).  Linear in the tables, so
+    ``E₁,avg`` stays the exact mean of the interpolated ``E₁`` and the lobe energy-exact per
+    lane.  The tables are gathered (one flat array of the levels' ``E₁(μ_j)``), not
+    selected level by level.
+
+    ``model_at(σ, γ)`` returns the single-scattering model at a node (its ni, gaf, body
+    rule); ``model`` is the model whose ``ni``, ``r_i`` and ``kd`` the lobe uses.
+    """
+
+    def __init__(self, model: InterfacedLambertian,
+                 model_at: Callable[[float, float], InterfacedLambertian], sigma_nodes: LogNodes,
+                 gamma_nodes: LogNodes, **kw: int) -> None:
+        self.model = model
+        self.sigma_nodes, self.gamma_nodes = sigma_nodes, gamma_nodes
+        self.levels = [EnergyCompensation(model_at(s, g), **kw)
+                       for s in sigma_nodes.values() for g in gamma_nodes.values()]
+        self.mu_nodes = self.levels[0].mu_nodes
+        self._e = dr.concat([ej for lv in self.levels for ej in lv.table()[0]])
+        self._e_avg = dr.concat([lv.table()[1] for lv in self.levels])
+        dr.make_opaque(self._e, self._e_avg)
+
+    def _terms(self, sigma, gamma):
+        """``[(level, c_a c_b)]``: the 16 levels around each lane's ``(σ, γ)`` and their weights."""
+        fs, ws = self.sigma_nodes.weights(sigma)
+        fg, wg = self.gamma_nodes.weights(gamma)
+        n_g = self.gamma_nodes.n
+        return [((fs + a) * n_g + fg + b, ca * cb) for a, ca in enumerate(ws) for b, cb in enumerate(wg)]
+
+    def _e1(self, terms, mu):
+        """``Σ_t w_t E₁(μ; level_t)``, piecewise linear in μ (decreasing nodes ``μ_j``,
+        constant outside)."""
+        t = type(mu)
+        u_t = dr.uint32_array_t(t)
+        xs = self.mu_nodes
+        n = len(xs)
+        above = u_t(0)
+        for x in xs:
+            above = above + dr.select(mu < x, u_t(1), u_t(0))
+        j = dr.minimum(dr.maximum(above, 1), n - 1) - 1          # segment [μ_{j+1}, μ_j]
+        x_hi = dr.gather(t, t(xs), j)
+        x_lo = dr.gather(t, t(xs), j + 1)
+        f = dr.clip((mu - x_lo) / (x_hi - x_lo), 0, 1)
+        res = 0
+        for level, w in terms:
+            e_hi = dr.gather(t, self._e, level * n + j)
+            e_lo = dr.gather(t, self._e, level * n + j + 1)
+            res = res + w * dr.fma(f, e_hi - e_lo, e_lo)
+        return res
+
+    def eval(self, wi: _Array, wo: _Array, sigma: _Array, gamma: _Array, kd: _Array | None = None) -> _Array:
+        """``f_ms(wi, wo) · cos θo`` at the per-lane ``sigma`` and ``gamma``; ``kd`` as in
+        :meth:`EnergyCompensation.rho_ms`."""
+        ci, co = wi.z, wo.z
+        terms = self._terms(sigma, gamma)
+        e_i = dr.clip(self._e1(terms, ci), 0, 1)
+        e_o = dr.clip(self._e1(terms, co), 0, 1)
+        t = type(ci)
+        e_avg = 0
+        for level, w in terms:
+            e_avg = e_avg + w * dr.gather(t, self._e_avg, level)
         val = (1 - e_i) * (1 - e_o) / (math.pi * dr.maximum(1 - e_avg, 1e-6)) * co
         return dr.select((ci > 0) & (co > 0), val * _rho_ms(self.model, kd, e_avg), 0)
 

@@ -1,0 +1,191 @@
+"""The σ × γ stack of the body term (σ and γ per lane at a uniform ni) against the
+independent brute force of ``bsdf_reference``: values within 0.5 % per lane, derivatives
+∂f_b/∂σ, ∂f_b/∂γ (per lane, reverse mode) and ∂f_b/∂ni (forward mode) within 1 % of central
+differences of the reference (as elasticities ∂ log f_b/∂ log p: 1 %, or 0.01 where they
+are below 1); reciprocity; the projected slices; and the plugin with σ and γ both textured
+(body and ``multiscatter='compensate'``)."""
+import math
+
+import numpy as np
+import pytest
+
+import drjit as dr
+import mitsuba as mi
+from drjit.llvm.ad import Float
+
+import bsdf_reference as R
+from test_body_stack import _directions, _eval, _ref_body, _vec
+from ilstd.distributions import STD
+from ilstd.il import InterfacedLambertian
+from ilstd.il._body_stack2d import BodySigmaGammaStack
+
+#: The small stack of the fast tier (4 × 4 slices), and the full ranges of the slow one.
+SMALL = ("smith", 1.5, (0.28, 0.32), (2.4, 2.6))
+FULL = [("smith", 1.5, (0.1, 0.6), (1.6, 4.0)), ("smith_separable", 1.0, (0.1, 0.6), (2.0, 30.0)),
+        ("vcavity", 2.5, (0.1, 0.6), (1.6, 4.0))]
+
+
+@pytest.fixture(scope="module")
+def stacks():
+    cache = {}
+
+    def get(gaf, ni, sigma_range, gamma_range, grad=False):
+        key = (gaf, ni, sigma_range, gamma_range, grad)
+        if key not in cache:
+            n = dr.opaque(Float, ni)
+            if grad:
+                dr.enable_grad(n)
+            cache[key] = (BodySigmaGammaStack(*sigma_range, *gamma_range, n, gaf), n)
+        return cache[key]
+    return get
+
+
+def _lanes(rng, n, sigma_range, gamma_range):
+    """σ log-uniform, γ − 3/2 log-uniform in the ranges (float32 values)."""
+    s = np.exp(rng.uniform(*np.log(sigma_range), n))
+    g = 1.5 + np.exp(rng.uniform(*np.log(np.asarray(gamma_range) - 1.5), n))
+    return (np.asarray(s, np.float32).astype(np.float64), np.asarray(g, np.float32).astype(np.float64))
+
+
+def _body(stack, wi, wo, sigma, gamma, ni, gaf):
+    model = InterfacedLambertian(STD(sigma, gamma, validate=False), ni, 1.0, gaf=gaf, validate=False)
+    return stack.integral(model, _vec(wi), _vec(wo))
+
+
+def _check_bruteforce(stack, ni_var, gaf, ni, sigma_range, gamma_range, n, seed):
+    rng = np.random.default_rng(seed)
+    wi, wo = _directions(rng, n)
+    sigma, gamma = _lanes(rng, n, sigma_range, gamma_range)
+    got = _body(stack, wi, wo, Float(sigma), Float(gamma), ni_var, gaf).numpy()
+    ref = np.array([_ref_body(i, o, s, g, ni, gaf) for i, o, s, g in zip(wi, wo, sigma, gamma)])
+    rel = np.abs(got / ref - 1)
+    assert rel.max() < 5e-3, (rel.max(), np.argmax(rel), sigma[np.argmax(rel)], gamma[np.argmax(rel)])
+    return rel
+
+
+def test_sigma_gamma_stack_small_matches_bruteforce_per_lane(stacks):
+    gaf, ni, sr, gr = SMALL
+    stack, n = stacks(*SMALL)
+    assert stack.projected > 0 and stack.built + stack.projected == stack.n_slices == 16
+    _check_bruteforce(stack, n, gaf, ni, sr, gr, 16, 31)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("gaf,ni,sigma_range,gamma_range", FULL)
+def test_sigma_gamma_stack_matches_bruteforce_per_lane(stacks, gaf, ni, sigma_range, gamma_range):
+    stack, n = stacks(gaf, ni, sigma_range, gamma_range)
+    rel = _check_bruteforce(stack, n, gaf, ni, sigma_range, gamma_range, 45, 32)
+    print(f"{gaf}: {stack.built} of {stack.n_slices} slices built; max {rel.max():.2e}")
+
+
+def test_sigma_gamma_stack_is_reciprocal(stacks):
+    gaf, ni, sr, gr = SMALL
+    stack, n = stacks(*SMALL)
+    rng = np.random.default_rng(33)
+    wi, wo = _directions(rng, 500)
+    sigma, gamma = (Float(x) for x in _lanes(rng, 500, (0.25, 0.35), (2.2, 2.8)))   # also beyond the ends
+    a = _body(stack, wi, wo, sigma, gamma, n, gaf).numpy()
+    b = _body(stack, wo, wi, sigma, gamma, n, gaf).numpy()
+    np.testing.assert_allclose(a, b, rtol=2e-6)
+
+
+@pytest.mark.slow
+def test_sigma_gamma_stack_derivatives_match_reference_differences(stacks):
+    """Per lane ∂B/∂σ and ∂B/∂γ (reverse mode through the bicubic weights) and ∂B/∂ni
+    (forward mode through the slices' Jacobian columns, projected ones included) against
+    central differences of the brute force, as elasticities."""
+    gaf, ni, sr, gr = SMALL
+    stack, nn = stacks(*SMALL, grad=True)
+    assert stack.projected > 0
+    rng = np.random.default_rng(34)
+    n = 10
+    wi, wo = _directions(rng, n)
+    sigma0, gamma0 = _lanes(rng, n, sr, gr)
+    y = _body(stack, wi, wo, Float(sigma0), Float(gamma0), nn, gaf)
+    dr.forward_from(nn, flags=dr.ADFlag.ClearInterior | dr.ADFlag.ClearInput)
+    grads = {"ni": dr.grad(y).numpy()}
+    sigma, gamma = Float(sigma0), Float(gamma0)
+    dr.enable_grad(sigma, gamma)
+    y = _body(stack, wi, wo, sigma, gamma, nn, gaf)
+    dr.backward(dr.sum(y))
+    grads["sigma"], grads["gamma"] = dr.grad(sigma).numpy(), dr.grad(gamma).numpy()
+    for k in range(n):
+        params = dict(sigma=sigma0[k], gamma=gamma0[k], ni=ni)
+        value = _ref_body(wi[k], wo[k], gaf=gaf, **params)
+        for name in ("sigma", "gamma", "ni"):
+            h = 1e-3 * params[name]
+            hi, lo = dict(params), dict(params)
+            hi[name] += h
+            lo[name] -= h
+            want = (_ref_body(wi[k], wo[k], gaf=gaf, **hi) - _ref_body(wi[k], wo[k], gaf=gaf, **lo)) / (2 * h)
+            got = grads[name][k]
+            scale = value / params[name]
+            assert abs(got - want) <= 0.01 * max(abs(want), scale), (name, k, got, want, scale)
+
+
+def test_sigma_gamma_stack_rejects_bad_ranges():
+    with pytest.raises(ValueError, match="BodySigmaGammaStack: need 1.5 < min"):
+        BodySigmaGammaStack(0.1, 0.5, 1.4, 3.0, dr.opaque(Float, 1.5))
+    with pytest.raises(ValueError, match="BodySigmaGammaStack: need 0 < min"):
+        BodySigmaGammaStack(0.5, 0.1, 2.0, 3.0, dr.opaque(Float, 1.5))
+
+
+# ------------------------------------------------------------------ the plugin
+#: A coarse table grid for the plugin's per-texel test: it compares the textured plugin with
+#: the uniform one on the same grid (the stack's interpolation in σ and γ, not the table's).
+COARSE = {"table_theta": 16, "table_phi": 16}
+
+
+def _tex(values):
+    values = np.asarray(values, np.float32)
+    return {"type": "bitmap", "bitmap": mi.Bitmap(values[..., None]), "raw": True, "filter_type": "nearest"}
+
+
+def _plugin(sigma, gamma, **kw):
+    return mi.load_dict({"type": "ilstd", "ni": 1.5, "sigma": sigma, "gamma": gamma, **kw})
+
+
+SIGMAS = [[0.25, 0.35], [0.3, 0.27]]
+GAMMAS = [[2.0, 2.8], [2.4, 2.2]]
+
+
+def test_plugin_sigma_and_gamma_both_textured_use_the_sigma_gamma_stack():
+    """σ and γ both textured: the plugin uses the σ × γ stack, and each texel's f (single
+    scattering, and with multiscatter='compensate' for a Kd with one channel at 1) is within
+    0.5 % of the uniform plugin at that texel's σ and γ (nearest-texel lookup)."""
+    rng = np.random.default_rng(35)
+    n = 300
+    wi, wo = _directions(rng, n)
+    for kw in ({"kd": 0.6}, {"kd": {"type": "rgb", "value": [0.7, 0.2, 1.0]}, "multiscatter": "compensate"}):
+        kw.update(COARSE)
+        both = _plugin(_tex(SIGMAS), _tex(GAMMAS), **kw)
+        assert "(σ × γ stack)" in str(both)
+        for (r, c), s in np.ndenumerate(np.asarray(SIGMAS, np.float32)):
+            g = float(np.float32(GAMMAS[r][c]))
+            uv = np.tile([(c + 0.5) / 2, (r + 0.5) / 2], (n, 1))
+            got = _eval(both, wi, wo, uv)
+            want = _eval(_plugin(float(s), g, **kw), wi, wo, uv)
+            assert np.all(np.isfinite(got))
+            rel = np.abs(got / want - 1)
+            assert rel.max() < 5e-3, (kw, s, g, rel.max())
+
+
+@pytest.mark.slow
+def test_plugin_sigma_and_gamma_textured_compensate_white_furnace():
+    """Kd = 1, ni = 1.5, multiscatter='compensate' with σ and γ both textured: per texel and
+    incidence, the albedo ∫ f cos θo dωo (Gauss-Legendre in cos θo × φo) is 1 within 0.5 %."""
+    both = _plugin(_tex(SIGMAS), _tex(GAMMAS), kd=1.0, multiscatter="compensate")
+    x, w = np.polynomial.legendre.leggauss(96)
+    mu, wmu = 0.5 * (x + 1), 0.5 * w
+    ph, wph = np.pi * (x + 1), np.pi * w
+    mo, po = np.meshgrid(mu, ph, indexing="ij")
+    weight = np.outer(wmu, wph).ravel()
+    so = np.sqrt(1 - mo.ravel() ** 2)
+    wo = np.stack([so * np.cos(po.ravel()), so * np.sin(po.ravel()), mo.ravel()], -1)
+    for th in (0.0, 45.0, 75.0):
+        wi = np.tile([math.sin(math.radians(th)), 0.0, math.cos(math.radians(th))], (len(wo), 1))
+        for (r, c), _ in np.ndenumerate(np.asarray(SIGMAS)):
+            uv = np.tile([(c + 0.5) / 2, (r + 0.5) / 2], (len(wo), 1))
+            f = np.asarray(_eval(both, wi, wo, uv))             # f cos θo (RGB, Kd = 1: equal)
+            albedo = ((f[0] if f.ndim == 2 else f) * weight).sum()
+            assert abs(albedo - 1) < 5e-3, (th, r, c, albedo)
