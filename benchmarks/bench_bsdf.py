@@ -17,9 +17,11 @@ process, one after the other:
   with σ from a bitmap texture of values in 0.1–0.6 (the body term's σ stack);
 * ``ilstd_textured_gamma``: ``ilstd_default`` with γ from a bitmap of values in 1.8–4 (the
   γ stack; the general STD kernels);
+* ``ilstd_textured_both``: ``ilstd_textured`` with also γ from a bitmap of values in 1.6–4
+  (another pattern; the σ × γ stack);
 * ``ilstd_table48``: a 48³ table; ``ilstd_quad180`` / ``ilstd_bs80`` / ``ilstd_bs320`` /
   ``ilstd_bs480``: ``body='quadrature'`` with 180 / 80 / 320 / 480 nodes per eval
-  (the fallback for textured σ/γ and anisotropy; 480 meets the 0.5 % body accuracy);
+  (the fallback for anisotropy; 480 meets the 0.5 % body accuracy);
 * eval throughput: ``bsdf.eval`` on a ``SurfaceInteraction3f`` with 2^22 lanes
   (random wi, wo in the upper hemisphere), ilstd vs roughplastic;
 * a ``prb`` forward+backward pass (d mean / d all parameters), ilstd vs roughplastic,
@@ -85,6 +87,9 @@ def materials():
                                "kd": {"type": "rgb", "value": KD}},
         # γ textured over 1.8–4 (the γ stack), σ = 0.3
         "ilstd_textured_gamma": {**base, "gamma": sigma_texture(lo=1.8, hi=4.0), "kd": {"type": "rgb", "value": KD}},
+        # σ textured over 0.1–0.6 and γ over 1.6–4 (another pattern): the σ × γ stack
+        "ilstd_textured_both": {**base, "sigma": sigma_texture(), "gamma": sigma_texture(lo=1.6, hi=4.0, seed=4),
+                                "kd": {"type": "rgb", "value": KD}},
         "roughplastic": {"type": "roughplastic", "distribution": "ggx", "alpha": 0.3, "int_ior": 1.5,
                          "diffuse_reflectance": {"type": "rgb", "value": KD}},
         "ilstd_kd0": {**base, "kd": {"type": "rgb", "value": 0.0}},

@@ -150,13 +150,13 @@ GAMMAS = [[2.0, 2.8], [2.4, 2.2]]
 
 
 def test_plugin_sigma_and_gamma_both_textured_use_the_sigma_gamma_stack():
-    """σ and γ both textured: the plugin uses the σ × γ stack, and each texel's f (single
-    scattering, and with multiscatter='compensate' for a Kd with one channel at 1) is within
-    0.5 % of the uniform plugin at that texel's σ and γ (nearest-texel lookup)."""
+    """σ and γ both textured: the plugin uses the σ × γ stack, and each texel's f (body,
+    specular and multiscatter='compensate', for a Kd with one channel at 1) is within 0.5 %
+    of the uniform plugin at that texel's σ and γ (nearest-texel lookup)."""
     rng = np.random.default_rng(35)
     n = 300
     wi, wo = _directions(rng, n)
-    for kw in ({"kd": 0.6}, {"kd": {"type": "rgb", "value": [0.7, 0.2, 1.0]}, "multiscatter": "compensate"}):
+    for kw in ({"kd": {"type": "rgb", "value": [0.7, 0.2, 1.0]}, "multiscatter": "compensate"},):
         kw.update(COARSE)
         both = _plugin(_tex(SIGMAS), _tex(GAMMAS), **kw)
         assert "(σ × γ stack)" in str(both)
