@@ -12,8 +12,11 @@ Catmull-Rom cubic through the 4 × 4 nearest slices:
     u = u_0 + (k + f) h_σ,  v = v_0 + (l + g) h_γ,
 
 ``c_j`` the weights of :meth:`LogNodes.weights <ilstd._numerics.interpolation.LogNodes.weights>`;
-the ``(θi, θo, φ)`` cell and its weights are computed once for the 16 slices
-(:meth:`_Grid.interp_slices <ilstd.il._body_table._Grid.interp_slices>`).
+the ``(θi, θo, φ)`` cell and its weights (:meth:`_Grid._cell
+<ilstd.il._body_table._Grid._cell>`) are computed once for the 16 slices.  The stack stores
+the slices interleaved, entry-major (``values[e · S + s]``, slice ``s = a · n_γ + b``), so
+that the 16 slices of one table entry lie within a few cache lines: the 96 gathers per
+lane touch about 20 lines instead of 96.
 
 * Differentiable in the per-lane σ and γ (through the weights) and, through each slice's
   Jacobian column, in ni; exactly reciprocal (each slice is); a σ or γ outside the
@@ -157,10 +160,16 @@ class BodySigmaGammaStack:
         return miss
 
     def _stack(self):
-        values = dr.concat([s.values for s in self.slices]) if len(self.slices) > 1 else \
-            self.slices[0].values
-        dr.make_opaque(values)
-        return values
+        """The slices interleaved entry-major: ``values[e · S + s] = slice_s[e]``."""
+        n = len(self.slices)
+        stacked = dr.concat([s.values for s in self.slices]) if n > 1 else self.slices[0].values
+        if n > 1:
+            u_t = dr.uint32_array_t(type(stacked))
+            idx = dr.arange(u_t, dr.width(stacked))
+            entry = idx // n
+            stacked = dr.gather(type(stacked), stacked, (idx - entry * n) * (dr.width(stacked) // n) + entry)
+        dr.make_opaque(stacked)
+        return stacked
 
     # ------------------------------------------------------------------ rebinding
     def can_rebind(self, sigma_min, sigma_max, gamma_min, gamma_max, ni) -> bool:
@@ -186,15 +195,21 @@ class BodySigmaGammaStack:
     def eval(self, wi, wo, sigma, gamma):
         """``B(i, o)`` at the per-lane ``sigma`` and ``gamma`` (0 unless both directions are
         above the surface)."""
+        t = type(wi.z)
         fs, ws = self.sigma_nodes.weights(sigma)
         fg, wg = self.gamma_nodes.weights(gamma)
-        size = self.grid.n_theta * self.grid.n_theta * self.grid.n_phi
-        n_g = self.gamma_nodes.n
-        terms = []
-        for a, ca in enumerate(ws):
-            row = ((fs + a) * n_g + fg) * size
-            terms.extend((row + b * size, ca * cb) for b, cb in enumerate(wg))
-        log_r = self.grid.interp_slices(self.values, wi, wo, terms)
+        n_g, n_s = self.gamma_nodes.n, self.n_slices
+        first = fs * n_g + fg
+        terms = [(a * n_g + b, ca * cb) for a, ca in enumerate(ws) for b, cb in enumerate(wg)]
+        corners, weights, phi_weights = self.grid._cell(wi, wo)
+        log_r = 0
+        for off, wc in zip((0, 1), phi_weights):
+            for idx, w in zip(corners, weights):
+                base = (idx + off) * n_s + first
+                v = 0
+                for j, c in terms:
+                    v = dr.fma(c, dr.gather(t, self.values, base + j), v)
+                log_r = dr.fma(wc * w, v, log_r)
         ci, co = wi.z, wo.z
         trans = (1 - fresnel_dielectric(dr.maximum(ci, 0), self.ni)) * \
             (1 - fresnel_dielectric(dr.maximum(co, 0), self.ni))

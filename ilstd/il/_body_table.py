@@ -438,17 +438,10 @@ class _Grid:
         """``Σ_j slice_weights[j] · interp(slice offset + j size)`` for a stack of full
         tables of this grid, one after the other in ``values`` (``offset`` per lane); the
         cell and its weights are computed once for all slices."""
-        return self.interp_slices(values, wi, wo,
-                                  [(offset + j * size, sw) for j, sw in enumerate(slice_weights)])
-
-    def interp_slices(self, values, wi, wo, terms):
-        """``Σ_j w_j · interp(slice at offset_j)`` for ``terms = [(offset_j, w_j)]`` (per-lane
-        offsets into a stack of full tables of this grid and their weights); the cell and
-        its weights are computed once for all slices."""
         corners, weights, phi_weights = self._cell(wi, wo)
         res = 0
-        for off, sw in terms:
-            res = res + sw * self._gather(values, corners, weights, phi_weights, off)
+        for j, sw in enumerate(slice_weights):
+            res = res + sw * self._gather(values, corners, weights, phi_weights, offset + j * size)
         return res
 
 
