@@ -286,8 +286,8 @@ def test_plugin_textured_gamma_follows_the_texture():
 
 def test_plugin_sigma_and_gamma_both_textured_use_the_sigma_gamma_stack():
     """σ and γ both textured: the plugin interpolates the σ × γ stack; constant textures give
-    the uniform plugin's f within the projection's check (1e-3 in log R) plus rounding
-    (tests/test_body_stack2d.py covers varying textures)."""
+    the uniform plugin's f within the projection's check (1e-3 in log R) plus rounding, also
+    after a change of ni (tests/test_body_stack2d.py covers varying textures)."""
     def const(v):
         return {"type": "bitmap", "bitmap": mi.Bitmap(np.full((2, 2, 1), v, np.float32)), "raw": True}
     rng = np.random.default_rng(24)
@@ -297,4 +297,11 @@ def test_plugin_sigma_and_gamma_both_textured_use_the_sigma_gamma_stack():
     both = mi.load_dict({"type": "ilstd", "sigma": const(0.3), "gamma": const(2.5), "ni": 1.5, "kd": 0.6, **grid})
     assert "(σ × γ stack)" in str(both)
     want = mi.load_dict({"type": "ilstd", "sigma": 0.3, "gamma": 2.5, "ni": 1.5, "kd": 0.6, **grid})
+    np.testing.assert_allclose(_eval(both, wi, wo, uv), _eval(want, wi, wo, uv), rtol=1.5e-3)
+    # a new ni rebuilds the stack, its projection basis started with the built slices
+    params = mi.traverse(both)
+    params["ni"] = 1.7
+    params.update()
+    assert both._stack.ni[0] == pytest.approx(1.7) and both._stack.built < both._stack.n_slices
+    want = mi.load_dict({"type": "ilstd", "sigma": 0.3, "gamma": 2.5, "ni": 1.7, "kd": 0.6, **grid})
     np.testing.assert_allclose(_eval(both, wi, wo, uv), _eval(want, wi, wo, uv), rtol=1.5e-3)

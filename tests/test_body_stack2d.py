@@ -22,7 +22,7 @@ from ilstd.il._body_stack2d import BodySigmaGammaStack
 #: The small stack of the fast tier (4 × 4 slices), and the full ranges of the slow one.
 SMALL = ("smith", 1.5, (0.28, 0.32), (2.4, 2.6))
 FULL = [("smith", 1.5, (0.1, 0.6), (1.6, 4.0)), ("smith_separable", 1.0, (0.1, 0.6), (2.0, 30.0)),
-        ("vcavity", 2.5, (0.1, 0.6), (1.6, 4.0))]
+        ("vcavity", 1.5, (0.1, 0.6), (1.6, 4.0))]
 
 
 @pytest.fixture(scope="module")

@@ -71,7 +71,8 @@ class BodySigmaGammaStack:
     ``jacobian_tol``: the check of the projected slices; ``basis``: built slices
     (:class:`BodyTable`, same grid and masking) to start the projection's basis with.
 
-    ``built`` counts the slices integrated in full, ``projected`` the others.
+    ``built`` counts the slices integrated in full, ``projected`` the others;
+    ``built_slices`` holds the built tables that a later stack may start its basis with.
     """
 
     def __init__(self, sigma_min: float, sigma_max: float, gamma_min: float, gamma_max: float, ni,
@@ -147,7 +148,8 @@ class BodySigmaGammaStack:
             base = proj.combine(c)
             cols = {j: proj.combine(dc) for j, dc in dcs.items()}
             slices[k] = BodyTable.assembled(template, base, cols, nodes[k])
-        return slices, [b for b in built if any(b is s for s in slices)]
+        # the basis kept for the next stack: the most recent built tables, at most one per slice
+        return slices, built[-len(slices):]
 
     def _misfit(self, proj, r, jac, ni_value):
         """The projection's misfit at the check entries relative to the tolerances (≤ 1:
