@@ -23,6 +23,9 @@ from ilstd.il._body_stack2d import BodySigmaGammaStack
 SMALL = ("smith", 1.5, (0.28, 0.32), (2.4, 2.6))
 FULL = [("smith", 1.5, (0.1, 0.6), (1.6, 4.0)), ("smith_separable", 1.0, (0.1, 0.6), (2.0, 30.0)),
         ("vcavity", 1.5, (0.1, 0.6), (1.6, 4.0))]
+#: Largest θ of the test pairs: 87°; 85° with V-cavity masking, whose table is itself up to
+#: 0.7 % off near (87°, 83°) at σ ≈ 0.6 (docs/accuracy.md#sigma-gamma-stack).
+THETA_MAX = {"vcavity": 85.0}
 
 
 @pytest.fixture(scope="module")
@@ -52,9 +55,18 @@ def _body(stack, wi, wo, sigma, gamma, ni, gaf):
     return stack.integral(model, _vec(wi), _vec(wo))
 
 
+def _pairs(rng, n, theta_max=87.0):
+    """Direction pairs up to ``theta_max``, a third of them with both θ in 75°–``theta_max``."""
+    lo = np.where(np.arange(n) % 3 == 0, 75.0, 0.0)
+    th = np.radians(rng.uniform(lo[:, None], theta_max, (n, 2)))
+    ph = rng.uniform(0, 2 * np.pi, (n, 2))
+    d = np.stack([np.sin(th) * np.cos(ph), np.sin(th) * np.sin(ph), np.cos(th)], -1)
+    return d[:, 0], d[:, 1]
+
+
 def _check_bruteforce(stack, ni_var, gaf, ni, sigma_range, gamma_range, n, seed):
     rng = np.random.default_rng(seed)
-    wi, wo = _directions(rng, n)
+    wi, wo = _pairs(rng, n, THETA_MAX.get(gaf, 87.0))
     sigma, gamma = _lanes(rng, n, sigma_range, gamma_range)
     got = _body(stack, wi, wo, Float(sigma), Float(gamma), ni_var, gaf).numpy()
     ref = np.array([_ref_body(i, o, s, g, ni, gaf) for i, o, s, g in zip(wi, wo, sigma, gamma)])
