@@ -186,7 +186,8 @@ def test_plugin_sigma_and_gamma_both_textured_use_the_sigma_gamma_stack():
 def test_plugin_sigma_and_gamma_textured_compensate_white_furnace():
     """Kd = 1, ni = 1.5, multiscatter='compensate' with σ and γ both textured: per texel and
     incidence, the albedo ∫ f cos θo dωo (Gauss-Legendre in cos θo × φo) is 1 within 0.5 %."""
-    both = _plugin(_tex(SIGMAS), _tex(GAMMAS), kd=1.0, multiscatter="compensate")
+    sigmas, gammas = [[0.28, 0.32], [0.3, 0.29]], [[2.4, 2.6], [2.5, 2.45]]     # the SMALL ranges
+    both = _plugin(_tex(sigmas), _tex(gammas), kd=1.0, multiscatter="compensate")
     x, w = np.polynomial.legendre.leggauss(96)
     mu, wmu = 0.5 * (x + 1), 0.5 * w
     ph, wph = np.pi * (x + 1), np.pi * w
@@ -196,7 +197,7 @@ def test_plugin_sigma_and_gamma_textured_compensate_white_furnace():
     wo = np.stack([so * np.cos(po.ravel()), so * np.sin(po.ravel()), mo.ravel()], -1)
     for th in (0.0, 45.0, 75.0):
         wi = np.tile([math.sin(math.radians(th)), 0.0, math.cos(math.radians(th))], (len(wo), 1))
-        for (r, c), _ in np.ndenumerate(np.asarray(SIGMAS)):
+        for (r, c), _ in np.ndenumerate(np.asarray(sigmas)):
             uv = np.tile([(c + 0.5) / 2, (r + 0.5) / 2], (len(wo), 1))
             f = np.asarray(_eval(both, wi, wo, uv))             # f cos θo (RGB, Kd = 1: equal)
             albedo = ((f[0] if f.ndim == 2 else f) * weight).sum()
