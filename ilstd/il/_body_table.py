@@ -182,58 +182,15 @@ class BodyTable:
         return cols
 
     def _integrate(self, params, diff, wi, wo):
-        """``(S, Q, [∂S/∂p], [∂Q/∂p])`` at the nodes ``(wi, wo)``, derivatives for the
-        parameter indices ``diff`` (detached values)."""
+        """``(S, Q, [∂S/∂p], [∂Q/∂p])`` at the nodes ``(wi, wo)`` (:func:`integrate_ratio`
+        for this table's isotropic STD)."""
         from ..distributions import STD
         from ._model import InterfacedLambertian
-        t = type(params[0])
-        with_grad = bool(diff)
-        rule = self.rule
 
         def model_of(ps):
             return InterfacedLambertian(STD(ps[0], ps[1], validate=False), ps[2], 1.0, gaf=self.gaf,
-                                        body_samples=self.body_samples, body=rule, validate=False)
-
-        def fresh():       # detached copies; AD-enabled when derivatives are needed
-            ps = [t(dr.detach(p)) for p in params]
-            dr.make_opaque(*ps)
-            for k in diff:
-                dr.enable_grad(ps[k])
-            return ps
-
-        def value_and_jac(fn):
-            ps = fresh()
-            y = fn(model_of(ps))
-            val = dr.detach(y)
-            dr.eval(val)
-            jac = []
-            if with_grad:
-                for p in (ps[k] for k in diff):
-                    dr.forward_from(p, flags=dr.ADFlag.ClearInterior | dr.ADFlag.ClearInput)
-                    g = dr.grad(y)
-                    dr.eval(g)
-                    jac.append(g)
-                    dr.clear_grad(y)
-            return val, jac
-
-        # post factor Q = G/(ci co T_i T_o)
-        def post(model):
-            trans = (1 - fresnel_dielectric(wi.z, model.ni)) * (1 - fresnel_dielectric(wo.z, model.ni))
-            return rule.post_factor(model, wi, wo) / trans
-
-        q_val, q_jac = value_and_jac(post)
-        s_val, s_jac = 0, [0] * len(diff)
-        for panel in range(rule.n_panels):
-            for x_k, w_k in rule.radial_rule:
-                xk, wk = dr.opaque(t, x_k), dr.opaque(t, w_k)
-
-                def ring(model):
-                    return rule.ring(model, rule.setup(model, wi, wo), panel, xk, wk)
-                v, j = value_and_jac(ring)
-                s_val = s_val + v
-                s_jac = [a + b for a, b in zip(s_jac, j)] if with_grad else s_jac
-                dr.eval(s_val, *s_jac) if with_grad else dr.eval(s_val)
-        return s_val, q_val, s_jac, q_jac
+                                        body_samples=self.body_samples, body=self.rule, validate=False)
+        return integrate_ratio(self.rule, model_of, params, diff, wi, wo)
 
     @classmethod
     def assembled(cls, template, base, cols, params):
@@ -301,6 +258,62 @@ class BodyTable:
         """``B(i, o)`` as a body evaluator of ``model`` (:meth:`eval`; the table holds
         its own σ, γ, ni and masking)."""
         return self.eval(wi, wo)
+
+
+def integrate_ratio(rule, model_of, params, diff, wi, wo):
+    """The two factors of ``R = S · Q`` at the directions ``(wi, wo)`` and their
+    forward-mode derivatives: ``(S, Q, [∂S/∂p], [∂Q/∂p])`` for the parameter indices
+    ``diff`` (detached values).
+
+    ``S`` is the sum of the radial rings of the polar body rule ``rule``
+    (:class:`~ilstd.il._body_quadrature.PolarBodyRule`) and ``Q = G/(cos θi cos θo T_i T_o)``
+    its post factor over the Fresnel transmissions; ``model_of(params)`` builds the
+    :class:`~ilstd.il.InterfacedLambertian` of the parameters (its ``ni`` is the last
+    one).  The rule runs one radial node at a time (small kernels), each ring's exact
+    derivatives accumulated by Dr.Jit's forward mode.
+    """
+    t = type(params[0])
+    with_grad = bool(diff)
+
+    def fresh():       # detached copies; AD-enabled when derivatives are needed
+        ps = [t(dr.detach(p)) for p in params]
+        dr.make_opaque(*ps)
+        for k in diff:
+            dr.enable_grad(ps[k])
+        return ps
+
+    def value_and_jac(fn):
+        ps = fresh()
+        y = fn(model_of(ps))
+        val = dr.detach(y)
+        dr.eval(val)
+        jac = []
+        if with_grad:
+            for p in (ps[k] for k in diff):
+                dr.forward_from(p, flags=dr.ADFlag.ClearInterior | dr.ADFlag.ClearInput)
+                g = dr.grad(y)
+                dr.eval(g)
+                jac.append(g)
+                dr.clear_grad(y)
+        return val, jac
+
+    def post(model):
+        trans = (1 - fresnel_dielectric(wi.z, model.ni)) * (1 - fresnel_dielectric(wo.z, model.ni))
+        return rule.post_factor(model, wi, wo) / trans
+
+    q_val, q_jac = value_and_jac(post)
+    s_val, s_jac = 0, [0] * len(diff)
+    for panel in range(rule.n_panels):
+        for x_k, w_k in rule.radial_rule:
+            xk, wk = dr.opaque(t, x_k), dr.opaque(t, w_k)
+
+            def ring(model):
+                return rule.ring(model, rule.setup(model, wi, wo), panel, xk, wk)
+            v, j = value_and_jac(ring)
+            s_val = s_val + v
+            s_jac = [a + b for a, b in zip(s_jac, j)] if with_grad else s_jac
+            dr.eval(s_val, *s_jac) if with_grad else dr.eval(s_val)
+    return s_val, q_val, s_jac, q_jac
 
 
 @dataclasses.dataclass(frozen=True)

@@ -1,0 +1,305 @@
+"""Tabulated body term of the IL model for a uniform, anisotropic STD (σu ≠ σv).
+
+For an anisotropic distribution the body integral ``B(i, o)``
+(Ribardière et al. 2017, MAM, Eq. 1 and 4; docs/theory/interfaced-lambertian.md#macro-brdf)
+depends on the azimuths of ``i`` and ``o`` relative to the roughness axes, not only on
+their difference.  Write them as the difference ``Δ = φo − φi`` and the mean azimuth
+``ψ = (φi + φo)/2``.  The distribution's symmetries (the mirrors ``y → −y`` and
+``x → −x``, and so the rotation by π) and reciprocity reduce the domain to
+
+    θa ≤ θb,  Δ ∈ [0, π],  ψ ∈ [0, π) (periodic),
+
+with ``a`` the direction nearer the normal: the lookup swaps ``i`` and ``o`` when
+``θi > θo`` (``Δ → −Δ``) and mirrors ``y → −y`` when ``Δ < 0`` (``ψ → −ψ``)
+(docs/theory/interfaced-lambertian.md#anisotropic-table).  :class:`BodyAnisoTable`
+tabulates ``log R = log(B/(T_i T_o))`` on that 4-D grid: the ``(θa, θb, Δ)`` axes and
+their interpolation are those of the isotropic table
+(:class:`~ilstd.il._body_table._Grid`: triangles split along θa = θb, linear in Δ),
+and ``ψ`` has ``n_psi`` uniform nodes interpolated by the periodic Catmull-Rom cubic.
+
+* ``2ψ`` is taken as the angle of the complex product of the tangential parts of ``i``
+  and ``o``, which is symmetric in ``i ↔ o``; the entries on the diagonal θa = θb are
+  symmetrised in ``ψ → −ψ``, so the lookup is exactly reciprocal.
+* Gradients of σu, σv, γ and ni flow through every entry, as for the isotropic table
+  (:class:`~ilstd.il._body_table.BodyTable`): ``log R + Σ_p ∂ log R/∂p (p − detach p)``
+  with the exact forward-mode Jacobian of the rule.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import drjit as dr
+
+from .._numerics.arrays import tangent
+from ..fresnel import fresnel_dielectric
+from ._body_quadrature import PolarBodyRule
+from ._body_table import (DEFAULT_BUILD_SAMPLES, DEFAULT_TABLE_PHI, DEFAULT_TABLE_THETA, THETA_MAX_DEG,
+                          BodyTable, _Grid, _vector3_t, integrate_ratio)
+
+__all__ = ["BodyAnisoTable", "DEFAULT_ANISO_THETA", "DEFAULT_ANISO_DELTA", "default_n_psi"]
+
+#: Default grid of the anisotropic table (docs/accuracy.md#anisotropic-table).
+DEFAULT_ANISO_THETA = 48
+DEFAULT_ANISO_DELTA = 48
+
+
+@dataclasses.dataclass(frozen=True)
+class _AnisoGrid:
+    """The ``(θa, θb, Δ, ψ)`` grid: the isotropic grid ``base`` times ``n_psi`` uniform
+    nodes ``ψ_k = kπ/n_psi`` of the mean azimuth (module docstring)."""
+
+    base: _Grid
+    n_psi: int
+
+    @property
+    def size(self) -> int:
+        b = self.base
+        return b.n_theta * b.n_theta * b.n_phi * self.n_psi
+
+    def nodes(self, t):
+        """Directions ``(wa, wb)`` of the half grid θa ≤ θb and the two index maps of the
+        full table into it (equal off the diagonal; ``ψ_k`` and ``ψ_{−k}`` on it)."""
+        import numpy as np     # integer index bookkeeping only; every value is Dr.Jit
+        b, npsi = self.base, self.n_psi
+        nt, nd = b.n_theta, b.n_phi
+        u_t = dr.uint32_array_t(t)
+        a_idx, b_idx = np.triu_indices(nt)
+        n_half = len(a_idx)
+        per_pair = nd * npsi
+        a_all = np.repeat(a_idx, per_pair)
+        b_all = np.repeat(b_idx, per_pair)
+        d_all = np.tile(np.repeat(np.arange(nd), npsi), n_half)
+        k_all = np.tile(np.arange(npsi), n_half * nd)
+
+        def gather(nodes, idx):
+            return dr.gather(t, t(nodes), u_t(np.asarray(idx, np.uint32)))
+
+        th_a = gather(b.theta_nodes(), a_all)
+        th_b = gather(b.theta_nodes(), b_all)
+        delta = gather(b.phi_nodes(), d_all)
+        psi = gather([math.pi * k / npsi for k in range(npsi)], k_all)
+        v3 = _vector3_t(t)
+
+        def direction(th, ph):
+            st, ct = dr.sincos(th)
+            sp, cp = dr.sincos(ph)
+            return v3(st * cp, st * sp, ct)
+        wa = direction(th_a, psi - 0.5 * delta)
+        wb = direction(th_b, psi + 0.5 * delta)
+        # full index: (θa, θb, Δ, ψ) -> half entry; the lower half mirrors (ψ -> -ψ)
+        pos = np.full((nt, nt), -1, np.int64)
+        pos[a_idx, b_idx] = np.arange(n_half)
+        pos[b_idx, a_idx] = np.arange(n_half)
+        ka = np.arange(nt)[:, None, None, None]
+        kb = np.arange(nt)[None, :, None, None]
+        kd = np.arange(nd)[None, None, :, None]
+        kp = np.arange(npsi)[None, None, None, :]
+        kp_m = (npsi - kp) % npsi
+        upper = ka <= kb
+        base_idx = pos[ka[..., 0, 0], kb[..., 0, 0]][..., None, None] * per_pair + kd * npsi
+        idx1 = np.where(upper, base_idx + kp, base_idx + kp_m)
+        idx2 = np.where(ka == kb, base_idx + kp_m, idx1)
+        return wa, wb, u_t(np.asarray(idx1.ravel(), np.uint32)), u_t(np.asarray(idx2.ravel(), np.uint32))
+
+    def psi_weights(self, wi, wo):
+        """Lower node index and the four periodic Catmull-Rom weights of the canonical
+        mean azimuth ψ ∈ [0, π) of ``(wi, wo)``."""
+        t = type(wi.z)
+        u_t = dr.uint32_array_t(t)
+        n = self.n_psi
+        # 2ψ: the angle of the complex product of the tangential parts (symmetric in i, o)
+        zx = wi.x * wo.x - wi.y * wo.y
+        zy = wi.x * wo.y + wi.y * wo.x
+        # one tangential part zero: ψ is the other's azimuth (B does not depend on the first)
+        b_first = wi.z >= wo.z        # b, the direction farther from the normal
+        bx = dr.select(b_first, wo.x, wi.x)
+        by = dr.select(b_first, wo.y, wi.y)
+        zero = (zx == 0) & (zy == 0)
+        zx = dr.select(zero, bx * bx - by * by, zx)
+        zy = dr.select(zero, 2 * bx * by, zy)
+        # mirror y -> -y when Δ (from a to b) is negative: ψ -> -ψ
+        cross = wi.x * wo.y - wi.y * wo.x
+        neg = dr.select(b_first, cross < 0, cross > 0)
+        zy = dr.select(neg, -zy, zy)
+        psi = 0.5 * dr.atan2(zy, zx)                 # (−π/2, π/2]
+        u = psi * (n / math.pi)
+        u = dr.select(u < 0, u + n, u)
+        fl = dr.floor(u)
+        f = u - fl
+        k = u_t(fl)
+        k = dr.select(k >= n, k - n, k)
+        f2, f3 = f * f, f * f * f
+        w = ((-f + 2 * f2 - f3) * 0.5, (2 - 5 * f2 + 3 * f3) * 0.5,
+             (f + 4 * f2 - 3 * f3) * 0.5, (f3 - f2) * 0.5)
+        return k, w
+
+    def interp(self, values, wi, wo):
+        """Interpolation of a full table ``values`` of this grid at ``(wi, wo)``."""
+        t = type(wi.z)
+        u_t = dr.uint32_array_t(t)
+        n = self.n_psi
+        corners, weights, d_weights = self.base._cell(wi, wo)
+        k, psi_w = self.psi_weights(wi, wo)
+        res = 0
+        for j, wj in enumerate(psi_w):
+            kj = k + (j + n - 1)
+            kj = dr.select(kj >= n, kj - n, kj)
+            kj = dr.select(kj >= n, kj - n, kj)
+            v = 0
+            for off, wd in zip((0, self.n_psi), d_weights):
+                acc = 0
+                for idx, wc in zip(corners, weights):
+                    acc = acc + wc * dr.gather(t, values, idx * n + (kj + off))
+                v = v + wd * acc
+            res = res + wj * v
+        return res
+
+
+class BodyAnisoTable:
+    """``B(i, o)`` of a uniform anisotropic STD by a differentiable 4-D lookup table
+    (module docstring).
+
+    The table holds the difference ``C = log R − log R_iso`` between the anisotropic ratio
+    and the isotropic table (:class:`~ilstd.il._body_table.BodyTable`) at the mean
+    roughness ``σ̄ = √(σu σv)``, which carries the sharp structure of ``R`` near grazing and
+    near the retro-reflection cusp; ``C`` is smooth there and needs fewer θ and Δ nodes.
+    ``eval`` adds the two interpolations (docs/theory/interfaced-lambertian.md#anisotropic-table).
+
+    **Arguments:** ``sigma_u``, ``sigma_v``, ``gamma``, ``ni``: single (opaque) values,
+    any of them may carry AD; ``gaf``, ``body_samples``: masking option and node count of
+    the polar body rule that builds the tables; ``n_theta``, ``n_delta``: θ nodes per
+    direction and Δ nodes on [0, π]; ``n_psi``: ψ nodes on [0, π) (default
+    :func:`default_n_psi` of the anisotropy ratio); ``iso_theta``, ``iso_phi``: the grid of
+    the isotropic table.
+
+    **Derivatives.**  As for the isotropic table: the rule's exact forward-mode Jacobian
+    columns ``∂ log R/∂p`` (computed on a grid of half the θ and Δ nodes and interpolated
+    onto the table's nodes), attached as ``log R + Σ_p ∂ log R/∂p (p − detach p)``; the
+    isotropic table carries its own.  :meth:`rebind` re-attaches a stored table to new AD
+    variables of the same values.
+    """
+
+    def __init__(self, sigma_u, sigma_v, gamma, ni, gaf="smith", body_samples=DEFAULT_BUILD_SAMPLES,
+                 n_theta=DEFAULT_ANISO_THETA, n_delta=DEFAULT_ANISO_DELTA, n_psi=None,
+                 iso_theta=DEFAULT_TABLE_THETA, iso_phi=DEFAULT_TABLE_PHI, theta_max=THETA_MAX_DEG,
+                 warp=1.0, phi_warp=0.5):
+        params = [sigma_u, sigma_v, gamma, ni]
+        t = type(sigma_u)
+        if not dr.is_jit_v(t):
+            raise TypeError("BodyAnisoTable needs Dr.Jit array parameters (JIT variants)")
+        if n_psi is None:
+            n_psi = default_n_psi(*self._params_key(params)[:2])
+        if n_theta < 2 or n_delta < 2 or n_psi < 4:
+            raise ValueError("BodyAnisoTable: n_theta and n_delta must be >= 2 and n_psi >= 4")
+        base = _Grid(int(n_theta), int(n_delta), math.radians(theta_max), float(warp), float(phi_warp))
+        self.grid = _AnisoGrid(base, int(n_psi))
+        self.jac_grid = _AnisoGrid(base.resized(max(2, base.n_theta // 2), max(2, base.n_phi // 2)),
+                                   int(n_psi))
+        self.gaf, self.body_samples = gaf, body_samples
+        self.iso_theta, self.iso_phi = iso_theta, iso_phi
+        self.rule = PolarBodyRule(body_samples)
+        self.ni = ni
+        self.iso = BodyTable(self._mean_sigma(params), gamma, ni, gaf, body_samples, iso_theta, iso_phi)
+        self._build(params)
+        self.values = self._attach(params)
+
+    @staticmethod
+    def _mean_sigma(params):
+        return dr.sqrt(params[0] * params[1])
+
+    @staticmethod
+    def _params_key(params):
+        return tuple(float(dr.detach(p)[0]) for p in params)
+
+    def _model_of(self, ps):
+        from ..distributions import STD
+        from ._model import InterfacedLambertian
+        return InterfacedLambertian(STD((ps[0], ps[1]), ps[2], validate=False), ps[3], 1.0, gaf=self.gaf,
+                                    body_samples=self.body_samples, body=self.rule, validate=False)
+
+    def _log_ratio(self, params, diff, grid):
+        """``log R`` at the half-grid nodes of ``grid`` and its Jacobian columns."""
+        wa, wb, idx1, idx2 = grid.nodes(type(params[0]))
+        s_val, q_val, s_jac, q_jac = integrate_ratio(self.rule, self._model_of, params, diff, wa, wb)
+        ratio = dr.maximum(s_val * q_val, 1e-30)
+        base = dr.log(ratio)
+        dr.eval(base)
+        cols = {}
+        for k, js, jq in zip(diff, s_jac, q_jac):
+            coef = (js * q_val + s_val * jq) / ratio
+            coef = dr.select(dr.isfinite(coef), coef, 0)   # no inf · 0 in the primal
+            dr.eval(coef)
+            cols[k] = coef
+        return (wa, wb, idx1, idx2), base, cols
+
+    def _build(self, params):
+        t = type(params[0])
+        diff = [k for k, p in enumerate(params) if dr.grad_enabled(p)]
+        nodes, base, _ = self._log_ratio(params, [], self.grid)
+        cols = {}
+        if diff:
+            # the columns on the coarse grid, symmetrised and interpolated at this grid's nodes
+            (_, _, cidx1, cidx2), _, ccols = self._log_ratio(params, diff, self.jac_grid)
+            wa, wb = nodes[0], nodes[1]
+            for k, c in ccols.items():
+                full = 0.5 * (dr.gather(t, c, cidx1) + dr.gather(t, c, cidx2))
+                cols[k] = self.jac_grid.interp(full, wa, wb)
+                dr.eval(cols[k])
+        self._nodes, self._base, self._cols = nodes, base, cols
+        self._key = self._params_key(params)
+
+    def _attach(self, params):
+        """The full table of ``C``, attached to the AD graph of the parameters that carry
+        AD (the isotropic table's part through its own attachment)."""
+        t = type(self._base)
+        wa, wb, idx1, idx2 = self._nodes
+        value = self._base
+        for k, coef in self._cols.items():
+            if dr.grad_enabled(params[k]):
+                value = t(value) + coef * tangent(params[k])
+        value = value - self.iso.grid.interp(self.iso.values, wa, wb)
+        values = 0.5 * (dr.gather(t, value, idx1) + dr.gather(t, value, idx2))
+        dr.make_opaque(values)
+        return values
+
+    def can_rebind(self, sigma_u, sigma_v, gamma, ni) -> bool:
+        """True when the table was built for these values and holds the Jacobian columns
+        of every one of them that carries AD now."""
+        params = [sigma_u, sigma_v, gamma, ni]
+        try:
+            if self._params_key(params) != self._key:
+                return False
+        except (TypeError, IndexError):
+            return False
+        return all(k in self._cols for k, p in enumerate(params) if dr.grad_enabled(p)) and \
+            self.iso.can_rebind(self._mean_sigma(params), gamma, ni)
+
+    def rebind(self, sigma_u, sigma_v, gamma, ni):
+        """Re-attach the stored tables to (new AD variables of) the same values."""
+        params = [sigma_u, sigma_v, gamma, ni]
+        self.ni = ni
+        self.iso.rebind(self._mean_sigma(params), gamma, ni)
+        self.values = self._attach(params)
+        return self
+
+    def eval(self, wi, wo):
+        """``B(i, o)`` (0 unless both directions are above the surface); ``wi``, ``wo`` in
+        the frame of the roughness axes (x along σu)."""
+        ci, co = wi.z, wo.z
+        log_r = self.grid.interp(self.values, wi, wo) + self.iso.grid.interp(self.iso.values, wi, wo)
+        trans = (1 - fresnel_dielectric(dr.maximum(ci, 0), self.ni)) * \
+            (1 - fresnel_dielectric(dr.maximum(co, 0), self.ni))
+        return dr.select((ci > 0) & (co > 0), dr.exp(log_r) * trans, 0)
+
+    def integral(self, model, wi, wo):
+        """``B(i, o)`` as a body evaluator of ``model`` (:meth:`eval`; the table holds its
+        own parameters and masking)."""
+        return self.eval(wi, wo)
+
+
+def default_n_psi(sigma_u: float, sigma_v: float) -> int:
+    """ψ nodes for the anisotropy ratio ``ρ = max/min(σu, σv)``: 32 up to ρ = 4, 64 above
+    (docs/accuracy.md#anisotropic-table)."""
+    ratio = max(sigma_u, sigma_v) / max(min(sigma_u, sigma_v), 1e-30)
+    return 32 if ratio <= 4 else 64
