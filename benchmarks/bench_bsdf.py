@@ -19,6 +19,9 @@ process, one after the other:
   γ stack; the general STD kernels);
 * ``ilstd_textured_both``: ``ilstd_textured`` with also γ from a bitmap of values in 1.6–4
   (another pattern; the σ × γ stack);
+* ``ilstd_aniso`` / ``ilstd_aniso_std``: ``ilstd_default`` / ``ilstd_default_std`` with
+  σu = 0.2, σv = 0.45 (the 4-D anisotropic table); ``ilstd_aniso_quad180``: the same at
+  γ = 2 + 1 ulp with ``body='quadrature'``;
 * ``ilstd_table48``: a 48³ table; ``ilstd_quad180`` / ``ilstd_bs80`` / ``ilstd_bs320`` /
   ``ilstd_bs480``: ``body='quadrature'`` with 180 / 80 / 320 / 480 nodes per eval
   (the fallback for anisotropy; 480 meets the 0.5 % body accuracy);
@@ -80,6 +83,7 @@ def sigma_texture(n=64, lo=0.1, hi=0.6, seed=3):
 
 def materials():
     base = {"type": "ilstd", "sigma": 0.3, "gamma": 2.0, "ni": 1.5}
+    aniso = {"type": "ilstd", "sigma_u": 0.2, "sigma_v": 0.45, "gamma": 2.0, "ni": 1.5}
     return {
         # σ textured over 0.1–0.6 (the σ stack of body='table'), γ = 2 and γ = 2 + 1 ulp
         "ilstd_textured": {**base, "sigma": sigma_texture(), "kd": {"type": "rgb", "value": KD}},
@@ -90,6 +94,12 @@ def materials():
         # σ textured over 0.1–0.6 and γ over 1.6–4 (another pattern): the σ × γ stack
         "ilstd_textured_both": {**base, "sigma": sigma_texture(), "gamma": sigma_texture(lo=1.6, hi=4.0, seed=4),
                                 "kd": {"type": "rgb", "value": KD}},
+        # anisotropic σu = 0.2, σv = 0.45 (√(σu σv) = 0.3): the 4-D anisotropic table, and the
+        # per-eval quadrature; γ = 2 and γ = 2 + 1 ulp
+        "ilstd_aniso": {**aniso, "kd": {"type": "rgb", "value": KD}},
+        "ilstd_aniso_std": {**aniso, "gamma": GAMMA_STD, "kd": {"type": "rgb", "value": KD}},
+        "ilstd_aniso_quad180": {**aniso, "gamma": GAMMA_STD, "kd": {"type": "rgb", "value": KD},
+                                "body": "quadrature"},
         "roughplastic": {"type": "roughplastic", "distribution": "ggx", "alpha": 0.3, "int_ior": 1.5,
                          "diffuse_reflectance": {"type": "rgb", "value": KD}},
         "ilstd_kd0": {**base, "kd": {"type": "rgb", "value": 0.0}},

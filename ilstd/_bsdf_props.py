@@ -14,6 +14,7 @@ import mitsuba as mi
 
 from ._bsdf_multiscatter import PLUGIN_KEYS, PluginMultiscatter, plugin_options
 from .il import GAF_OPTIONS
+from .il._body_aniso import DEFAULT_ANISO_SAMPLES
 from .il._body_table import DEFAULT_BUILD_SAMPLES, DEFAULT_TABLE_PHI, DEFAULT_TABLE_THETA
 
 __all__ = ["PluginProperties", "read_properties", "is_constant_zero", "KNOWN_KEYS",
@@ -43,7 +44,8 @@ class PluginProperties:
     ``use_stack``: the body term is a stack of tables over σ (``body='table'`` with a
     textured isotropic σ and a uniform γ on a JIT variant); ``use_gamma_stack``: a stack
     over γ (a textured γ and a uniform isotropic σ); ``use_sigma_gamma_stack``: a stack
-    over σ × γ (both textured, isotropic);
+    over σ × γ (both textured, isotropic); ``use_aniso_table``: a 4-D table of
+    a uniform anisotropic STD (``body='table'``, σu, σv and γ uniform, a JIT variant);
     ``multiscatter``: ``None`` for single scattering.
     """
 
@@ -61,6 +63,7 @@ class PluginProperties:
     use_stack: bool
     use_gamma_stack: bool
     use_sigma_gamma_stack: bool
+    use_aniso_table: bool
     body_samples: int
     table_theta: int
     table_phi: int
@@ -130,9 +133,10 @@ def read_properties(props) -> PluginProperties:
         not isinstance(sigma, mi.Texture) and dr.is_jit_v(mi.Float)
     both_textured = isinstance(sigma, mi.Texture) and isinstance(gamma, mi.Texture)
     use_sigma_gamma_stack = body == "table" and not anisotropic and both_textured and dr.is_jit_v(mi.Float)
-    tabulated = use_table or use_stack or use_gamma_stack or use_sigma_gamma_stack
-    body_samples = _read_int(props, "body_samples", DEFAULT_BUILD_SAMPLES if tabulated
-                             else RENDER_BODY_SAMPLES, 1, 4096)
+    use_aniso_table = body == "table" and anisotropic and not textured and dr.is_jit_v(mi.Float)
+    tabulated = use_table or use_stack or use_gamma_stack or use_sigma_gamma_stack or use_aniso_table
+    body_samples = _read_int(props, "body_samples", DEFAULT_ANISO_SAMPLES if use_aniso_table
+                             else DEFAULT_BUILD_SAMPLES if tabulated else RENDER_BODY_SAMPLES, 1, 4096)
     table_theta = _read_int(props, "table_theta", DEFAULT_TABLE_THETA, 2, 512)
     table_phi = _read_int(props, "table_phi", DEFAULT_TABLE_PHI, 2, 512)
     multiscatter = plugin_options(props, gaf=gaf, textured=anisotropic and textured)
@@ -140,7 +144,8 @@ def read_properties(props) -> PluginProperties:
                             gamma=gamma, ni=ni, kd=kd, gaf=gaf, body=body, textured=textured,
                             use_table=use_table, use_stack=use_stack,
                             use_gamma_stack=use_gamma_stack,
-                            use_sigma_gamma_stack=use_sigma_gamma_stack, body_samples=body_samples,
+                            use_sigma_gamma_stack=use_sigma_gamma_stack, use_aniso_table=use_aniso_table,
+                            body_samples=body_samples,
                             table_theta=table_theta, table_phi=table_phi,
                             multiscatter=multiscatter)
 

@@ -37,14 +37,17 @@
        (``BodyTable`` of :mod:`ilstd.il`); a textured isotropic σ with a uniform γ
        interpolates a stack of such tables over the texture's σ range (cubic in
        log σ), a textured γ with a uniform σ a stack over γ's range (cubic in
-       log(γ − 3/2)), and σ and γ both textured a stack over both ranges (bicubic).
-       They need a JIT variant; ``sigma_u``/``sigma_v`` and ``scalar_*`` variants fall
+       log(γ − 3/2)), σ and γ both textured a stack over both ranges (bicubic), and a
+       uniform ``sigma_u``/``sigma_v`` a 4-D table over (θi, θo, Δφ, mean azimuth)
+       (``BodyAnisoTable``).  They need a JIT variant; a textured ``sigma_u``/``sigma_v``
+       and ``scalar_*`` variants fall
        back to the quadrature.  ``quadrature``
        evaluates the polar product rule at every eval (the reference).
    * - ``body_samples``
      - integer
      - Quadrature nodes of the body rule: per table entry when the table is
-       built (default 480, the 0.5 % rule), per eval otherwise (default 180,
+       built (default 480, the 0.5 % rule; 960 for the anisotropic table), per eval
+       otherwise (default 180,
        unrolled in the render kernel; 480 for 0.5 % accuracy).  See docs/accuracy.md and docs/performance.md for
        the accuracy and speed trade-off.
    * - ``table_theta``, ``table_phi``
@@ -82,6 +85,7 @@ import mitsuba as mi
 from .distributions import GGX, STD, SamplingTables, STDShape
 from .fresnel import diffuse_reflectance_internal
 from ._numerics.interpolation import LogNodes
+from .il._body_aniso import BodyAnisoTable
 from .il._body_stack import DEFAULT_LOG_GAMMA_STEP, DEFAULT_LOG_SIGMA_STEP, BodyGammaStack, BodySigmaStack
 from .il._body_stack2d import BodySigmaGammaStack
 from .il._body_basis import BodyTableBasis
@@ -132,6 +136,7 @@ def _define_class():
             self.gaf, self.body = p.gaf, p.body
             self._use_table, self._use_stack, self._use_gamma_stack = p.use_table, p.use_stack, p.use_gamma_stack
             self._use_sigma_gamma_stack = p.use_sigma_gamma_stack
+            self._use_aniso_table = p.use_aniso_table
             self.body_samples, self.table_theta, self.table_phi = p.body_samples, p.table_theta, p.table_phi
             self._table = None
             self._tables = None       # the BodyTableBasis that gives self._table
@@ -202,6 +207,15 @@ def _define_class():
                 if self._tables is None:
                     self._tables = BodyTableBasis(self.gaf, self.body_samples, self.table_theta, self.table_phi)
                 self._table = self._tables.table(std_dist.sigma_u, std_dist.gamma, self._ni)
+            if self._use_aniso_table and not self._kd_zero:
+                # a uniform anisotropic STD: the 4-D table, re-attached when the values are
+                # unchanged, else rebuilt
+                params = (std_dist.sigma_u, std_dist.sigma_v, std_dist.gamma, self._ni)
+                if isinstance(self._table, BodyAnisoTable) and self._table.can_rebind(*params):
+                    self._table.rebind(*params)
+                else:
+                    self._table = BodyAnisoTable(*params, gaf=self.gaf, body_samples=self.body_samples,
+                                                 iso_theta=self.table_theta, iso_phi=self.table_phi)
             # textured parameters of an isotropic STD: a stack of tables over their ranges (the
             # body's, when tabulated, and the compensation's; plugin_options checked the rest)
             per_lane = self._textured_parameter()
@@ -389,13 +403,16 @@ def _define_class():
 
         def _body_kind(self):
             """How the body term is evaluated, for :meth:`to_string`."""
+            if isinstance(self._table, BodyAnisoTable):
+                return "anisotropic table"
             if self._table is not None:
                 return "table"
             for cls, kind in ((BodySigmaStack, "σ stack"), (BodyGammaStack, "γ stack"),
                               (BodySigmaGammaStack, "σ × γ stack")):
                 if isinstance(self._stack, cls):
                     return kind
-            tabulated = self._use_table or self._use_stack or self._use_gamma_stack or self._use_sigma_gamma_stack
+            tabulated = self._use_table or self._use_stack or self._use_gamma_stack or \
+                self._use_sigma_gamma_stack or self._use_aniso_table
             return "none: Kd = 0" if tabulated else "quadrature"
 
         def to_string(self):

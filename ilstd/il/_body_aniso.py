@@ -37,11 +37,15 @@ from ._body_quadrature import PolarBodyRule
 from ._body_table import (DEFAULT_BUILD_SAMPLES, DEFAULT_TABLE_PHI, DEFAULT_TABLE_THETA, THETA_MAX_DEG,
                           BodyTable, _Grid, _vector3_t, integrate_ratio)
 
-__all__ = ["BodyAnisoTable", "DEFAULT_ANISO_THETA", "DEFAULT_ANISO_DELTA", "default_n_psi"]
+__all__ = ["BodyAnisoTable", "DEFAULT_ANISO_THETA", "DEFAULT_ANISO_DELTA", "DEFAULT_ANISO_SAMPLES",
+           "default_n_psi"]
 
 #: Default grid of the anisotropic table (docs/accuracy.md#anisotropic-table).
 DEFAULT_ANISO_THETA = 48
 DEFAULT_ANISO_DELTA = 48
+#: Rule nodes per entry: for anisotropic roughness the 480-node rule is 1–2 % off at grazing
+#: angles, the 960-node one within 0.3 % (docs/accuracy.md#anisotropic-table).
+DEFAULT_ANISO_SAMPLES = 960
 
 
 @dataclasses.dataclass(frozen=True)
@@ -102,22 +106,26 @@ class _AnisoGrid:
         idx2 = np.where(ka == kb, base_idx + kp_m, idx1)
         return wa, wb, u_t(np.asarray(idx1.ravel(), np.uint32)), u_t(np.asarray(idx2.ravel(), np.uint32))
 
+    @staticmethod
+    def _doubled(wi, wo):
+        """``(z_x, z_y)``: a vector at angle 2ψ, the complex product of the tangential
+        parts of ``wi`` and ``wo`` (symmetric in them); where one is zero, the other's
+        square (``B`` does not depend on the azimuth of a direction along the normal)."""
+        zx = wi.x * wo.x - wi.y * wo.y
+        zy = wi.x * wo.y + wi.y * wo.x
+        b_first = wi.z >= wo.z        # b, the direction farther from the normal
+        bx = dr.select(b_first, wo.x, wi.x)
+        by = dr.select(b_first, wo.y, wi.y)
+        zero = (zx == 0) & (zy == 0)
+        return dr.select(zero, bx * bx - by * by, zx), dr.select(zero, 2 * bx * by, zy), b_first
+
     def psi_weights(self, wi, wo):
         """Lower node index and the four periodic Catmull-Rom weights of the canonical
         mean azimuth ψ ∈ [0, π) of ``(wi, wo)``."""
         t = type(wi.z)
         u_t = dr.uint32_array_t(t)
         n = self.n_psi
-        # 2ψ: the angle of the complex product of the tangential parts (symmetric in i, o)
-        zx = wi.x * wo.x - wi.y * wo.y
-        zy = wi.x * wo.y + wi.y * wo.x
-        # one tangential part zero: ψ is the other's azimuth (B does not depend on the first)
-        b_first = wi.z >= wo.z        # b, the direction farther from the normal
-        bx = dr.select(b_first, wo.x, wi.x)
-        by = dr.select(b_first, wo.y, wi.y)
-        zero = (zx == 0) & (zy == 0)
-        zx = dr.select(zero, bx * bx - by * by, zx)
-        zy = dr.select(zero, 2 * bx * by, zy)
+        zx, zy, b_first = self._doubled(wi, wo)
         # mirror y -> -y when Δ (from a to b) is negative: ψ -> -ψ
         cross = wi.x * wo.y - wi.y * wo.x
         neg = dr.select(b_first, cross < 0, cross > 0)
@@ -168,7 +176,8 @@ class BodyAnisoTable:
 
     **Arguments:** ``sigma_u``, ``sigma_v``, ``gamma``, ``ni``: single (opaque) values,
     any of them may carry AD; ``gaf``, ``body_samples``: masking option and node count of
-    the polar body rule that builds the tables; ``n_theta``, ``n_delta``: θ nodes per
+    the polar body rule that builds the 4-D table (``iso_samples``: the isotropic one's, whose
+    rule error cancels in ``C`` at the nodes); ``n_theta``, ``n_delta``: θ nodes per
     direction and Δ nodes on [0, π]; ``n_psi``: ψ nodes on [0, π) (default
     :func:`default_n_psi` of the anisotropy ratio); ``iso_theta``, ``iso_phi``: the grid of
     the isotropic table.
@@ -180,9 +189,10 @@ class BodyAnisoTable:
     variables of the same values.
     """
 
-    def __init__(self, sigma_u, sigma_v, gamma, ni, gaf="smith", body_samples=DEFAULT_BUILD_SAMPLES,
+    def __init__(self, sigma_u, sigma_v, gamma, ni, gaf="smith", body_samples=DEFAULT_ANISO_SAMPLES,
                  n_theta=DEFAULT_ANISO_THETA, n_delta=DEFAULT_ANISO_DELTA, n_psi=None,
-                 iso_theta=DEFAULT_TABLE_THETA, iso_phi=DEFAULT_TABLE_PHI, theta_max=THETA_MAX_DEG,
+                 iso_theta=DEFAULT_TABLE_THETA, iso_phi=DEFAULT_TABLE_PHI, iso_samples=DEFAULT_BUILD_SAMPLES,
+                 theta_max=THETA_MAX_DEG,
                  warp=1.0, phi_warp=0.5):
         params = [sigma_u, sigma_v, gamma, ni]
         t = type(sigma_u)
@@ -200,7 +210,7 @@ class BodyAnisoTable:
         self.iso_theta, self.iso_phi = iso_theta, iso_phi
         self.rule = PolarBodyRule(body_samples)
         self.ni = ni
-        self.iso = BodyTable(self._mean_sigma(params), gamma, ni, gaf, body_samples, iso_theta, iso_phi)
+        self.iso = BodyTable(self._mean_sigma(params), gamma, ni, gaf, iso_samples, iso_theta, iso_phi)
         self._build(params)
         self.values = self._attach(params)
 

@@ -1,0 +1,183 @@
+"""The 4-D body table of a uniform anisotropic STD (``BodyAnisoTable``): exact reciprocity,
+the distribution's mirror symmetries, the isotropic limit, derivatives in σu, σv, γ and ni
+against central differences of the polar rule, and the plugin's use of it.  Its accuracy
+against the independent brute force is in ``tests/test_body_anisotropic.py``."""
+import math
+
+import numpy as np
+import pytest
+
+import drjit as dr
+import mitsuba as mi
+from drjit.llvm.ad import Array3f, Float
+
+from ilstd.distributions import STD
+from ilstd.il import InterfacedLambertian
+from ilstd.il._body_aniso import BodyAnisoTable, default_n_psi
+from ilstd.il._body_quadrature import PolarBodyRule
+from ilstd.il._body_table import BodyTable
+
+CONFIG = dict(sigma_u=0.12, sigma_v=0.36, gamma=2.5, ni=1.5, gaf="smith")
+
+
+def _directions(rng, n, grazing_share=3):
+    """Direction pairs up to 87°, one in ``grazing_share`` of them with both θ in 75–87°."""
+    lo = np.where(np.arange(n) % grazing_share == 0, 75.0, 0.0)
+    th = np.radians(rng.uniform(lo[:, None], 87.0, (n, 2)))
+    ph = rng.uniform(0, 2 * np.pi, (n, 2))
+    d = np.stack([np.sin(th) * np.cos(ph), np.sin(th) * np.sin(ph), np.cos(th)], -1)
+    return d[:, 0], d[:, 1]
+
+
+def _vec(a):
+    return Array3f(*[Float(np.ascontiguousarray(c)) for c in np.asarray(a, np.float32).T])
+
+
+def _rule_body(wi, wo, sigma_u, sigma_v, gamma, ni, gaf, nodes=960):
+    model = InterfacedLambertian(STD((Float(sigma_u), Float(sigma_v)), Float(gamma), validate=False),
+                                 Float(ni), 1.0, gaf=gaf, body=PolarBodyRule(nodes), validate=False)
+    return model.body_integral(_vec(wi), _vec(wo)).numpy()
+
+
+#: A small grid and rule for the structural tests (symmetries hold at any grid).
+SMALL = dict(n_theta=16, n_delta=16, n_psi=16, body_samples=120, iso_theta=24, iso_phi=24, iso_samples=120)
+
+
+@pytest.fixture(scope="module")
+def table():
+    """The default table of CONFIG, with gradients of all four parameters."""
+    c = CONFIG
+    params = [dr.opaque(Float, c[k]) for k in ("sigma_u", "sigma_v", "gamma", "ni")]
+    dr.enable_grad(*params)
+    return BodyAnisoTable(*params, gaf=c["gaf"]), params
+
+
+@pytest.fixture(scope="module")
+def small_table():
+    c = CONFIG
+    return BodyAnisoTable(*(Float(c[k]) for k in ("sigma_u", "sigma_v", "gamma", "ni")), gaf="vcavity", **SMALL)
+
+
+def test_aniso_table_is_exactly_reciprocal(small_table):
+    tab = small_table
+    rng = np.random.default_rng(3)
+    wi, wo = _directions(rng, 2000)
+    # pairs at equal θ (the diagonal of the table) and one direction along the normal
+    wo[:200] = np.stack([wo[:200, 0], wo[:200, 1], wi[:200, 2]], -1)
+    wo[:200, :2] *= (np.sqrt(1 - wi[:200, 2] ** 2) / np.linalg.norm(wo[:200, :2], axis=1))[:, None]
+    wi[200:250] = (0.0, 0.0, 1.0)
+    a = dr.detach(tab.eval(_vec(wi), _vec(wo))).numpy()
+    b = dr.detach(tab.eval(_vec(wo), _vec(wi))).numpy()
+    assert np.all(np.isfinite(a)) and np.all(a > 0)
+    np.testing.assert_allclose(a, b, rtol=1e-6)
+
+
+def test_aniso_table_mirror_symmetries(small_table):
+    """``B`` is unchanged by the mirrors y → −y and x → −x of both directions."""
+    tab = small_table
+    rng = np.random.default_rng(4)
+    wi, wo = _directions(rng, 1000)
+    base = dr.detach(tab.eval(_vec(wi), _vec(wo))).numpy()
+    for flip in (np.array([1, -1, 1]), np.array([-1, 1, 1]), np.array([-1, -1, 1])):
+        got = dr.detach(tab.eval(_vec(wi * flip), _vec(wo * flip))).numpy()
+        np.testing.assert_allclose(got, base, rtol=2e-5)
+
+
+def test_aniso_table_matches_rule_and_rotation():
+    """Against the 960-node rule, and a 90° rotation of the directions equals swapping σu
+    and σv (the two tables are built independently)."""
+    rng = np.random.default_rng(5)
+    wi, wo = _directions(rng, 1500)
+    su, sv, g, ni = 0.3, 0.12, 4.0, 1.33
+    tab = BodyAnisoTable(Float(su), Float(sv), Float(g), Float(ni), gaf="smith_separable")
+    swapped = BodyAnisoTable(Float(sv), Float(su), Float(g), Float(ni), gaf="smith_separable")
+    got = tab.eval(_vec(wi), _vec(wo)).numpy()
+    ref = _rule_body(wi, wo, su, sv, g, ni, "smith_separable")
+    rel = np.abs(got / ref - 1)
+    assert rel.max() < 5e-3, (rel.max(), np.argmax(rel))
+
+    def rot(a):
+        return np.stack([-a[:, 1], a[:, 0], a[:, 2]], -1)
+    got_rot = swapped.eval(_vec(rot(wi)), _vec(rot(wo))).numpy()
+    rel = np.abs(got_rot / got - 1)
+    assert rel.max() < 5e-3, rel.max()
+
+
+def test_aniso_table_isotropic_limit():
+    """σu = σv: the anisotropic table is the isotropic one (its correction is the rule's
+    difference from the isotropic table's interpolation, which is small)."""
+    rng = np.random.default_rng(6)
+    wi, wo = _directions(rng, 1000)
+    s, g, ni = 0.25, 3.0, 1.5
+    tab = BodyAnisoTable(Float(s), Float(s), Float(g), Float(ni))
+    iso = BodyTable(Float(s), Float(g), Float(ni))
+    a, b = tab.eval(_vec(wi), _vec(wo)).numpy(), iso.eval(_vec(wi), _vec(wo)).numpy()
+    rel = np.abs(a / b - 1)
+    assert rel.max() < 3e-3, rel.max()
+
+
+def test_default_n_psi():
+    assert default_n_psi(0.1, 0.4) == 32 and default_n_psi(0.4, 0.1) == 32
+    assert default_n_psi(0.05, 0.4) == 64
+
+
+def test_aniso_table_rejects_bad_grids():
+    with pytest.raises(ValueError, match="n_psi"):
+        BodyAnisoTable(Float(0.1), Float(0.2), Float(2.0), Float(1.5), n_psi=2)
+    with pytest.raises(TypeError, match="JIT"):
+        BodyAnisoTable(0.1, 0.2, 2.0, 1.5)
+
+
+@pytest.mark.slow
+def test_aniso_table_derivatives_match_rule_differences(table):
+    """Forward-mode ∂B/∂σu, ∂σv, ∂γ, ∂ni of the table against central differences of the
+    960-node rule, as elasticities within 1 % (or 0.01 where they are below 1)."""
+    tab, params = table
+    c = CONFIG
+    rng = np.random.default_rng(7)
+    wi, wo = _directions(rng, 24)
+    names = ("sigma_u", "sigma_v", "gamma", "ni")
+    grads = {}
+    for name, p in zip(names, params):
+        y = tab.eval(_vec(wi), _vec(wo))
+        dr.forward_from(p, flags=dr.ADFlag.ClearInterior | dr.ADFlag.ClearInput)
+        grads[name] = dr.grad(y).numpy()
+    value = _rule_body(wi, wo, c["sigma_u"], c["sigma_v"], c["gamma"], c["ni"], c["gaf"])
+    for name in names:
+        h = 1e-3 * c[name]
+        lo, hi = dict(c), dict(c)
+        lo[name] -= h
+        hi[name] += h
+        args = lambda d: (d["sigma_u"], d["sigma_v"], d["gamma"], d["ni"], d["gaf"])  # noqa: E731
+        want = (_rule_body(wi, wo, *args(hi)) - _rule_body(wi, wo, *args(lo))) / (2 * h)
+        scale = value / c[name]
+        err = np.abs(grads[name] - want) / np.maximum(np.abs(want), scale)
+        assert err.max() <= 0.01, (name, err.max(), np.argmax(err))
+
+
+def test_plugin_uses_the_aniso_table():
+    mi.set_variant("llvm_ad_rgb")
+    import ilstd
+    ilstd.register()
+    c = CONFIG
+    bsdf = mi.load_dict({"type": "ilstd", "sigma_u": c["sigma_u"], "sigma_v": c["sigma_v"],
+                         "gamma": c["gamma"], "ni": c["ni"], "kd": 1.0})
+    assert "anisotropic table" in str(bsdf)
+    rng = np.random.default_rng(8)
+    wi, wo = _directions(rng, 500)
+    si = dr.zeros(mi.SurfaceInteraction3f, len(wi))
+    si.wi = mi.Vector3f(*[mi.Float(np.ascontiguousarray(x)) for x in wi.astype(np.float32).T])
+    ctx = mi.BSDFContext()
+    ctx.type_mask = mi.BSDFFlags.DiffuseReflection
+    got = bsdf.eval(ctx, si, mi.Vector3f(*[mi.Float(np.ascontiguousarray(x))
+                                           for x in wo.astype(np.float32).T])).numpy()[0]
+    # f_b cos θo = Kd/(π ni² (1 − Kd r_i)) · B · cos θo
+    model = InterfacedLambertian(STD((Float(c["sigma_u"]), Float(c["sigma_v"])), Float(c["gamma"])),
+                                 Float(c["ni"]), 1.0)
+    ref = model.body_factor().numpy()[0] * wo[:, 2] * \
+        _rule_body(wi, wo, c["sigma_u"], c["sigma_v"], c["gamma"], c["ni"], "smith")
+    rel = np.abs(got / ref - 1)
+    assert rel.max() < 5e-3, (rel.max(), np.argmax(rel))
+    textured = mi.load_dict({"type": "ilstd", "sigma_u": {"type": "bitmap", "bitmap": mi.Bitmap(
+        np.full((2, 2, 1), 0.2, np.float32)), "raw": True}, "sigma_v": 0.3, "kd": 0.5})
+    assert "quadrature" in str(textured)
