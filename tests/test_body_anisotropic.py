@@ -6,15 +6,16 @@ Random points (:func:`anisotropic_points`): σu, σv log-uniform in [0.02, 1] wi
 θi, θo ≤ 87° (a third of the pairs with both in 75–87°), uniform azimuths, the three
 masking functions.
 
-- the kernel-level evaluator (:func:`ilstd_body`: ``InterfacedLambertian(...).body_integral``
-  with :func:`body_evaluator`, float32) within 0.5 % of the reference ``B``;
-- its forward-mode derivatives in σu, σv, γ and ni within 1 % of central differences of
-  the reference, as elasticities ∂ log B/∂ log p (or 0.01 where they are below 1);
+- the kernel-level polar rule (:func:`ilstd_body`: ``InterfacedLambertian(...).body_integral``
+  with :func:`body_evaluator`, float32, at the 960 nodes of the anisotropic table's entries)
+  within 0.5 % of the reference ``B``, and its forward-mode derivatives in σu, σv, γ and ni
+  within 1 % of central differences of the reference, as elasticities ∂ log B/∂ log p (or
+  0.01 where they are below 1);
+- the anisotropic body table (``BodyAnisoTable``, the plugin's default for a uniform
+  anisotropic STD) at a few parameter sets (:func:`anisotropic_configs`, one table each, 40
+  direction pairs), values within 0.5 % and derivatives within 1 % as above;
 - the plugin ``ilstd`` with ``sigma_u``/``sigma_v`` (:func:`plugin_f`) within 0.5 % of the
-  reference ``f = f_s + f_b``, with its default per-eval body rule and with 480 nodes.
-
-To test another anisotropic body evaluator, change :func:`body_evaluator` (an object with
-``integral(model, wi, wo)``) or :func:`ilstd_body`.
+  reference ``f = f_s + f_b``: its default (the table) and the per-eval quadrature.
 """
 import math
 
@@ -29,6 +30,7 @@ import bsdf_reference as R
 from conftest import tiered
 from ilstd.distributions import STD
 from ilstd.il import InterfacedLambertian
+from ilstd.il._body_aniso import DEFAULT_ANISO_SAMPLES, BodyAnisoTable
 from ilstd.il._body_quadrature import PolarBodyRule
 
 GAFS = ("smith", "smith_separable", "vcavity")
@@ -71,8 +73,9 @@ def _vec(a):
 
 
 def body_evaluator():
-    """The anisotropic body evaluator under test: the 480-node polar rule."""
-    return PolarBodyRule(480)
+    """The kernel-level evaluator under test: the polar rule at the anisotropic table's
+    node count."""
+    return PolarBodyRule(DEFAULT_ANISO_SAMPLES)
 
 
 def _ilstd_body_of_one_gaf(p, gaf, params=None):
@@ -188,21 +191,96 @@ def test_body_derivatives_match_reference_differences(gaf):
     assert not bad, "\n".join(bad)
 
 
+# ------------------------------------------------------------------ the anisotropic table
+def anisotropic_configs(seed, n_configs, n_dirs=40):
+    """``n_configs`` parameter sets (those of the first points of :func:`anisotropic_points`,
+    so the GAF cycles every three), each with ``n_dirs`` direction pairs (a third of them
+    with both θ in 75–87°): a list of point dicts of uniform parameters."""
+    params = anisotropic_points(seed, 3 * n_configs)
+    out = []
+    for c in range(n_configs):
+        k = 3 * c + c % 3          # GAF c % 3 (every third config starts a grazing triple)
+        dirs = anisotropic_points(seed + 1000 + c, n_dirs)
+        p = {name: np.full(n_dirs, params[name][k]) for name in ("sigma_u", "sigma_v", "gamma", "ni")}
+        p.update(wi=dirs["wi"], wo=dirs["wo"], gaf=np.full(n_dirs, params["gaf"][k]))
+        out.append(p)
+    return out
+
+
+def _config_params(p, grad=False):
+    params = [dr.opaque(Float, float(p[k][0])) for k in ("sigma_u", "sigma_v", "gamma", "ni")]
+    if grad:
+        dr.enable_grad(*params)
+    return params
+
+
+def _table_of(p, params):
+    return BodyAnisoTable(*params, gaf=str(p["gaf"][0]))
+
+
+_CONFIGS = anisotropic_configs(30, 6)
+
+
+@pytest.mark.parametrize(*tiered("config", list(range(len(_CONFIGS))), fast=[0]))
+def test_table_matches_reference(config):
+    p = _CONFIGS[config]
+    want = np.array([reference_body(p, k) for k in range(len(p["gaf"]))])
+    table = _table_of(p, _config_params(p))
+    got = table.eval(_vec(p["wi"]), _vec(p["wo"])).numpy()
+    rel = np.abs(got / want - 1)
+    assert rel.max() <= TOLERANCE, _worst(p, got, want)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("config", [1, 2])
+def test_table_derivatives_match_reference_differences(config):
+    """Forward-mode derivatives of the table (its Jacobian columns and the isotropic table's)
+    at 8 of the configuration's direction pairs."""
+    p = _subset(_CONFIGS[config], np.arange(8))
+    p["ni"] = np.maximum(p["ni"], 1.002)
+    names = ("sigma_u", "sigma_v", "gamma", "ni")
+    params = _config_params(p, grad=True)
+    table = _table_of(p, params)
+    got = {}
+    for name, x in zip(names, params):
+        y = table.eval(_vec(p["wi"]), _vec(p["wo"]))
+        dr.forward_from(x, flags=dr.ADFlag.ClearInterior | dr.ADFlag.ClearInput)
+        got[name] = dr.grad(y).numpy()
+    bad = []
+    for k in range(len(p["gaf"])):
+        value = reference_body(p, k)
+        for name in names:
+            x = p[name][k]
+            h = 1e-3 * (x if name.startswith("sigma") else min(1.0, x - 1.5) if name == "gamma" else 1.0)
+            want = (reference_body(p, k, **{name: x + h}) - reference_body(p, k, **{name: x - h})) / (2 * h)
+            scale = value / x
+            if abs(got[name][k] - want) > 0.01 * max(abs(want), scale):
+                bad.append(f"{name}: elasticity {got[name][k] / scale:.5f} vs {want / scale:.5f} at "
+                           + _describe(p, k, value, value))
+    assert not bad, "\n".join(bad)
+
+
 # ------------------------------------------------------------------ the plugin
 def plugin_f(points, kd=KD, **props):
-    """The plugin's ``f = eval / cos θo`` (the first channel; ``kd`` grey) at the points, one
-    BSDF per point, with the extra plugin properties ``props``."""
+    """The plugin's ``f = eval / cos θo`` (the first channel; ``kd`` grey) at the points, with
+    the extra plugin properties ``props``; one BSDF per run of equal parameters."""
     out = np.empty(len(points["gaf"]))
-    for k in range(len(out)):
+    keys = ("sigma_u", "sigma_v", "gamma", "ni", "gaf")
+    k = 0
+    while k < len(out):
+        end = k + 1
+        while end < len(out) and all(points[n][end] == points[n][k] for n in keys):
+            end += 1
         bsdf = mi.load_dict({"type": "ilstd", "sigma_u": float(points["sigma_u"][k]),
                              "sigma_v": float(points["sigma_v"][k]), "gamma": float(points["gamma"][k]),
                              "ni": float(points["ni"][k]), "kd": kd, "gaf": str(points["gaf"][k]), **props})
-        si = dr.zeros(mi.SurfaceInteraction3f, 1)
-        si.wi = _vec(points["wi"][k:k + 1])
+        si = dr.zeros(mi.SurfaceInteraction3f, end - k)
+        si.wi = _vec(points["wi"][k:end])
         si.n = mi.Vector3f(0, 0, 1)
         si.sh_frame = mi.Frame3f(si.n)
-        f = bsdf.eval(mi.BSDFContext(), si, _vec(points["wo"][k:k + 1]))
-        out[k] = f.numpy()[0, 0] / points["wo"][k, 2]
+        f = bsdf.eval(mi.BSDFContext(), si, _vec(points["wo"][k:end]))
+        out[k:end] = f.numpy()[0] / points["wo"][k:end, 2]
+        k = end
     return out
 
 
@@ -218,19 +296,34 @@ def reference_f(points, bodies, kd=KD):
     return out
 
 
-#: Plugin settings under test: its default per-eval body rule, and 480 nodes.
-PLUGIN_MODES = {"default": {}, "body_samples=480": {"body_samples": 480}}
+def test_plugin_default_matches_reference():
+    """The plugin's default body for a uniform anisotropic STD (the anisotropic table) at the
+    direction pairs of the first configuration."""
+    p = _subset(_CONFIGS[0], np.arange(24))
+    bsdf = mi.load_dict({"type": "ilstd", "sigma_u": float(p["sigma_u"][0]), "sigma_v": float(p["sigma_v"][0]),
+                         "gamma": float(p["gamma"][0]), "ni": float(p["ni"][0]), "gaf": str(p["gaf"][0])})
+    assert "anisotropic table" in str(bsdf)
+    bodies = np.array([reference_body(p, k) for k in range(24)])
+    got, want = plugin_f(p), reference_f(p, bodies)
+    rel = np.abs(got / want - 1)
+    assert rel.max() <= TOLERANCE, _worst(p, got, want)
 
 
-@pytest.mark.parametrize(*tiered("mode,n", [(m, n) for m in PLUGIN_MODES for n in (24, 60)],
-                                 fast=[("body_samples=480", 24)]))
-def test_plugin_matches_reference(mode, n):
+#: Per-eval quadrature settings under test (one BSDF per point): the default node count of
+#: the per-eval rule, and 480 nodes.
+QUADRATURE_MODES = {"quadrature": {"body": "quadrature"},
+                    "quadrature-480": {"body": "quadrature", "body_samples": 480}}
+
+
+@pytest.mark.parametrize(*tiered("mode,n", [(m, n) for m in QUADRATURE_MODES for n in (24, 60)],
+                                 fast=[("quadrature-480", 24)]))
+def test_plugin_quadrature_matches_reference(mode, n):
     """The first ``n`` of the 60 points of the kernel-level test (loading a plugin takes
-    ~0.4 s: one per point; the default mode, a known failure, runs in the slow tier)."""
+    ~0.4 s: one per point; the default per-eval rule, a known failure, runs in the slow tier)."""
     points, bodies = reference_bodies(20, 60)
     sel = np.arange(n)
     points, bodies = _subset(points, sel), bodies[sel]
-    got = plugin_f(points, **PLUGIN_MODES[mode])
+    got = plugin_f(points, **QUADRATURE_MODES[mode])
     want = reference_f(points, bodies)
     rel = np.abs(got / want - 1)
     assert rel.max() <= TOLERANCE, _worst(points, got, want)

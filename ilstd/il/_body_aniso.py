@@ -184,7 +184,7 @@ class BodyAnisoTable:
 
     **Derivatives.**  As for the isotropic table: the rule's exact forward-mode Jacobian
     columns ``∂ log R/∂p`` (computed on a grid of half the θ and Δ nodes and interpolated
-    onto the table's nodes), attached as ``log R + Σ_p ∂ log R/∂p (p − detach p)``; the
+    onto the table's nodes; on the table's grid for V-cavity masking), attached as ``log R + Σ_p ∂ log R/∂p (p − detach p)``; the
     isotropic table carries its own.  :meth:`rebind` re-attaches a stored table to new AD
     variables of the same values.
     """
@@ -204,8 +204,10 @@ class BodyAnisoTable:
             raise ValueError("BodyAnisoTable: n_theta and n_delta must be >= 2 and n_psi >= 4")
         base = _Grid(int(n_theta), int(n_delta), math.radians(theta_max), float(warp), float(phi_warp))
         self.grid = _AnisoGrid(base, int(n_psi))
-        self.jac_grid = _AnisoGrid(base.resized(max(2, base.n_theta // 2), max(2, base.n_phi // 2)),
-                                   int(n_psi))
+        # the Jacobian's grid: half the θ and Δ nodes; the table's own for V-cavity masking,
+        # whose derivatives are less smooth (as for the isotropic table)
+        self.jac_grid = self.grid if gaf == "vcavity" else \
+            _AnisoGrid(base.resized(max(2, base.n_theta // 2), max(2, base.n_phi // 2)), int(n_psi))
         self.gaf, self.body_samples = gaf, body_samples
         self.iso_theta, self.iso_phi = iso_theta, iso_phi
         self.rule = PolarBodyRule(body_samples)
@@ -246,9 +248,9 @@ class BodyAnisoTable:
     def _build(self, params):
         t = type(params[0])
         diff = [k for k, p in enumerate(params) if dr.grad_enabled(p)]
-        nodes, base, _ = self._log_ratio(params, [], self.grid)
-        cols = {}
-        if diff:
+        same = self.jac_grid == self.grid
+        nodes, base, cols = self._log_ratio(params, diff if same else [], self.grid)
+        if diff and not same:
             # the columns on the coarse grid, symmetrised and interpolated at this grid's nodes
             (_, _, cidx1, cidx2), _, ccols = self._log_ratio(params, diff, self.jac_grid)
             wa, wb = nodes[0], nodes[1]
