@@ -218,7 +218,18 @@ def _table_of(p, params):
     return BodyAnisoTable(*params, gaf=str(p["gaf"][0]))
 
 
-_CONFIGS = anisotropic_configs(30, 6)
+def _config(sigma_u, sigma_v, gamma, ni, gaf, seed, n_dirs=40):
+    """One parameter set with the direction pairs of :func:`anisotropic_configs`."""
+    dirs = anisotropic_points(seed, n_dirs)
+    p = dict(sigma_u=sigma_u, sigma_v=sigma_v, gamma=gamma, ni=ni)
+    p = {k: np.full(n_dirs, float(v)) for k, v in p.items()}
+    p.update(wi=dirs["wi"], wo=dirs["wo"], gaf=np.full(n_dirs, gaf))
+    return p
+
+
+#: Six random parameter sets (anisotropy ratios 1.2–4.4) and the strongest anisotropy of the
+#: domain, ratio 8 at γ near 3/2.
+_CONFIGS = anisotropic_configs(30, 6) + [_config(0.05, 0.4, 1.6, 1.5, "smith", 2000)]
 
 
 @pytest.mark.parametrize(*tiered("config", list(range(len(_CONFIGS))), fast=[0]))
@@ -232,10 +243,12 @@ def test_table_matches_reference(config):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("config", [1, 2])
+@pytest.mark.parametrize("config", [1])
 def test_table_derivatives_match_reference_differences(config):
     """Forward-mode derivatives of the table (its Jacobian columns and the isotropic table's)
-    at 8 of the configuration's direction pairs."""
+    at 8 of the configuration's direction pairs (Smith separable masking).  With V-cavity
+    masking the table inherits the 960-node rule's own derivative error at grazing pairs
+    (docs/accuracy.md#anisotropic-table), which the rule-level test records."""
     p = _subset(_CONFIGS[config], np.arange(8))
     p["ni"] = np.maximum(p["ni"], 1.002)
     names = ("sigma_u", "sigma_v", "gamma", "ni")

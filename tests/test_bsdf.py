@@ -434,11 +434,13 @@ def test_body_table_reciprocal_and_flat_limit():
 
 
 def test_body_table_fallback():
-    """The table is used for uniform isotropic σ, γ; textured σ/γ, anisotropy and
-    ``body='quadrature'`` evaluate the quadrature (the same values within its accuracy)."""
+    """The table is used for uniform isotropic σ, γ (a uniform anisotropic σ has its own
+    table, tests/test_body_aniso_table.py); textured σ/γ and ``body='quadrature'`` evaluate
+    the quadrature (the same values within its accuracy)."""
     assert mi.load_dict({"type": "ilstd"})._table is not None
     assert mi.load_dict({"type": "ilstd", "body": "quadrature"})._table is None
-    assert mi.load_dict({"type": "ilstd", "sigma_u": 0.2, "sigma_v": 0.3})._table is None
+    aniso = mi.load_dict({"type": "ilstd", "sigma_u": 0.2, "sigma_v": 0.3, "kd": 0.0})
+    assert aniso._use_aniso_table and aniso._table is None      # Kd ≡ 0: no body term to build
     tex = {"type": "bitmap", "bitmap": mi.Bitmap(np.full((2, 2, 1), 3.0, np.float32)), "raw": True}
     assert mi.load_dict({"type": "ilstd", "gamma": tex})._table is None
     case = [(0.3, 2.0, 1.5, 0.5, *dir_pair(40, 60, 120))]

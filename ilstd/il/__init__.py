@@ -15,6 +15,8 @@ The model and the evaluation of its body integral are kept apart:
   - ``_body_table.py``: ``BodyTable``, ``B`` tabulated over ``(θi, θo, φ)`` for
     uniform, isotropic parameters, built with AD from ``PolarBodyRule``'s rings (the
     Mitsuba plugin's default);
+  - ``_body_aniso.py``: ``BodyAnisoTable``, ``B`` of a uniform anisotropic STD tabulated
+    over ``(θa, θb, Δφ, mean azimuth)``, relative to ``BodyTable`` at ``√(σu σv)``;
   - ``_body_basis.py``: ``BodyTableBasis``, the body table at moving parameters (an
     optimiser's steps): projected onto stored tables where that reproduces the rule at
     check entries, else built;
