@@ -291,6 +291,7 @@ def main(argv=None):
                                        "ilstd_quad180")
     ap.add_argument("--no-accuracy", action="store_true")
     ap.add_argument("--prb-only", action="store_true", help="only the prb forward+backward passes")
+    ap.add_argument("--no-prb", action="store_true", help="no prb forward+backward passes")
     ap.add_argument("--quick", action="store_true", help="64x64, 8 spp, 2^18 eval queries, 2 reps")
     args = ap.parse_args(argv)
     if args.quick:
@@ -344,26 +345,27 @@ def main(argv=None):
             print(f"| {name} | {r['first']:.2f} | {r['median']:.4f} | {r['min']:.4f} | {r['mqps']:.1f} | {ratio} |",
                   flush=True)
 
-    print(f"\n## prb forward+backward, {args.prb_res}x{args.prb_res}, {args.prb_spp} spp, d mean / d all params\n")
-    print("| bsdf | first (s) | median (s) | min (s) | ratio (median) | params.update() first / median (s) |")
-    print("|---|---|---|---|---|---|")
-    pr = {}
-    il_keys = ("mat.sigma", "mat.gamma", "mat.ni", "mat.kd.value")
-    rp_keys = ("mat.alpha", "mat.diffuse_reflectance.value")
-    step = f"{args.prb_step:g} step"
-    for label, name, keys, step_key in (
-            ("roughplastic", "roughplastic", rp_keys, None),
-            (f"roughplastic, α {step} before each pass", "roughplastic", rp_keys, "mat.alpha"),
-            ("ilstd_default", "ilstd_default", il_keys, None),
-            (f"ilstd_default, σ {step} before each pass", "ilstd_default", il_keys, "mat.sigma"),
-            (f"ilstd_default, γ {step} before each pass", "ilstd_default", il_keys, "mat.gamma"),
-            (f"ilstd_default, ni {step} before each pass", "ilstd_default", il_keys, "mat.ni")):
-        r = bench_prb(mats[name], keys, args.prb_res, args.prb_spp, args.prb_reps, step_key=step_key,
-                      step=args.prb_step)
-        pr[label] = r
-        print(f"| {label} | {r['first']:.2f} | {r['median']:.3f} | {r['min']:.3f} | "
-              f"{r['median'] / pr['roughplastic']['median']:.2f}x | "
-              f"{r['update_first']:.2f} / {r['update_median']:.3f} |", flush=True)
+    if not args.no_prb:
+        print(f"\n## prb forward+backward, {args.prb_res}x{args.prb_res}, {args.prb_spp} spp, d mean / d all params\n")
+        print("| bsdf | first (s) | median (s) | min (s) | ratio (median) | params.update() first / median (s) |")
+        print("|---|---|---|---|---|---|")
+        pr = {}
+        il_keys = ("mat.sigma", "mat.gamma", "mat.ni", "mat.kd.value")
+        rp_keys = ("mat.alpha", "mat.diffuse_reflectance.value")
+        step = f"{args.prb_step:g} step"
+        for label, name, keys, step_key in (
+                ("roughplastic", "roughplastic", rp_keys, None),
+                (f"roughplastic, α {step} before each pass", "roughplastic", rp_keys, "mat.alpha"),
+                ("ilstd_default", "ilstd_default", il_keys, None),
+                (f"ilstd_default, σ {step} before each pass", "ilstd_default", il_keys, "mat.sigma"),
+                (f"ilstd_default, γ {step} before each pass", "ilstd_default", il_keys, "mat.gamma"),
+                (f"ilstd_default, ni {step} before each pass", "ilstd_default", il_keys, "mat.ni")):
+            r = bench_prb(mats[name], keys, args.prb_res, args.prb_spp, args.prb_reps, step_key=step_key,
+                          step=args.prb_step)
+            pr[label] = r
+            print(f"| {label} | {r['first']:.2f} | {r['median']:.3f} | {r['min']:.3f} | "
+                  f"{r['median'] / pr['roughplastic']['median']:.2f}x | "
+                  f"{r['update_first']:.2f} / {r['update_median']:.3f} |", flush=True)
 
     if not args.no_accuracy:
         print("\n## body term accuracy vs tests/bsdf_reference.py (ni 1.5, Kd 1, smith; "

@@ -1,9 +1,7 @@
 """The 4-D body table of a uniform anisotropic STD (``BodyAnisoTable``): exact reciprocity,
-the distribution's mirror symmetries, the isotropic limit, derivatives in σu, σv, γ and ni
-against central differences of the polar rule, and the plugin's use of it.  Its accuracy
-against the independent brute force is in ``tests/test_body_anisotropic.py``."""
-import math
-
+the distribution's mirror symmetries and the 90° rotation, the isotropic limit, and the
+plugin's use of it.  Its values and derivatives against the independent brute force are in
+``tests/test_body_anisotropic.py``."""
 import numpy as np
 import pytest
 
@@ -44,15 +42,6 @@ SMALL = dict(n_theta=16, n_delta=16, n_psi=16, body_samples=120, iso_theta=24, i
 
 
 @pytest.fixture(scope="module")
-def table():
-    """The default table of CONFIG, with gradients of all four parameters."""
-    c = CONFIG
-    params = [dr.opaque(Float, c[k]) for k in ("sigma_u", "sigma_v", "gamma", "ni")]
-    dr.enable_grad(*params)
-    return BodyAnisoTable(*params, gaf=c["gaf"]), params
-
-
-@pytest.fixture(scope="module")
 def small_table():
     c = CONFIG
     return BodyAnisoTable(*(Float(c[k]) for k in ("sigma_u", "sigma_v", "gamma", "ni")), gaf="vcavity", **SMALL)
@@ -83,24 +72,25 @@ def test_aniso_table_mirror_symmetries(small_table):
         np.testing.assert_allclose(got, base, rtol=2e-5)
 
 
-def test_aniso_table_matches_rule_and_rotation():
-    """Against the 960-node rule, and a 90° rotation of the directions equals swapping σu
-    and σv (the two tables are built independently)."""
+def test_aniso_table_rotation_swaps_the_axes():
+    """A 90° rotation of the directions equals swapping σu and σv.  The two tables are built
+    independently; the rotation maps the ψ nodes onto ψ nodes, so they differ by the rule's
+    own error at their entries (its nodes are not placed symmetrically under the rotation) —
+    and a table that mixed up its axes would differ by far more."""
     rng = np.random.default_rng(5)
     wi, wo = _directions(rng, 1500)
     su, sv, g, ni = 0.3, 0.12, 4.0, 1.33
-    tab = BodyAnisoTable(Float(su), Float(sv), Float(g), Float(ni), gaf="smith_separable")
-    swapped = BodyAnisoTable(Float(sv), Float(su), Float(g), Float(ni), gaf="smith_separable")
-    got = tab.eval(_vec(wi), _vec(wo)).numpy()
-    ref = _rule_body(wi, wo, su, sv, g, ni, "smith_separable")
-    rel = np.abs(got / ref - 1)
-    assert rel.max() < 5e-3, (rel.max(), np.argmax(rel))
+    grid = {**SMALL, "body_samples": 960}
+    tab = BodyAnisoTable(Float(su), Float(sv), Float(g), Float(ni), gaf="smith_separable", **grid)
+    swapped = BodyAnisoTable(Float(sv), Float(su), Float(g), Float(ni), gaf="smith_separable", **grid)
 
     def rot(a):
         return np.stack([-a[:, 1], a[:, 0], a[:, 2]], -1)
+    got = tab.eval(_vec(wi), _vec(wo)).numpy()
     got_rot = swapped.eval(_vec(rot(wi)), _vec(rot(wo))).numpy()
-    rel = np.abs(got_rot / got - 1)
-    assert rel.max() < 5e-3, rel.max()
+    np.testing.assert_allclose(got_rot, got, rtol=3e-3)
+    unrotated = swapped.eval(_vec(wi), _vec(wo)).numpy()
+    assert np.abs(unrotated / got - 1).max() > 0.05
 
 
 def test_aniso_table_isotropic_limit():
@@ -109,8 +99,9 @@ def test_aniso_table_isotropic_limit():
     rng = np.random.default_rng(6)
     wi, wo = _directions(rng, 1000)
     s, g, ni = 0.25, 3.0, 1.5
-    tab = BodyAnisoTable(Float(s), Float(s), Float(g), Float(ni))
-    iso = BodyTable(Float(s), Float(g), Float(ni))
+    grid = dict(n_theta=16, n_delta=16, n_psi=16, body_samples=240, iso_samples=240)
+    tab = BodyAnisoTable(Float(s), Float(s), Float(g), Float(ni), **grid)
+    iso = BodyTable(Float(s), Float(g), Float(ni), body_samples=240)
     a, b = tab.eval(_vec(wi), _vec(wo)).numpy(), iso.eval(_vec(wi), _vec(wo)).numpy()
     rel = np.abs(a / b - 1)
     assert rel.max() < 3e-3, rel.max()
@@ -126,33 +117,6 @@ def test_aniso_table_rejects_bad_grids():
         BodyAnisoTable(Float(0.1), Float(0.2), Float(2.0), Float(1.5), n_psi=2)
     with pytest.raises(TypeError, match="JIT"):
         BodyAnisoTable(0.1, 0.2, 2.0, 1.5)
-
-
-@pytest.mark.slow
-def test_aniso_table_derivatives_match_rule_differences(table):
-    """Forward-mode ∂B/∂σu, ∂σv, ∂γ, ∂ni of the table against central differences of the
-    960-node rule, as elasticities within 1 % (or 0.01 where they are below 1)."""
-    tab, params = table
-    c = CONFIG
-    rng = np.random.default_rng(7)
-    wi, wo = _directions(rng, 24)
-    names = ("sigma_u", "sigma_v", "gamma", "ni")
-    grads = {}
-    for name, p in zip(names, params):
-        y = tab.eval(_vec(wi), _vec(wo))
-        dr.forward_from(p, flags=dr.ADFlag.ClearInterior | dr.ADFlag.ClearInput)
-        grads[name] = dr.grad(y).numpy()
-    value = _rule_body(wi, wo, c["sigma_u"], c["sigma_v"], c["gamma"], c["ni"], c["gaf"])
-    for name in names:
-        h = 1e-3 * c[name]
-        lo, hi = dict(c), dict(c)
-        lo[name] -= h
-        hi[name] += h
-        args = lambda d: (d["sigma_u"], d["sigma_v"], d["gamma"], d["ni"], d["gaf"])  # noqa: E731
-        want = (_rule_body(wi, wo, *args(hi)) - _rule_body(wi, wo, *args(lo))) / (2 * h)
-        scale = value / c[name]
-        err = np.abs(grads[name] - want) / np.maximum(np.abs(want), scale)
-        assert err.max() <= 0.01, (name, err.max(), np.argmax(err))
 
 
 def test_plugin_uses_the_aniso_table():

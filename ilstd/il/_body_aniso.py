@@ -145,7 +145,6 @@ class _AnisoGrid:
     def interp(self, values, wi, wo):
         """Interpolation of a full table ``values`` of this grid at ``(wi, wo)``."""
         t = type(wi.z)
-        u_t = dr.uint32_array_t(t)
         n = self.n_psi
         corners, weights, d_weights = self.base._cell(wi, wo)
         k, psi_w = self.psi_weights(wi, wo)
