@@ -88,7 +88,7 @@ from ._numerics.interpolation import LogNodes
 from .il._body_aniso import BodyAnisoTable
 from .il._body_stack import DEFAULT_LOG_GAMMA_STEP, DEFAULT_LOG_SIGMA_STEP, BodyGammaStack, BodySigmaStack
 from .il._body_stack2d import BodySigmaGammaStack
-from .il._body_basis import BodyTableBasis
+from .il._body_basis import AnisoTableBasis, BodyTableBasis
 from .il import InterfacedLambertian
 from . import sampling
 from ._bsdf_props import GAMMA_MIN as _GAMMA_MIN, SIGMA_MIN as _SIGMA_MIN
@@ -139,7 +139,7 @@ def _define_class():
             self._use_aniso_table = p.use_aniso_table
             self.body_samples, self.table_theta, self.table_phi = p.body_samples, p.table_theta, p.table_phi
             self._table = None
-            self._tables = None       # the BodyTableBasis that gives self._table
+            self._tables = None       # the BodyTableBasis (or AnisoTableBasis) that gives self._table
             self._stack = None
             self._std_tables = None
             self._ms = p.multiscatter
@@ -208,14 +208,10 @@ def _define_class():
                     self._tables = BodyTableBasis(self.gaf, self.body_samples, self.table_theta, self.table_phi)
                 self._table = self._tables.table(std_dist.sigma_u, std_dist.gamma, self._ni)
             if self._use_aniso_table and not self._kd_zero:
-                # a uniform anisotropic STD: the 4-D table, re-attached when the values are
-                # unchanged, else rebuilt
-                params = (std_dist.sigma_u, std_dist.sigma_v, std_dist.gamma, self._ni)
-                if isinstance(self._table, BodyAnisoTable) and self._table.can_rebind(*params):
-                    self._table.rebind(*params)
-                else:
-                    self._table = BodyAnisoTable(*params, gaf=self.gaf, body_samples=self.body_samples,
-                                                 iso_theta=self.table_theta, iso_phi=self.table_phi)
+                # a uniform anisotropic STD: the 4-D table, in the same way (AnisoTableBasis)
+                if self._tables is None:
+                    self._tables = AnisoTableBasis(self.gaf, self.body_samples, self.table_theta, self.table_phi)
+                self._table = self._tables.table(std_dist.sigma_u, std_dist.sigma_v, std_dist.gamma, self._ni)
             # textured parameters of an isotropic STD: a stack of tables over their ranges (the
             # body's, when tabulated, and the compensation's; plugin_options checked the rest)
             per_lane = self._textured_parameter()

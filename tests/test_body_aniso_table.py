@@ -12,6 +12,7 @@ from drjit.llvm.ad import Array3f, Float
 from ilstd.distributions import STD
 from ilstd.il import InterfacedLambertian
 from ilstd.il._body_aniso import BodyAnisoTable, default_n_psi
+from ilstd.il._body_basis import AnisoTableBasis
 from ilstd.il._body_quadrature import PolarBodyRule
 from ilstd.il._body_table import BodyTable
 
@@ -117,6 +118,43 @@ def test_aniso_table_rejects_bad_grids():
         BodyAnisoTable(Float(0.1), Float(0.2), Float(2.0), Float(1.5), n_psi=2)
     with pytest.raises(TypeError, match="JIT"):
         BodyAnisoTable(0.1, 0.2, 2.0, 1.5)
+
+
+@pytest.mark.slow
+def test_aniso_basis_projects_small_steps():
+    """An optimiser's 1 % steps in σu and γ: steps are projected onto the stored tables
+    where that reproduces the rule at the check entries, and the projected table and its
+    derivatives match a table built at the same values.  (V-cavity masking: its Jacobian
+    columns are the rule's at every node; Smith's come from a coarser grid, which at this
+    small test grid the check rejects.)"""
+    grid = dict(n_theta=12, n_delta=12, n_psi=16)
+    basis = AnisoTableBasis("vcavity", 480, 24, 24, grid=grid, iso_samples=480)
+    rng = np.random.default_rng(9)
+    wi, wo = _directions(rng, 800)
+    values = [0.12, 0.3, 3.0, 1.5]
+    for step in range(5):
+        params = [dr.opaque(Float, v) for v in values]
+        dr.enable_grad(*params)
+        table = basis.table(*params)
+        values[0] *= 1.01
+        values[2] *= 1.01
+    assert basis.projected >= 2 and len(basis.snapshots) <= 3
+    assert table not in basis.snapshots            # the last step was projected
+    built = BodyAnisoTable(*params, gaf="vcavity", body_samples=480, iso_theta=24, iso_phi=24,
+                           iso_samples=480, **grid)
+    for p in params:
+        got = table.eval(_vec(wi), _vec(wo))
+        want = built.eval(_vec(wi), _vec(wo))
+        np.testing.assert_allclose(dr.detach(got).numpy(), dr.detach(want).numpy(), rtol=2e-3)
+        dr.forward_from(p, flags=dr.ADFlag.ClearInterior | dr.ADFlag.ClearInput)
+        g, h = dr.grad(got).numpy(), dr.grad(want).numpy()
+        # the elasticities p ∂ log B/∂p, as the projection's acceptance check measures them:
+        # rms within 1 % of max(rms, 1), and every lane within 0.05
+        b, x = dr.detach(want).numpy(), float(dr.detach(p)[0])
+        e_got, e_want = g * x / b, h * x / b
+        rms = lambda a: float(np.sqrt(np.mean(np.square(a))))     # noqa: E731
+        assert rms(e_got - e_want) <= 0.01 * max(rms(e_want), 1.0), (rms(e_got - e_want), rms(e_want))
+        assert np.abs(e_got - e_want).max() <= 0.05, np.abs(e_got - e_want).max()
 
 
 def test_plugin_uses_the_aniso_table():

@@ -179,7 +179,8 @@ class BodyAnisoTable:
     rule error cancels in ``C`` at the nodes); ``n_theta``, ``n_delta``: θ nodes per
     direction and Δ nodes on [0, π]; ``n_psi``: ψ nodes on [0, π) (default
     :func:`default_n_psi` of the anisotropy ratio); ``iso_theta``, ``iso_phi``: the grid of
-    the isotropic table.
+    the isotropic table; ``iso``: that table, when the caller has it (built at √(σu σv), γ,
+    ni with the same masking).
 
     **Derivatives.**  As for the isotropic table: the rule's exact forward-mode Jacobian
     columns ``∂ log R/∂p`` (computed on a grid of half the θ and Δ nodes and interpolated
@@ -191,8 +192,7 @@ class BodyAnisoTable:
     def __init__(self, sigma_u, sigma_v, gamma, ni, gaf="smith", body_samples=DEFAULT_ANISO_SAMPLES,
                  n_theta=DEFAULT_ANISO_THETA, n_delta=DEFAULT_ANISO_DELTA, n_psi=None,
                  iso_theta=DEFAULT_TABLE_THETA, iso_phi=DEFAULT_TABLE_PHI, iso_samples=DEFAULT_BUILD_SAMPLES,
-                 theta_max=THETA_MAX_DEG,
-                 warp=1.0, phi_warp=0.5):
+                 theta_max=THETA_MAX_DEG, warp=1.0, phi_warp=0.5, iso=None):
         params = [sigma_u, sigma_v, gamma, ni]
         t = type(sigma_u)
         if not dr.is_jit_v(t):
@@ -211,12 +211,30 @@ class BodyAnisoTable:
         self.iso_theta, self.iso_phi = iso_theta, iso_phi
         self.rule = PolarBodyRule(body_samples)
         self.ni = ni
-        self.iso = BodyTable(self._mean_sigma(params), gamma, ni, gaf, iso_samples, iso_theta, iso_phi)
+        self.iso = iso if iso is not None else \
+            BodyTable(self.mean_sigma(params), gamma, ni, gaf, iso_samples, iso_theta, iso_phi)
         self._build(params)
         self.values = self._attach(params)
 
+    @classmethod
+    def assembled(cls, template, base, cols, params, iso):
+        """A table of ``template``'s grids, rule and masking from a given half table ``base``
+        of ``log R`` and its Jacobian columns ``cols`` ({parameter index: column}) at
+        ``params`` = [σu, σv, γ, ni], with the isotropic table ``iso`` at √(σu σv), γ, ni,
+        attached to their AD graph as a built one is (used by
+        :class:`~ilstd.il._body_basis.AnisoTableBasis`)."""
+        table = object.__new__(cls)
+        table.__dict__.update({k: getattr(template, k) for k in
+                               ("grid", "jac_grid", "gaf", "body_samples", "iso_theta", "iso_phi", "rule")})
+        table.ni, table.iso = params[3], iso
+        table._nodes, table._base, table._cols = template._nodes, base, cols
+        table._key = cls._params_key(params)
+        table.values = table._attach(params)
+        return table
+
     @staticmethod
-    def _mean_sigma(params):
+    def mean_sigma(params):
+        """``√(σu σv)`` of ``params`` = [σu, σv, …]: the isotropic table's σ."""
         return dr.sqrt(params[0] * params[1])
 
     @staticmethod
@@ -284,13 +302,13 @@ class BodyAnisoTable:
         except (TypeError, IndexError):
             return False
         return all(k in self._cols for k, p in enumerate(params) if dr.grad_enabled(p)) and \
-            self.iso.can_rebind(self._mean_sigma(params), gamma, ni)
+            self.iso.can_rebind(self.mean_sigma(params), gamma, ni)
 
     def rebind(self, sigma_u, sigma_v, gamma, ni):
         """Re-attach the stored tables to (new AD variables of) the same values."""
         params = [sigma_u, sigma_v, gamma, ni]
         self.ni = ni
-        self.iso.rebind(self._mean_sigma(params), gamma, ni)
+        self.iso.rebind(self.mean_sigma(params), gamma, ni)
         self.values = self._attach(params)
         return self
 

@@ -74,25 +74,33 @@ class BodyTableBasis:
         self._projection = None       # SnapshotProjection onto the snapshots
 
     # ------------------------------------------------------------------ public
-    def table(self, sigma, gamma, ni) -> BodyTable:
-        """The body table at ``(sigma, gamma, ni)`` (single opaque values; any may carry
-        AD): a stored snapshot re-attached, a projection onto the snapshots, or a new
-        snapshot."""
+    def table(self, *params) -> BodyTable:
+        """The body table at ``params`` = ``(sigma, gamma, ni)`` (single opaque values; any
+        may carry AD): a stored snapshot re-attached, a projection onto the snapshots, or a
+        new snapshot."""
         for stored in [self._last] + self.snapshots[::-1]:
-            if stored is not None and stored.can_rebind(sigma, gamma, ni):
-                self._last = stored.rebind(sigma, gamma, ni)
+            if stored is not None and stored.can_rebind(*params):
+                self._last = stored.rebind(*params)
                 return self._last
-        projected = self._project([sigma, gamma, ni]) if self.snapshots else None
+        projected = self._project(list(params)) if self.snapshots else None
         if projected is not None:
             self.projected += 1
             self._last = projected
         else:
-            self._last = self._snapshot(sigma, gamma, ni)
+            self._last = self._snapshot(list(params))
         return self._last
 
     # ------------------------------------------------------------------ internals
-    def _snapshot(self, sigma, gamma, ni):
-        table = BodyTable(sigma, gamma, ni, self.gaf, self.body_samples, self.n_theta, self.n_phi)
+    def _build(self, params):
+        """A new table at ``params``, built in full."""
+        return BodyTable(*params, self.gaf, self.body_samples, self.n_theta, self.n_phi)
+
+    def _assemble(self, template, base, cols, params):
+        """The table at ``params`` from a projected half table and its Jacobian columns."""
+        return BodyTable.assembled(template, base, cols, params)
+
+    def _snapshot(self, params):
+        table = self._build(params)
         self.snapshots = (self.snapshots + [table])[-self.max_snapshots:]
         self._set_basis()
         return table
@@ -121,19 +129,54 @@ class BodyTableBasis:
             return None
         c, dcs = found
         combine = self._projection.combine
-        return BodyTable.assembled(template, combine(c), {k: combine(dc) for k, dc in dcs.items()}, params)
+        return self._assemble(template, combine(c), {k: combine(dc) for k, dc in dcs.items()}, params)
 
     def _rule_at_checks(self, template, params, diff):
         """``log R`` of the polar rule at the check entries and its derivatives in the
         parameters ``diff`` (:func:`rule_at_entries`)."""
         _, wi, wo = self._check
-        return rule_at_entries(self.gaf, self.body_samples, template.rule, wi, wo, params, diff)
+        return rule_at_entries(self.gaf, self.body_samples, template.rule, wi, wo, params, diff,
+                               model_of=template._model_of)
+
+
+class AnisoTableBasis(BodyTableBasis):
+    """Anisotropic body tables (:class:`~ilstd.il._body_aniso.BodyAnisoTable`) at any uniform
+    (σu, σv, γ, ni), projected onto stored snapshots where they reproduce the rule at check
+    entries of the 4-D half table (module docstring), else built; the isotropic table each
+    refers to comes from a :class:`BodyTableBasis` of its own.
+
+    **Arguments:** ``gaf``; ``body_samples``: the 4-D table's rule (default
+    :data:`~ilstd.il._body_aniso.DEFAULT_ANISO_SAMPLES`); ``iso_theta``, ``iso_phi``: the
+    isotropic table's grid; ``grid``: other keyword arguments of the 4-D tables (``n_theta``,
+    ``n_delta``, ``n_psi``); ``iso_samples``: the isotropic tables' rule; the others as for
+    :class:`BodyTableBasis`.
+    """
+
+    def __init__(self, gaf="smith", body_samples=None, iso_theta=DEFAULT_TABLE_THETA,
+                 iso_phi=DEFAULT_TABLE_PHI, *, grid=None, iso_samples=DEFAULT_BUILD_SAMPLES, **kw):
+        from ._body_aniso import DEFAULT_ANISO_SAMPLES
+        super().__init__(gaf, body_samples or DEFAULT_ANISO_SAMPLES, iso_theta, iso_phi, **kw)
+        self.grid = dict(grid or {})
+        self.iso = BodyTableBasis(gaf, iso_samples, iso_theta, iso_phi, **kw)
+
+    def _iso_table(self, params):
+        from ._body_aniso import BodyAnisoTable
+        return self.iso.table(BodyAnisoTable.mean_sigma(params), params[2], params[3])
+
+    def _build(self, params):
+        from ._body_aniso import BodyAnisoTable
+        return BodyAnisoTable(*params, gaf=self.gaf, body_samples=self.body_samples, iso_theta=self.n_theta,
+                              iso_phi=self.n_phi, iso=self._iso_table(params), **self.grid)
+
+    def _assemble(self, template, base, cols, params):
+        from ._body_aniso import BodyAnisoTable
+        return BodyAnisoTable.assembled(template, base, cols, params, self._iso_table(params))
 
 
 def check_entries_of(grid, t, n_check):
     """``(indices, wi, wo)`` of ``n_check`` entries of the half table of ``grid`` (array type
     ``t``), drawn once at random with a fixed seed."""
-    wi, wo, _ = grid.nodes(t)
+    wi, wo = grid.nodes(t)[:2]
     n_half = dr.width(wi.z)
     m = min(n_check, n_half)
     idx = np.sort(np.random.default_rng(0x1757D).choice(n_half, m, replace=False))
@@ -141,10 +184,11 @@ def check_entries_of(grid, t, n_check):
     return ui, dr.gather(type(wi), wi, ui), dr.gather(type(wo), wo, ui)
 
 
-def rule_at_entries(gaf, body_samples, rule, wi, wo, params, diff):
+def rule_at_entries(gaf, body_samples, rule, wi, wo, params, diff, model_of=None):
     """``log R`` of the polar rule ``rule`` at the table entries ``(wi, wo)`` for ``params``
     = [σ, γ, ni] and its derivatives in the parameters ``diff`` (forward mode), as float64
-    NumPy arrays; the rule evaluates its nodes as one wide array (one kernel per pass)."""
+    NumPy arrays; the rule evaluates its nodes as one wide array (one kernel per pass).
+    ``model_of(params)``: the model of other parameters (ni last), e.g. an anisotropic STD's."""
     from ..distributions import STD
     from ._model import InterfacedLambertian
     t = type(wi.z)
@@ -152,9 +196,12 @@ def rule_at_entries(gaf, body_samples, rule, wi, wo, params, diff):
     dr.make_opaque(*ps)
     for k in diff:
         dr.enable_grad(ps[k])
-    model = InterfacedLambertian(STD(ps[0], ps[1], validate=False), ps[2], 1.0, gaf=gaf,
-                                 body_samples=body_samples, body=rule, validate=False)
-    trans = (1 - fresnel_dielectric(wi.z, ps[2])) * (1 - fresnel_dielectric(wo.z, ps[2]))
+    if model_of is not None:
+        model = model_of(ps)
+    else:
+        model = InterfacedLambertian(STD(ps[0], ps[1], validate=False), ps[2], 1.0, gaf=gaf,
+                                     body_samples=body_samples, body=rule, validate=False)
+    trans = (1 - fresnel_dielectric(wi.z, ps[-1])) * (1 - fresnel_dielectric(wo.z, ps[-1]))
     log_r = dr.log(dr.maximum(model.body_integral(wi, wo) / trans, 1e-30))
     value = np.asarray(dr.detach(log_r), np.float64)
     jac = {}

@@ -181,16 +181,17 @@ class BodyTable:
             cols[k] = coef
         return cols
 
+    def _model_of(self, ps):
+        """The model of the parameters ``ps`` = [σ, γ, ni] with this table's rule and masking."""
+        from ..distributions import STD
+        from ._model import InterfacedLambertian
+        return InterfacedLambertian(STD(ps[0], ps[1], validate=False), ps[2], 1.0, gaf=self.gaf,
+                                    body_samples=self.body_samples, body=self.rule, validate=False)
+
     def _integrate(self, params, diff, wi, wo):
         """``(S, Q, [∂S/∂p], [∂Q/∂p])`` at the nodes ``(wi, wo)`` (:func:`integrate_ratio`
         for this table's isotropic STD)."""
-        from ..distributions import STD
-        from ._model import InterfacedLambertian
-
-        def model_of(ps):
-            return InterfacedLambertian(STD(ps[0], ps[1], validate=False), ps[2], 1.0, gaf=self.gaf,
-                                        body_samples=self.body_samples, body=self.rule, validate=False)
-        return integrate_ratio(self.rule, model_of, params, diff, wi, wo)
+        return integrate_ratio(self.rule, self._model_of, params, diff, wi, wo)
 
     @classmethod
     def assembled(cls, template, base, cols, params):
