@@ -218,6 +218,26 @@ def _tau_panels(bps, tmax, core):
     return e[:-1], e[1:]
 
 
+def _arc_ends(c, centre):
+    """The two ends ``centre ± arccos c`` of the arc where ``cos(φ − centre) > c`` (0 where
+    ``|c| ≥ 1``: no end on the circle)."""
+    ok = np.abs(c) < 1
+    ac = np.arccos(np.clip(c, -1, 1))
+    return [np.where(ok, centre + ac, 0.0), np.where(ok, centre - ac, 0.0)]
+
+
+def _phi_rule(cands, n, n_phi):
+    """Gauss–Legendre nodes and weights ``(φ, w)``, shape ``(n, K, n_phi)``, on each interval
+    of [0, 2π) between the sorted break points ``cands`` (a list of ``(n,)`` arrays)."""
+    br = np.mod(np.stack(cands, axis=1), 2 * math.pi)
+    br = np.sort(np.concatenate([np.zeros((n, 1)), br, np.full((n, 1), 2 * math.pi)], axis=1), axis=1)
+    a0, a1 = br[:, :-1], br[:, 1:]                          # (Nτ, K) intervals
+    y, wy = _gl(n_phi)
+    phi = 0.5 * (a1 - a0)[..., None] * (y + 1) + a0[..., None]        # (Nτ, K, nφ)
+    wphi = 0.5 * (a1 - a0)[..., None] * wy
+    return phi, wphi
+
+
 def body_integral_of(h_fun, i, o, sigma, gamma, n_tau=16, n_phi=24):
     """∫ h(m) D(m) dω_m over the upper hemisphere of m, for h(m) with kinks only
     where χ⁺(i·m), χ⁺(o·m) or the V-cavity ratios switch (see module docstring).
@@ -253,21 +273,13 @@ def body_integral_of(h_fun, i, o, sigma, gamma, n_tau=16, n_phi=24):
         for th, ph in ((ti, pi_), (to, po)):
             cot_t = math.cos(th) / math.sin(th) if th > 1e-12 else np.inf
             for c in (-cot_t * cot_m, cot_t * cot_m):      # χ⁺ edge; V-cavity ratio = 1
-                ok = np.abs(c) < 1
-                ac = np.arccos(np.clip(c, -1, 1))
-                cands.append(np.where(ok, ph + ac, 0.0))
-                cands.append(np.where(ok, ph - ac, 0.0))
+                cands += _arc_ends(c, ph)
     P = o[2] * i[0] - i[2] * o[0]
     Q = o[2] * i[1] - i[2] * o[1]
     if abs(P) + abs(Q) > 1e-14:                              # V-cavity ratios cross
         p0 = math.atan2(-P, Q)
         cands += [np.full_like(tau, p0), np.full_like(tau, p0 + math.pi)]
-    br = np.mod(np.stack(cands, axis=1), 2 * math.pi)
-    br = np.sort(np.concatenate([np.zeros((tau.size, 1)), br, np.full((tau.size, 1), 2 * math.pi)], axis=1), axis=1)
-    a0, a1 = br[:, :-1], br[:, 1:]                          # (Nτ, K) intervals
-    y, wy = _gl(n_phi)
-    phi = 0.5 * (a1 - a0)[..., None] * (y + 1) + a0[..., None]        # (Nτ, K, nφ)
-    wphi = 0.5 * (a1 - a0)[..., None] * wy
+    phi, wphi = _phi_rule(cands, tau.size, n_phi)
     sm = sin_m[:, None, None]
     m = np.stack([sm * np.cos(phi), sm * np.sin(phi), np.broadcast_to(cos_m[:, None, None], phi.shape)], axis=-1)
     val = h_fun(m)
@@ -327,21 +339,13 @@ def _body_integral_anisotropic(h_fun, i, o, sigma, gamma, n_tau, n_phi):
             if not tilted:
                 continue
             for c in (-vz / (rho * r), vz / (rho * r)):      # χ⁺ edge; V-cavity ratio = 1
-                ok = np.abs(c) < 1
-                ac = np.arccos(np.clip(c, -1, 1))
-                cands.append(np.where(ok, psi + ac, 0.0))
-                cands.append(np.where(ok, psi - ac, 0.0))
+                cands += _arc_ends(c, psi)
     P = o[2] * i[0] - i[2] * o[0]
     Q = o[2] * i[1] - i[2] * o[1]
     if abs(P) + abs(Q) > 1e-14:                              # V-cavity ratios cross
         p0 = math.atan2(-su * P, sv * Q)
         cands += [np.full_like(tau, p0), np.full_like(tau, p0 + math.pi)]
-    br = np.mod(np.stack(cands, axis=1), 2 * math.pi)
-    br = np.sort(np.concatenate([np.zeros((tau.size, 1)), br, np.full((tau.size, 1), 2 * math.pi)], axis=1), axis=1)
-    a0, a1 = br[:, :-1], br[:, 1:]                          # (Nτ, K) intervals
-    y, wy = _gl(n_phi)
-    phi = 0.5 * (a1 - a0)[..., None] * (y + 1) + a0[..., None]        # (Nτ, K, nφ)
-    wphi = 0.5 * (a1 - a0)[..., None] * wy
+    phi, wphi = _phi_rule(cands, tau.size, n_phi)
     r3 = rho[:, None, None]
     cx, cy = su * r3 * np.cos(phi), sv * r3 * np.sin(phi)
     nrm = np.hypot(1.0, np.hypot(cx, cy))                  # 1/cos θm = √(1 + ρ² σ(φ)²)

@@ -7,7 +7,7 @@ import pytest
 
 import drjit as dr
 import mitsuba as mi
-from drjit.llvm.ad import Array3f, Float
+from drjit.llvm.ad import Float
 
 from ilstd.distributions import STD
 from ilstd.il import InterfacedLambertian
@@ -15,21 +15,9 @@ from ilstd.il._body_aniso import BodyAnisoTable, default_n_psi
 from ilstd.il._body_basis import AnisoTableBasis
 from ilstd.il._body_quadrature import PolarBodyRule
 from ilstd.il._body_table import BodyTable
+from test_body_stack import _directions, _vec
 
 CONFIG = dict(sigma_u=0.12, sigma_v=0.36, gamma=2.5, ni=1.5, gaf="smith")
-
-
-def _directions(rng, n, grazing_share=3):
-    """Direction pairs up to 87°, one in ``grazing_share`` of them with both θ in 75–87°."""
-    lo = np.where(np.arange(n) % grazing_share == 0, 75.0, 0.0)
-    th = np.radians(rng.uniform(lo[:, None], 87.0, (n, 2)))
-    ph = rng.uniform(0, 2 * np.pi, (n, 2))
-    d = np.stack([np.sin(th) * np.cos(ph), np.sin(th) * np.sin(ph), np.cos(th)], -1)
-    return d[:, 0], d[:, 1]
-
-
-def _vec(a):
-    return Array3f(*[Float(np.ascontiguousarray(c)) for c in np.asarray(a, np.float32).T])
 
 
 def _rule_body(wi, wo, sigma_u, sigma_v, gamma, ni, gaf, nodes=960):

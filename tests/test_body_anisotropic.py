@@ -167,28 +167,34 @@ def test_body_derivatives_match_reference_differences(gaf):
     points = anisotropic_points(22, 24)
     points = _subset(points, points["gaf"] == gaf)
     points["ni"] = np.maximum(points["ni"], 1.002)      # room for the central difference
-    n = len(points["gaf"])
+    params = [Float(points[k]) for k in ("sigma_u", "sigma_v", "gamma", "ni")]
+    dr.enable_grad(*params)
+    bad = _derivative_mismatches(points, params, lambda: _ilstd_body_of_one_gaf(points, gaf, params))
+    assert not bad, "\n".join(bad)
+
+
+def _derivative_mismatches(points, params, body):
+    """The forward-mode derivatives of ``body()`` in ``params`` (σu, σv, γ, ni, one at a
+    time) against central differences of the reference at every point: a line for each one
+    whose elasticity ∂ log B/∂ log p misses by more than 1 % (0.01 where it is below 1)."""
     names = ("sigma_u", "sigma_v", "gamma", "ni")
     got = {}
-    params = [Float(points[k]) for k in names]
-    dr.enable_grad(*params)
-    for name, x in zip(names, params):                  # forward mode, one parameter at a time
-        y = _ilstd_body_of_one_gaf(points, gaf, params)
+    for name, x in zip(names, params):
+        y = body()
         dr.forward_from(x, flags=dr.ADFlag.ClearInterior | dr.ADFlag.ClearInput)
         got[name] = dr.grad(y).numpy()
     bad = []
-    for k in range(n):
+    for k in range(len(points["gaf"])):
         value = reference_body(points, k)
         for name in names:
             x = points[name][k]
             h = 1e-3 * (x if name.startswith("sigma") else min(1.0, x - 1.5) if name == "gamma" else 1.0)
             want = (reference_body(points, k, **{name: x + h}) - reference_body(points, k, **{name: x - h})) / (2 * h)
-            # the elasticity ∂ log B/∂ log p within 1 %, or within 0.01 where it is below 1
             scale = value / x
             if abs(got[name][k] - want) > 0.01 * max(abs(want), scale):
                 bad.append(f"{name}: elasticity {got[name][k] / scale:.5f} vs {want / scale:.5f} at "
                            + _describe(points, k, value, value))
-    assert not bad, "\n".join(bad)
+    return bad
 
 
 # ------------------------------------------------------------------ the anisotropic table
@@ -251,25 +257,9 @@ def test_table_derivatives_match_reference_differences(config):
     (docs/accuracy.md#anisotropic-table), which the rule-level test records."""
     p = _subset(_CONFIGS[config], np.arange(8))
     p["ni"] = np.maximum(p["ni"], 1.002)
-    names = ("sigma_u", "sigma_v", "gamma", "ni")
     params = _config_params(p, grad=True)
     table = _table_of(p, params)
-    got = {}
-    for name, x in zip(names, params):
-        y = table.eval(_vec(p["wi"]), _vec(p["wo"]))
-        dr.forward_from(x, flags=dr.ADFlag.ClearInterior | dr.ADFlag.ClearInput)
-        got[name] = dr.grad(y).numpy()
-    bad = []
-    for k in range(len(p["gaf"])):
-        value = reference_body(p, k)
-        for name in names:
-            x = p[name][k]
-            h = 1e-3 * (x if name.startswith("sigma") else min(1.0, x - 1.5) if name == "gamma" else 1.0)
-            want = (reference_body(p, k, **{name: x + h}) - reference_body(p, k, **{name: x - h})) / (2 * h)
-            scale = value / x
-            if abs(got[name][k] - want) > 0.01 * max(abs(want), scale):
-                bad.append(f"{name}: elasticity {got[name][k] / scale:.5f} vs {want / scale:.5f} at "
-                           + _describe(p, k, value, value))
+    bad = _derivative_mismatches(p, params, lambda: table.eval(_vec(p["wi"]), _vec(p["wo"])))
     assert not bad, "\n".join(bad)
 
 

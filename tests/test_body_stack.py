@@ -240,17 +240,23 @@ def test_gamma_stack_derivatives_match_reference_differences(gamma_stacks):
     dr.backward(dr.sum(y))
     per_param["gamma"] = dr.grad(gamma).numpy()
     for k in range(n):
-        params = dict(sigma=sigma, gamma=gamma0[k], ni=ni)
-        value = _ref_body(wi[k], wo[k], gaf=gaf, **params)
-        for name in ("sigma", "gamma", "ni"):
-            h = 1e-3 * params[name]
-            hi, lo = dict(params), dict(params)
-            hi[name] += h
-            lo[name] -= h
-            want = (_ref_body(wi[k], wo[k], gaf=gaf, **hi) - _ref_body(wi[k], wo[k], gaf=gaf, **lo)) / (2 * h)
-            got = per_param[name][k]
-            scale = value / params[name]
-            assert abs(got - want) <= 0.01 * max(abs(want), scale), (name, k, got, want, scale)
+        assert_elasticities_match(wi[k], wo[k], gaf, dict(sigma=sigma, gamma=gamma0[k], ni=ni),
+                                  {name: g[k] for name, g in per_param.items()})
+
+
+def assert_elasticities_match(wi, wo, gaf, params, got):
+    """The derivatives ``got`` ({name: ∂B/∂p}) of the body at one direction pair against
+    central differences (steps of 10⁻³ p) of the brute force at ``params`` (σ, γ, ni): the
+    elasticity ∂ log B/∂ log p within 1 %, or within 0.01 where it is below 1."""
+    value = _ref_body(wi, wo, gaf=gaf, **params)
+    for name, g in got.items():
+        h = 1e-3 * params[name]
+        hi, lo = dict(params), dict(params)
+        hi[name] += h
+        lo[name] -= h
+        want = (_ref_body(wi, wo, gaf=gaf, **hi) - _ref_body(wi, wo, gaf=gaf, **lo)) / (2 * h)
+        scale = value / params[name]
+        assert abs(g - want) <= 0.01 * max(abs(want), scale), (name, g, want, scale)
 
 
 def test_gamma_stack_rejects_bad_ranges():

@@ -13,8 +13,7 @@ import drjit as dr
 import mitsuba as mi
 from drjit.llvm.ad import Float
 
-import bsdf_reference as R
-from test_body_stack import _directions, _eval, _ref_body, _vec
+from test_body_stack import _directions, _eval, _ref_body, _vec, assert_elasticities_match
 from ilstd.distributions import STD
 from ilstd.il import InterfacedLambertian
 from ilstd.il._body_stack2d import BodySigmaGammaStack
@@ -122,17 +121,8 @@ def test_sigma_gamma_stack_derivatives_match_reference_differences(stacks):
     dr.backward(dr.sum(y))
     grads["sigma"], grads["gamma"] = dr.grad(sigma).numpy(), dr.grad(gamma).numpy()
     for k in range(n):
-        params = dict(sigma=sigma0[k], gamma=gamma0[k], ni=ni)
-        value = _ref_body(wi[k], wo[k], gaf=gaf, **params)
-        for name in ("sigma", "gamma", "ni"):
-            h = 1e-3 * params[name]
-            hi, lo = dict(params), dict(params)
-            hi[name] += h
-            lo[name] -= h
-            want = (_ref_body(wi[k], wo[k], gaf=gaf, **hi) - _ref_body(wi[k], wo[k], gaf=gaf, **lo)) / (2 * h)
-            got = grads[name][k]
-            scale = value / params[name]
-            assert abs(got - want) <= 0.01 * max(abs(want), scale), (name, k, got, want, scale)
+        assert_elasticities_match(wi[k], wo[k], gaf, dict(sigma=sigma0[k], gamma=gamma0[k], ni=ni),
+                                  {name: g[k] for name, g in grads.items()})
 
 
 def test_sigma_gamma_stack_rejects_bad_ranges():

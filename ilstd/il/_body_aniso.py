@@ -32,10 +32,9 @@ import math
 import drjit as dr
 
 from .._numerics.arrays import tangent
-from ..fresnel import fresnel_dielectric
 from ._body_quadrature import PolarBodyRule
 from ._body_table import (DEFAULT_BUILD_SAMPLES, DEFAULT_TABLE_PHI, DEFAULT_TABLE_THETA, THETA_MAX_DEG,
-                          BodyTable, _Grid, _vector3_t, integrate_ratio)
+                          BodyTable, _Grid, _vector3_t, body_from_ratio, integrate_ratio, ratio_columns)
 
 __all__ = ["BodyAnisoTable", "DEFAULT_ANISO_THETA", "DEFAULT_ANISO_DELTA", "DEFAULT_ANISO_SAMPLES",
            "default_n_psi"]
@@ -150,9 +149,7 @@ class _AnisoGrid:
         k, psi_w = self.psi_weights(wi, wo)
         res = 0
         for j, wj in enumerate(psi_w):
-            kj = k + (j + n - 1)
-            kj = dr.select(kj >= n, kj - n, kj)
-            kj = dr.select(kj >= n, kj - n, kj)
+            kj = (k + (j + n - 1)) % n           # nodes k − 1 … k + 2, periodic
             v = 0
             for off, wd in zip((0, self.n_psi), d_weights):
                 acc = 0
@@ -208,7 +205,6 @@ class BodyAnisoTable:
         self.jac_grid = self.grid if gaf == "vcavity" else \
             _AnisoGrid(base.resized(max(2, base.n_theta // 2), max(2, base.n_phi // 2)), int(n_psi))
         self.gaf, self.body_samples = gaf, body_samples
-        self.iso_theta, self.iso_phi = iso_theta, iso_phi
         self.rule = PolarBodyRule(body_samples)
         self.ni = ni
         self.iso = iso if iso is not None else \
@@ -225,7 +221,7 @@ class BodyAnisoTable:
         :class:`~ilstd.il._body_basis.AnisoTableBasis`)."""
         table = object.__new__(cls)
         table.__dict__.update({k: getattr(template, k) for k in
-                               ("grid", "jac_grid", "gaf", "body_samples", "iso_theta", "iso_phi", "rule")})
+                               ("grid", "jac_grid", "gaf", "body_samples", "rule")})
         table.ni, table.iso = params[3], iso
         table._nodes, table._base, table._cols = template._nodes, base, cols
         table._key = cls._params_key(params)
@@ -237,9 +233,7 @@ class BodyAnisoTable:
         """``√(σu σv)`` of ``params`` = [σu, σv, …]: the isotropic table's σ."""
         return dr.sqrt(params[0] * params[1])
 
-    @staticmethod
-    def _params_key(params):
-        return tuple(float(dr.detach(p)[0]) for p in params)
+    _params_key = staticmethod(BodyTable._params_key)
 
     def _model_of(self, ps):
         from ..distributions import STD
@@ -251,16 +245,9 @@ class BodyAnisoTable:
         """``log R`` at the half-grid nodes of ``grid`` and its Jacobian columns."""
         wa, wb, idx1, idx2 = grid.nodes(type(params[0]))
         s_val, q_val, s_jac, q_jac = integrate_ratio(self.rule, self._model_of, params, diff, wa, wb)
-        ratio = dr.maximum(s_val * q_val, 1e-30)
-        base = dr.log(ratio)
+        base = dr.log(dr.maximum(s_val * q_val, 1e-30))
         dr.eval(base)
-        cols = {}
-        for k, js, jq in zip(diff, s_jac, q_jac):
-            coef = (js * q_val + s_val * jq) / ratio
-            coef = dr.select(dr.isfinite(coef), coef, 0)   # no inf · 0 in the primal
-            dr.eval(coef)
-            cols[k] = coef
-        return (wa, wb, idx1, idx2), base, cols
+        return (wa, wb, idx1, idx2), base, ratio_columns(diff, s_val, q_val, s_jac, q_jac)
 
     def _build(self, params):
         t = type(params[0])
@@ -315,11 +302,8 @@ class BodyAnisoTable:
     def eval(self, wi, wo):
         """``B(i, o)`` (0 unless both directions are above the surface); ``wi``, ``wo`` in
         the frame of the roughness axes (x along σu)."""
-        ci, co = wi.z, wo.z
         log_r = self.grid.interp(self.values, wi, wo) + self.iso.grid.interp(self.iso.values, wi, wo)
-        trans = (1 - fresnel_dielectric(dr.maximum(ci, 0), self.ni)) * \
-            (1 - fresnel_dielectric(dr.maximum(co, 0), self.ni))
-        return dr.select((ci > 0) & (co > 0), dr.exp(log_r) * trans, 0)
+        return body_from_ratio(dr.exp(log_r), wi, wo, self.ni)
 
     def integral(self, model, wi, wo):
         """``B(i, o)`` as a body evaluator of ``model`` (:meth:`eval`; the table holds its

@@ -33,6 +33,7 @@ import numpy as np
 
 from .._numerics.reduced_basis import SnapshotProjection, check_settings
 from ..fresnel import fresnel_dielectric
+from ._body_aniso import DEFAULT_ANISO_SAMPLES, BodyAnisoTable
 from ._body_table import DEFAULT_BUILD_SAMPLES, DEFAULT_TABLE_PHI, DEFAULT_TABLE_THETA, BodyTable
 
 __all__ = ["BodyTableBasis", "rule_at_entries", "check_entries_of"]
@@ -154,22 +155,18 @@ class AnisoTableBasis(BodyTableBasis):
 
     def __init__(self, gaf="smith", body_samples=None, iso_theta=DEFAULT_TABLE_THETA,
                  iso_phi=DEFAULT_TABLE_PHI, *, grid=None, iso_samples=DEFAULT_BUILD_SAMPLES, **kw):
-        from ._body_aniso import DEFAULT_ANISO_SAMPLES
         super().__init__(gaf, body_samples or DEFAULT_ANISO_SAMPLES, iso_theta, iso_phi, **kw)
         self.grid = dict(grid or {})
         self.iso = BodyTableBasis(gaf, iso_samples, iso_theta, iso_phi, **kw)
 
     def _iso_table(self, params):
-        from ._body_aniso import BodyAnisoTable
         return self.iso.table(BodyAnisoTable.mean_sigma(params), params[2], params[3])
 
     def _build(self, params):
-        from ._body_aniso import BodyAnisoTable
         return BodyAnisoTable(*params, gaf=self.gaf, body_samples=self.body_samples, iso_theta=self.n_theta,
                               iso_phi=self.n_phi, iso=self._iso_table(params), **self.grid)
 
     def _assemble(self, template, base, cols, params):
-        from ._body_aniso import BodyAnisoTable
         return BodyAnisoTable.assembled(template, base, cols, params, self._iso_table(params))
 
 

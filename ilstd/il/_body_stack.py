@@ -30,8 +30,7 @@ from __future__ import annotations
 import drjit as dr
 
 from .._numerics.interpolation import LogNodes
-from ..fresnel import fresnel_dielectric
-from ._body_table import DEFAULT_BUILD_SAMPLES, DEFAULT_TABLE_PHI, DEFAULT_TABLE_THETA, BodyTable
+from ._body_table import DEFAULT_BUILD_SAMPLES, DEFAULT_TABLE_PHI, DEFAULT_TABLE_THETA, BodyTable, body_from_ratio
 
 __all__ = ["BodySigmaStack", "BodyGammaStack", "DEFAULT_LOG_SIGMA_STEP", "DEFAULT_LOG_GAMMA_STEP"]
 
@@ -108,10 +107,7 @@ class _BodyStack:
         first, weights = self.nodes.weights(x)
         size = self.grid.n_theta * self.grid.n_theta * self.grid.n_phi
         log_r = self.grid.interp_stack(self.values, wi, wo, first * size, size, weights)
-        ci, co = wi.z, wo.z
-        trans = (1 - fresnel_dielectric(dr.maximum(ci, 0), self.ni)) * \
-            (1 - fresnel_dielectric(dr.maximum(co, 0), self.ni))
-        return dr.select((ci > 0) & (co > 0), dr.exp(log_r) * trans, 0)
+        return body_from_ratio(dr.exp(log_r), wi, wo, self.ni)
 
     def integral(self, model, wi, wo):
         """``B(i, o)`` as a body evaluator of ``model``: its distribution's per-lane

@@ -45,12 +45,11 @@ import numpy as np
 
 from .._numerics.interpolation import LogNodes
 from .._numerics.reduced_basis import SnapshotProjection, check_settings, elasticities_close
-from ..fresnel import fresnel_dielectric
 from ._body_basis import DEFAULT_CHECK_ENTRIES, DEFAULT_JACOBIAN_TOL, check_entries_of, rule_at_entries
 from ._body_quadrature import PolarBodyRule
 from ._body_stack import DEFAULT_LOG_GAMMA_STEP, DEFAULT_LOG_SIGMA_STEP
 from ._body_table import (DEFAULT_BUILD_SAMPLES, DEFAULT_TABLE_PHI, DEFAULT_TABLE_THETA,
-                          THETA_MAX_DEG, BodyTable, _Grid)
+                          THETA_MAX_DEG, BodyTable, _Grid, body_from_ratio)
 
 __all__ = ["BodySigmaGammaStack", "DEFAULT_STACK2D_VALUE_TOL"]
 
@@ -212,10 +211,7 @@ class BodySigmaGammaStack:
                 for j, c in terms:
                     v = dr.fma(c, dr.gather(t, self.values, base + j), v)
                 log_r = dr.fma(wc * w, v, log_r)
-        ci, co = wi.z, wo.z
-        trans = (1 - fresnel_dielectric(dr.maximum(ci, 0), self.ni)) * \
-            (1 - fresnel_dielectric(dr.maximum(co, 0), self.ni))
-        return dr.select((ci > 0) & (co > 0), dr.exp(log_r) * trans, 0)
+        return body_from_ratio(dr.exp(log_r), wi, wo, self.ni)
 
     def integral(self, model, wi, wo):
         """``B(i, o)`` as a body evaluator of ``model``: its distribution's per-lane σ and

@@ -168,18 +168,8 @@ class BodyTable:
         return self._attach(params)
 
     def _columns(self, diff, s_val, q_val, s_jac, q_jac):
-        """``∂(log) R/∂p`` for the parameters ``diff`` from the sums and their derivatives."""
-        ratio = s_val * q_val
-        scale = 1 / dr.maximum(ratio, 1e-30) if self.log else 1
-        cols = {}
-        for k, js, jq in zip(diff, s_jac, q_jac):
-            coef = (js * q_val + s_val * jq) * scale
-            # An entry whose derivative is not finite (a node at a singular point of a
-            # kernel's derivative) gets none: ``inf · 0`` would make the primal NaN.
-            coef = dr.select(dr.isfinite(coef), coef, 0)
-            dr.eval(coef)
-            cols[k] = coef
-        return cols
+        """``∂(log) R/∂p`` for the parameters ``diff`` (:func:`ratio_columns`)."""
+        return ratio_columns(diff, s_val, q_val, s_jac, q_jac, self.log)
 
     def _model_of(self, ps):
         """The model of the parameters ``ps`` = [σ, γ, ni] with this table's rule and masking."""
@@ -247,18 +237,37 @@ class BodyTable:
     def eval(self, wi, wo):
         """``B(i, o)`` by interpolation of the (log) ratio table (0 unless both
         directions are above the surface)."""
-        ci, co = wi.z, wo.z
         res = self.grid.interp(self.values, wi, wo)
-        if self.log:
-            res = dr.exp(res)
-        trans = (1 - fresnel_dielectric(dr.maximum(ci, 0), self.ni)) * \
-            (1 - fresnel_dielectric(dr.maximum(co, 0), self.ni))
-        return dr.select((ci > 0) & (co > 0), res * trans, 0)
+        return body_from_ratio(dr.exp(res) if self.log else res, wi, wo, self.ni)
 
     def integral(self, model, wi, wo):
         """``B(i, o)`` as a body evaluator of ``model`` (:meth:`eval`; the table holds
         its own σ, γ, ni and masking)."""
         return self.eval(wi, wo)
+
+
+def body_from_ratio(ratio, wi, wo, ni):
+    """``B = R · T(cos θi) T(cos θo)`` from the tabulated ratio ``R``, with the exact
+    Fresnel transmissions (0 unless both directions are above the surface)."""
+    ci, co = wi.z, wo.z
+    trans = (1 - fresnel_dielectric(dr.maximum(ci, 0), ni)) * (1 - fresnel_dielectric(dr.maximum(co, 0), ni))
+    return dr.select((ci > 0) & (co > 0), ratio * trans, 0)
+
+
+def ratio_columns(diff, s_val, q_val, s_jac, q_jac, log=True):
+    """``∂ log R/∂p`` (``∂R/∂p`` when not ``log``) for the parameter indices ``diff``, from
+    the two factors of ``R = S · Q`` and their derivatives (:func:`integrate_ratio`)."""
+    ratio = s_val * q_val
+    scale = 1 / dr.maximum(ratio, 1e-30) if log else 1
+    cols = {}
+    for k, js, jq in zip(diff, s_jac, q_jac):
+        coef = (js * q_val + s_val * jq) * scale
+        # An entry whose derivative is not finite (a node at a singular point of a
+        # kernel's derivative) gets none: ``inf · 0`` would make the primal NaN.
+        coef = dr.select(dr.isfinite(coef), coef, 0)
+        dr.eval(coef)
+        cols[k] = coef
+    return cols
 
 
 def integrate_ratio(rule, model_of, params, diff, wi, wo):
