@@ -336,7 +336,7 @@ class CompensationStack2D:
         e_i = dr.clip(self._e1(terms, ci), 0, 1)
         e_o = dr.clip(self._e1(terms, co), 0, 1)
         t = type(ci)
-        e_avg = 0
+        e_avg = dr.zeros(t, dr.width(ci))
         for level, w in terms:
             e_avg = e_avg + w * dr.gather(t, self._e_avg, level)
         val = (1 - e_i) * (1 - e_o) / (math.pi * dr.maximum(1 - e_avg, 1e-6)) * co
