@@ -14,9 +14,13 @@ Catmull-Rom cubic through the 4 × 4 nearest slices:
 ``c_j`` the weights of :meth:`LogNodes.weights <ilstd._numerics.interpolation.LogNodes.weights>`;
 the ``(θi, θo, φ)`` cell and its weights (:meth:`_Grid._cell
 <ilstd.il._body_table._Grid._cell>`) are computed once for the 16 slices.  The stack stores
-the slices interleaved, entry-major (``values[e · S + s]``, slice ``s = a · n_γ + b``), so
-that the 16 slices of one table entry lie within a few cache lines: the 96 gathers per
-lane touch about 20 lines instead of 96.
+the slices interleaved, entry-major, in rows of γ slices padded to a multiple of 4
+(``values[(e · n_σ + a) · row + b]``, slice ``a · n_γ + b``), so that the four γ slices of
+one σ node lie in two aligned packets of 4: each of the 6 corners of the
+``(θi, θo, φ)`` lookup takes 4 σ rows × 2 packet gathers (``dr.gather`` of a 4-vector),
+their 8 values weighted by the four γ weights shifted to the window
+(:func:`_shifted_weights`, zeros elsewhere) — 48 packet loads per lane instead of 96
+single gathers.
 
 * Differentiable in the per-lane σ and γ (through the weights) and, through each slice's
   Jacobian column, in ni; exactly reciprocal (each slice is); a σ or γ outside the
@@ -49,7 +53,7 @@ from ._body_basis import DEFAULT_CHECK_ENTRIES, DEFAULT_JACOBIAN_TOL, check_entr
 from ._body_quadrature import PolarBodyRule
 from ._body_stack import DEFAULT_LOG_GAMMA_STEP, DEFAULT_LOG_SIGMA_STEP
 from ._body_table import (DEFAULT_BUILD_SAMPLES, DEFAULT_TABLE_PHI, DEFAULT_TABLE_THETA,
-                          THETA_MAX_DEG, BodyTable, _Grid, body_from_ratio)
+                          THETA_MAX_DEG, BodyTable, _Grid, body_from_ratio, float_array_t)
 
 __all__ = ["BodySigmaGammaStack", "DEFAULT_STACK2D_VALUE_TOL"]
 
@@ -160,15 +164,29 @@ class BodySigmaGammaStack:
                 miss = max(miss, math.inf)
         return miss
 
+    @property
+    def row(self) -> int:
+        """Stored γ slices per σ node: ``n_γ`` rounded up to a multiple of 4 (the padding
+        is zeros)."""
+        return -(-self.gamma_nodes.n // 4) * 4
+
     def _stack(self):
-        """The slices interleaved entry-major: ``values[e · S + s] = slice_s[e]``."""
-        n = len(self.slices)
-        stacked = dr.concat([s.values for s in self.slices]) if n > 1 else self.slices[0].values
-        if n > 1:
-            u_t = dr.uint32_array_t(type(stacked))
-            idx = dr.arange(u_t, dr.width(stacked))
-            entry = idx // n
-            stacked = dr.gather(type(stacked), stacked, (idx - entry * n) * (dr.width(stacked) // n) + entry)
+        """The slices interleaved entry-major in rows of :attr:`row` γ slices:
+        ``values[(e · n_σ + a) · row + b] = slice_{a · n_γ + b}[e]`` (0 for ``b ≥ n_γ``),
+        and 4 zeros at the end (the last entry's packets may reach past its row)."""
+        t = type(self.slices[0].values)
+        u_t = dr.uint32_array_t(t)
+        n_e = dr.width(self.slices[0].values)
+        n_g, row = self.gamma_nodes.n, self.row
+        flat = dr.concat([s.values for s in self.slices] + [dr.zeros(t, 1)])
+        per_entry = self.sigma_nodes.n * row
+        idx = dr.arange(u_t, n_e * per_entry + 4)
+        entry = idx // per_entry
+        a = (idx - entry * per_entry) // row
+        b = idx - entry * per_entry - a * row
+        zero = u_t(len(self.slices) * n_e)
+        src = dr.select((b < n_g) & (entry < n_e), (a * n_g + b) * n_e + entry, zero)
+        stacked = dr.gather(t, flat, src)
         dr.make_opaque(stacked)
         return stacked
 
@@ -197,19 +215,28 @@ class BodySigmaGammaStack:
         """``B(i, o)`` at the per-lane ``sigma`` and ``gamma`` (0 unless both directions are
         above the surface)."""
         t = type(wi.z)
+        packet = float_array_t(t, 4)
         fs, ws = self.sigma_nodes.weights(sigma)
         fg, wg = self.gamma_nodes.weights(gamma)
-        n_g, n_s = self.gamma_nodes.n, self.n_slices
-        first = fs * n_g + fg
-        terms = [(a * n_g + b, ca * cb) for a, ca in enumerate(ws) for b, cb in enumerate(wg)]
+        shift = fg & 3
+        window = _shifted_weights(wg, shift)
+        quads = self.row // 4                      # packets of 4 per σ row
+        first = fs * quads + (fg - shift) // 4
+        per_entry = self.sigma_nodes.n * quads
         corners, weights, phi_weights = self.grid._cell(wi, wo)
         log_r = 0
         for off, wc in zip((0, 1), phi_weights):
             for idx, w in zip(corners, weights):
-                base = (idx + off) * n_s + first
+                base = (idx + off) * per_entry + first
                 v = 0
-                for j, c in terms:
-                    v = dr.fma(c, dr.gather(t, self.values, base + j), v)
+                for a, ca in enumerate(ws):
+                    lo = dr.gather(packet, self.values, base + a * quads)
+                    hi = dr.gather(packet, self.values, base + a * quads + 1)
+                    g = 0
+                    for j in range(4):
+                        g = dr.fma(window[j], lo[j], g)
+                        g = dr.fma(window[4 + j], hi[j], g)
+                    v = dr.fma(ca, g, v)
                 log_r = dr.fma(wc * w, v, log_r)
         return body_from_ratio(dr.exp(log_r), wi, wo, self.ni)
 
@@ -218,3 +245,17 @@ class BodySigmaGammaStack:
         γ; ni and the masking are the stack's."""
         dist = model.distribution
         return self.eval(wi, wo, dist.sigma_u, dist.gamma)
+
+
+def _shifted_weights(weights, shift):
+    """The four Catmull-Rom ``weights`` placed at ``shift … shift + 3`` (``shift`` ∈ 0…3 per
+    lane) in a window of 8 (zeros elsewhere): the weights of the two aligned packets of 4
+    that hold the four γ slices."""
+    out = []
+    for j in range(8):
+        v = 0
+        for s in range(4):
+            if 0 <= j - s < 4:
+                v = dr.select(shift == s, weights[j - s], v)
+        out.append(v)
+    return out

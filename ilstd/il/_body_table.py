@@ -470,6 +470,12 @@ class _Grid:
 
 def _vector3_t(t):
     """The 3-vector type of float array type ``t`` (same backend, precision, AD)."""
+    return float_array_t(t, 3)
+
+
+def float_array_t(t, n):
+    """The ``n``-component static array type of float array type ``t`` (same backend,
+    precision, AD; ``n`` = 2, 3 or 4)."""
     import drjit
     backend = dr.backend_v(t)
     ad = dr.is_diff_v(t)
@@ -477,4 +483,4 @@ def _vector3_t(t):
     mod = {dr.JitBackend.LLVM: drjit.llvm, dr.JitBackend.CUDA: drjit.cuda}[backend]
     if ad:
         mod = mod.ad
-    return mod.Array3f64 if double else mod.Array3f
+    return getattr(mod, f"Array{n}f64" if double else f"Array{n}f")
