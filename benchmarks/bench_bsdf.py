@@ -47,7 +47,9 @@ Usage::
     DRJIT_LIBLLVM_PATH=/usr/lib/x86_64-linux-gnu/libLLVM.so.19.1 \\
         .venv/bin/python benchmarks/bench_bsdf.py [--res 256] [--spp 64] [--reps 5]
 
-``--quick`` runs a 64×64 / 8 spp smoke version.  The run takes a few minutes at
+The render table's memory column is the growth of the process's resident memory over a
+case's load and first render (its tables and kernels).  ``--threads N`` sets Dr.Jit's worker
+threads.  ``--quick`` runs a 64×64 / 8 spp smoke version.  The run takes a few minutes at
 the default size; it is not part of CI.
 """
 from __future__ import annotations
@@ -140,6 +142,7 @@ def bench_renders(mats, res, spp, reps, max_depth=6):
     out = {}
     scenes = {}
     for name, mat in mats.items():
+        rss0 = _rss_mb()
         t0 = time.perf_counter()
         scenes[name] = make_scene(mat, res=res, integrator="path", max_depth=max_depth)
         dr.sync_thread()
@@ -149,8 +152,10 @@ def bench_renders(mats, res, spp, reps, max_depth=6):
         dr.eval(img)
         dr.sync_thread()
         first = time.perf_counter() - t0
-        out[name] = dict(load=load, first=first, all=[], mean=float(dr.mean(img, axis=None).array[0]))
-        print(f"#   {name}: load {load:.2f} s, first render {first:.2f} s", flush=True)
+        out[name] = dict(load=load, first=first, all=[], mean=float(dr.mean(img, axis=None).array[0]),
+                         memory=_rss_mb() - rss0)
+        print(f"#   {name}: load {load:.2f} s, first render {first:.2f} s, "
+              f"memory +{out[name]['memory']:.0f} MB", flush=True)
     for i in range(reps):
         for name, scene in scenes.items():
             t0 = time.perf_counter()
@@ -263,6 +268,17 @@ def body_accuracy(body_samples_list, gaf="smith"):
     return out
 
 
+def _rss_mb():
+    """The process's resident memory (MB; 0 where /proc is not available)."""
+    try:
+        for line in open("/proc/self/status"):
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1]) / 1024
+    except OSError:
+        pass
+    return 0.0
+
+
 def machine():
     cpu = "?"
     try:
@@ -293,6 +309,7 @@ def main(argv=None):
     ap.add_argument("--prb-only", action="store_true", help="only the prb forward+backward passes")
     ap.add_argument("--no-prb", action="store_true", help="no prb forward+backward passes")
     ap.add_argument("--quick", action="store_true", help="64x64, 8 spp, 2^18 eval queries, 2 reps")
+    ap.add_argument("--threads", type=int, default=0, help="Dr.Jit worker threads (0: its default)")
     args = ap.parse_args(argv)
     if args.quick:
         args.res, args.spp, args.reps, args.eval_log2, args.prb_res, args.prb_spp = 64, 8, 2, 18, 32, 8
@@ -300,6 +317,8 @@ def main(argv=None):
 
     import drjit as dr
     import mitsuba as mi
+    if args.threads:
+        dr.set_thread_count(args.threads)
     mi.set_variant(args.variant)
     import ilstd
     ilstd.register()
@@ -322,13 +341,13 @@ def main(argv=None):
         rows = bench_renders({name: mats[name] for name in cases}, args.res, args.spp, args.reps)
         ref = rows.get("roughplastic")
         print("\n| case | load (s) | first (s, compile) | median (s) | min (s) | ratio vs roughplastic "
-              "(median / min) | mean pixel |")
-        print("|---|---|---|---|---|---|---|")
+              "(median / min) | mean pixel | memory (MB) |")
+        print("|---|---|---|---|---|---|---|---|")
         for name in cases:
             r = rows[name]
             ratio = f"{r['median'] / ref['median']:.2f}x / {r['min'] / ref['min']:.2f}x" if ref else "-"
             print(f"| {name} | {r['load']:.2f} | {r['first']:.2f} | {r['median']:.3f} | {r['min']:.3f} | {ratio} | "
-                  f"{r['mean']:.4f} |", flush=True)
+                  f"{r['mean']:.4f} | {r['memory']:.0f} |", flush=True)
         print("# all times (s): " + "; ".join(f"{n}: " + ", ".join(f"{x:.3f}" for x in rows[n]["all"])
                                              for n in cases))
 
