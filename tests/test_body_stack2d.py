@@ -17,6 +17,7 @@ from test_body_stack import _directions, _eval, _ref_body, _vec, assert_elastici
 from ilstd.distributions import STD
 from ilstd.il import InterfacedLambertian
 from ilstd.il._body_stack2d import BodySigmaGammaStack
+from ilstd.il._body_table import body_from_ratio
 
 #: The small stack of the fast tier (4 × 4 slices), and the full ranges of the slow one.
 SMALL = ("smith", 1.5, (0.28, 0.32), (2.4, 2.6))
@@ -123,6 +124,62 @@ def test_sigma_gamma_stack_derivatives_match_reference_differences(stacks):
     for k in range(n):
         assert_elasticities_match(wi[k], wo[k], gaf, dict(sigma=sigma0[k], gamma=gamma0[k], ni=ni),
                                   {name: g[k] for name, g in grads.items()})
+
+
+#: A coarse stack over a wide γ range: 10 γ nodes (rows padded to 12; the first γ node of a
+#: lane at every offset 0–3 within its packet of 4), on a 16³ table grid (cheap to build).
+PACKED = ("smith", 1.5, (0.28, 0.32), (1.6, 3.0))
+
+
+def _slice_interpolant(stack, wi, wo, sigma, gamma):
+    """``B`` by the tensor Catmull-Rom of the stack's slices, each interpolated on its own
+    (``_Grid.interp``) and gathered slice by slice: the interpolant the packed lookup
+    evaluates, computed independently of its layout."""
+    fs, ws = stack.sigma_nodes.weights(sigma)
+    fg, wg = stack.gamma_nodes.weights(gamma)
+    n_g = stack.gamma_nodes.n
+    per_slice = [stack.grid.interp(sl.values, wi, wo) for sl in stack.slices]
+    log_r = 0
+    for a, ca in enumerate(ws):
+        for b, cb in enumerate(wg):
+            k = (fs + a) * n_g + fg + b
+            v = 0
+            for j, p in enumerate(per_slice):
+                v = dr.select(k == j, p, v)
+            log_r = log_r + ca * cb * v
+    return body_from_ratio(dr.exp(log_r), wi, wo, stack.ni)
+
+
+def test_sigma_gamma_stack_packed_lookup_is_the_slice_interpolant():
+    """The packed lookup (rows of γ slices padded to 4, two packet gathers per σ row and
+    corner) against the slice-by-slice tensor Catmull-Rom, per lane, at σ and γ also beyond
+    the ranges; and its per-lane ∂/∂σ, ∂/∂γ (reverse mode through the shifted γ weights)
+    against central differences of that interpolant."""
+    gaf, ni, sr, gr = PACKED
+    nn = dr.opaque(Float, ni)
+    stack = BodySigmaGammaStack(*sr, *gr, nn, gaf, n_theta=16, n_phi=16)
+    assert stack.gamma_nodes.n == 10 and stack.row == 12
+    rng = np.random.default_rng(36)
+    n = 4000
+    wi, wo = (_vec(d) for d in _pairs(rng, n))
+    s0, g0 = _lanes(rng, n, (0.25, 0.36), (1.55, 3.4))
+    first = stack.gamma_nodes.weights(Float(g0))[0].numpy()
+    assert set(first % 4) == {0, 1, 2, 3}
+    sigma, gamma = Float(s0), Float(g0)
+    dr.enable_grad(sigma, gamma)
+    got = stack.eval(wi, wo, sigma, gamma)
+    dr.backward(dr.sum(got))
+    want = _slice_interpolant(stack, wi, wo, Float(s0), Float(g0)).numpy()
+    np.testing.assert_allclose(got.numpy(), want, rtol=2e-6, atol=1e-30)
+    inside = (s0 > 1.002 * sr[0]) & (s0 < 0.998 * sr[1]) & (g0 > gr[0] + 2e-3) & (g0 < 0.998 * gr[1])   # not clamped
+    for name, grad, h in (("sigma", dr.grad(sigma).numpy(), 1e-3 * s0), ("gamma", dr.grad(gamma).numpy(), 1e-3 * g0)):
+        step = [h if name == "sigma" else 0, h if name == "gamma" else 0]
+        hi = _slice_interpolant(stack, wi, wo, Float(s0 + step[0]), Float(g0 + step[1])).numpy()
+        lo = _slice_interpolant(stack, wi, wo, Float(s0 - step[0]), Float(g0 - step[1])).numpy()
+        fd = (hi - lo) / (2 * h)
+        scale = want / np.where(name == "sigma", s0, g0)
+        err = np.abs(grad - fd)[inside] / np.maximum(np.abs(fd), scale)[inside]
+        assert err.max() < 1e-2, (name, err.max())
 
 
 def test_sigma_gamma_stack_rejects_bad_ranges():
