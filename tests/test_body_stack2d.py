@@ -132,13 +132,13 @@ PACKED = ("smith", 1.5, (0.28, 0.32), (1.6, 3.0))
 
 
 def _slice_interpolant(stack, wi, wo, sigma, gamma):
-    """``B`` by the tensor Catmull-Rom of the stack's slices, each interpolated on its own
-    (``_Grid.interp``) and gathered slice by slice: the interpolant the packed lookup
-    evaluates, computed independently of its layout."""
+    """``B`` by the tensor Catmull-Rom of the stack's slices (at an ni without AD), each
+    expanded to its full table and interpolated on its own (``_Grid.interp``), slice by slice:
+    the interpolant the packed lookup evaluates, computed independently of its layout."""
     fs, ws = stack.sigma_nodes.weights(sigma)
     fg, wg = stack.gamma_nodes.weights(gamma)
     n_g = stack.gamma_nodes.n
-    per_slice = [stack.grid.interp(sl.values, wi, wo) for sl in stack.slices]
+    per_slice = [stack.grid.interp(dr.gather(Float, sl._base, sl._full_idx), wi, wo) for sl in stack.slices]
     log_r = 0
     for a, ca in enumerate(ws):
         for b, cb in enumerate(wg):

@@ -100,7 +100,7 @@ class BodySigmaGammaStack:
         self.slices, self.built_slices = self._build(ni, [b for b in basis if self._compatible(b)])
         self.built = sum(1 for s in self.slices if any(s is b for b in self.built_slices))
         self.projected = len(self.slices) - self.built
-        self.values = self._stack()
+        self.values = self._stack(ni)
 
     # ------------------------------------------------------------------ build
     def _compatible(self, table):
@@ -150,7 +150,7 @@ class BodySigmaGammaStack:
         for k, (c, dcs) in found.items():
             base = proj.combine(c)
             cols = {j: proj.combine(dc) for j, dc in dcs.items()}
-            slices[k] = BodyTable.assembled(template, base, cols, nodes[k])
+            slices[k] = BodyTable.assembled(template, base, cols, nodes[k], full=False)
         # the basis kept for the next stack: the most recent built tables, at most one per slice
         return slices, built[-len(slices):]
 
@@ -170,22 +170,28 @@ class BodySigmaGammaStack:
         is zeros)."""
         return -(-self.gamma_nodes.n // 4) * 4
 
-    def _stack(self):
-        """The slices interleaved entry-major in rows of :attr:`row` γ slices:
+    def _stack(self, ni):
+        """The slices' full tables at ni (:meth:`BodyTable.half`, gathered through the index
+        map), interleaved entry-major in rows of :attr:`row` γ slices:
         ``values[(e · n_σ + a) · row + b] = slice_{a · n_γ + b}[e]`` (0 for ``b ≥ n_γ``),
-        and 4 zeros at the end (the last entry's packets may reach past its row)."""
-        t = type(self.slices[0].values)
+        and 4 zeros at the end (the last entry's packets may reach past its row).  No
+        slice's full table is kept: the stack is gathered from the half tables."""
+        t = type(ni)
         u_t = dr.uint32_array_t(t)
-        n_e = dr.width(self.slices[0].values)
+        halves = [sl.half([dr.opaque(t, s), dr.opaque(t, g), ni])
+                  for sl, (s, g) in zip(self.slices, self.node_params())]
+        full_idx = self.slices[0]._full_idx
+        n_half, n_e = dr.width(halves[0]), dr.width(full_idx)
         n_g, row = self.gamma_nodes.n, self.row
-        flat = dr.concat([s.values for s in self.slices] + [dr.zeros(t, 1)])
+        flat = dr.concat(halves + [dr.zeros(t, 1)])
         per_entry = self.sigma_nodes.n * row
         idx = dr.arange(u_t, n_e * per_entry + 4)
         entry = idx // per_entry
         a = (idx - entry * per_entry) // row
         b = idx - entry * per_entry - a * row
-        zero = u_t(len(self.slices) * n_e)
-        src = dr.select((b < n_g) & (entry < n_e), (a * n_g + b) * n_e + entry, zero)
+        valid = (b < n_g) & (entry < n_e)
+        half_entry = dr.gather(u_t, full_idx, dr.minimum(entry, n_e - 1))
+        src = dr.select(valid, (a * n_g + b) * n_half + half_entry, u_t(len(halves) * n_half))
         stacked = dr.gather(t, flat, src)
         dr.make_opaque(stacked)
         return stacked
@@ -202,12 +208,9 @@ class BodySigmaGammaStack:
                    for sl, (s, g) in zip(self.slices, self.node_params()))
 
     def rebind(self, ni):
-        """Re-attach the slices to (a new AD variable of) the same ni."""
-        t = type(ni)
-        for sl, (s, g) in zip(self.slices, self.node_params()):
-            sl.rebind(dr.opaque(t, s), dr.opaque(t, g), ni)
+        """Re-attach the stack to (a new AD variable of) the same ni."""
         self.ni = ni
-        self.values = self._stack()
+        self.values = self._stack(ni)
         return self
 
     # ------------------------------------------------------------------ eval

@@ -184,34 +184,41 @@ class BodyTable:
         return integrate_ratio(self.rule, self._model_of, params, diff, wi, wo)
 
     @classmethod
-    def assembled(cls, template, base, cols, params):
+    def assembled(cls, template, base, cols, params, full=True):
         """A table of ``template``'s grid, rule and masking from a given half table
         ``base`` of ``log R`` (or ``R``) and its Jacobian columns ``cols`` ({parameter
         index: column}) at ``params`` = [σ, γ, ni], attached to their AD graph as a built
-        one is (used by :class:`~ilstd.il._body_basis.BodyTableBasis`)."""
+        one is (used by :class:`~ilstd.il._body_basis.BodyTableBasis`).  ``full=False``
+        keeps the half table only (``values`` is None; for a stack that gathers the full
+        tables from :meth:`half` itself)."""
         table = object.__new__(cls)
         table.__dict__.update({k: getattr(template, k) for k in
                                ("grid", "jac_grid", "log", "gaf", "body_samples", "rule")})
         table.ni = params[2]
         table._base, table._cols, table._full_idx = base, cols, template._full_idx
         table._key = cls._params_key(params)
-        table.values = table._attach(params)
+        table.values = table._attach(params) if full else None
         return table
 
     @staticmethod
     def _params_key(params):
         return tuple(float(dr.detach(p)[0]) for p in params)
 
-    def _attach(self, params):
-        """The full table from the stored half table, attached to the AD graph of the
-        parameters that carry AD: ``R + Σ_p ∂R/∂p (p − detach(p))``."""
+    def half(self, params):
+        """The stored half table ``θi ≤ θo`` attached to the AD graph of the parameters
+        ``params`` = [σ, γ, ni] that carry AD: ``R + Σ_p ∂R/∂p (p − detach(p))``."""
         value = self._base
         t = type(value)
         for k, coef in self._cols.items():
             p = params[k]
             if dr.grad_enabled(p):
                 value = t(value) + coef * tangent(p)
-        values = dr.gather(t, value, self._full_idx)
+        return value
+
+    def _attach(self, params):
+        """The full table from :meth:`half` (gathered through the index map)."""
+        value = self.half(params)
+        values = dr.gather(type(value), value, self._full_idx)
         dr.make_opaque(values)
         return values
 
