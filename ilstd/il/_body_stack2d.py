@@ -15,8 +15,9 @@ Catmull-Rom cubic through the 4 × 4 nearest slices:
 the ``(θi, θo, φ)`` cell and its weights (:meth:`_Grid._cell
 <ilstd.il._body_table._Grid._cell>`) are computed once for the 16 slices.  The stack stores
 the slices interleaved, entry-major, in rows of γ slices padded to a multiple of 4
-(``values[(e · n_σ + a) · row + b]``, slice ``a · n_γ + b``), so that the four γ slices of
-one σ node lie in two aligned packets of 4: each of the 6 corners of the
+(``values[(e · n_σ + a) · row + b]``, slice ``a · n_γ + b``; ``e`` an entry of the half
+table ``θi ≤ θo``: the lookup sorts the two θ, so only that half is stored), so that the
+four γ slices of one σ node lie in two aligned packets of 4: each of the 6 corners of the
 ``(θi, θo, φ)`` lookup takes 4 σ rows × 2 packet gathers (``dr.gather`` of a 4-vector),
 their 8 values weighted by the four γ weights shifted to the window
 (:func:`_shifted_weights`, zeros elsewhere) — 48 packet loads per lane instead of 96
@@ -171,17 +172,16 @@ class BodySigmaGammaStack:
         return -(-self.gamma_nodes.n // 4) * 4
 
     def _stack(self, ni):
-        """The slices' full tables at ni (:meth:`BodyTable.half`, gathered through the index
-        map), interleaved entry-major in rows of :attr:`row` γ slices:
+        """The slices' half tables ``θi ≤ θo`` at ni (:meth:`BodyTable.half`; the lookup
+        sorts the two θ, so it reads no other entry, :meth:`_Grid.half_index`), interleaved
+        entry-major in rows of :attr:`row` γ slices:
         ``values[(e · n_σ + a) · row + b] = slice_{a · n_γ + b}[e]`` (0 for ``b ≥ n_γ``),
-        and 4 zeros at the end (the last entry's packets may reach past its row).  No
-        slice's full table is kept: the stack is gathered from the half tables."""
+        and 4 zeros at the end (the last entry's packets may reach past its row)."""
         t = type(ni)
         u_t = dr.uint32_array_t(t)
         halves = [sl.half([dr.opaque(t, s), dr.opaque(t, g), ni])
                   for sl, (s, g) in zip(self.slices, self.node_params())]
-        full_idx = self.slices[0]._full_idx
-        n_half, n_e = dr.width(halves[0]), dr.width(full_idx)
+        n_e = dr.width(halves[0])
         n_g, row = self.gamma_nodes.n, self.row
         flat = dr.concat(halves + [dr.zeros(t, 1)])
         per_entry = self.sigma_nodes.n * row
@@ -190,8 +190,7 @@ class BodySigmaGammaStack:
         a = (idx - entry * per_entry) // row
         b = idx - entry * per_entry - a * row
         valid = (b < n_g) & (entry < n_e)
-        half_entry = dr.gather(u_t, full_idx, dr.minimum(entry, n_e - 1))
-        src = dr.select(valid, (a * n_g + b) * n_half + half_entry, u_t(len(halves) * n_half))
+        src = dr.select(valid, (a * n_g + b) * n_e + entry, u_t(len(halves) * n_e))
         stacked = dr.gather(t, flat, src)
         dr.make_opaque(stacked)
         return stacked
@@ -227,6 +226,7 @@ class BodySigmaGammaStack:
         first = fs * quads + (fg - shift) // 4
         per_entry = self.sigma_nodes.n * quads
         corners, weights, phi_weights = self.grid._cell(wi, wo)
+        corners = [self.grid.half_index(idx) for idx in corners]
         log_r = 0
         for off, wc in zip((0, 1), phi_weights):
             for idx, w in zip(corners, weights):

@@ -372,6 +372,17 @@ class _Grid:
         full_idx = (pos[:, :, None] * nph + np.arange(nph)[None, None, :]).ravel()
         return wi, wo, u_t(np.asarray(full_idx, np.uint32))
 
+    def half_index(self, idx):
+        """The index in the half table ``θi ≤ θo`` (the order of :meth:`nodes`) of the full
+        index ``idx = (a · n_θ + b) · n_φ + c`` of an entry with ``a ≤ b``:
+        ``(a n_θ − a(a − 1)/2 + b − a) · n_φ + c``.  Every entry that :meth:`_cell` returns
+        has ``a ≤ b`` (it sorts the two θ)."""
+        nt, nph = self.n_theta, self.n_phi
+        ab = idx // nph
+        a = ab // nt
+        b = ab - a * nt
+        return (a * (2 * nt + 1 - a) // 2 + b - a) * nph + (idx - ab * nph)
+
     def _s_of_theta(self, th, cos_th):
         """Warped θ coordinate ``s(θ) = θ − β log cos θ`` (node spacing ∝ 1/(1 + β tan θ):
         uniform in θ at normal incidence, where ``B`` is smooth in θ and in
