@@ -486,19 +486,21 @@ class _Grid:
         return res
 
 
+def _jit_module(t):
+    """The Dr.Jit module of float array type ``t`` (``drjit.llvm``, ``drjit.cuda.ad``, …)."""
+    import drjit
+    mod = {dr.JitBackend.LLVM: drjit.llvm, dr.JitBackend.CUDA: drjit.cuda}[dr.backend_v(t)]
+    return mod.ad if dr.is_diff_v(t) else mod
+
+
 def _vector3_t(t):
     """The 3-vector type of float array type ``t`` (same backend, precision, AD)."""
-    return float_array_t(t, 3)
+    mod = _jit_module(t)
+    return mod.Array3f64 if dr.type_v(t) == dr.VarType.Float64 else mod.Array3f
 
 
 def float_array_t(t, n):
     """The ``n``-component static array type of float array type ``t`` (same backend,
-    precision, AD; ``n`` = 2, 3 or 4)."""
-    import drjit
-    backend = dr.backend_v(t)
-    ad = dr.is_diff_v(t)
-    double = dr.type_v(t) == dr.VarType.Float64
-    mod = {dr.JitBackend.LLVM: drjit.llvm, dr.JitBackend.CUDA: drjit.cuda}[backend]
-    if ad:
-        mod = mod.ad
-    return getattr(mod, f"Array{n}f64" if double else f"Array{n}f")
+    precision, AD; ``n`` = 2, 3 or 4): the target of packet gathers."""
+    mod = _jit_module(t)
+    return getattr(mod, f"Array{n}f64" if dr.type_v(t) == dr.VarType.Float64 else f"Array{n}f")
