@@ -24,7 +24,7 @@ __all__ = ["PluginProperties", "read_properties", "is_constant_zero", "KNOWN_KEY
 BODY_OPTIONS = ("table", "quadrature")
 
 #: Nodes of the body rule when the plugin evaluates it per eval (``body='quadrature'`` and
-#: the fallback for an anisotropic σ and the ``scalar_*`` variants): inside a render's loop the rule is unrolled
+#: the fallback for an anisotropic σ with a textured γ and the ``scalar_*`` variants): inside a render's loop the rule is unrolled
 #: into the kernel, so it uses fewer nodes than the 0.5 % rule (docs/accuracy.md#body-quadrature).
 RENDER_BODY_SAMPLES = 180
 #: Every property name the plugin reads.
@@ -46,6 +46,8 @@ class PluginProperties:
     over γ (a textured γ and a uniform isotropic σ); ``use_sigma_gamma_stack``: a stack
     over σ × γ (both textured, isotropic); ``use_aniso_table``: a 4-D table of
     a uniform anisotropic STD (``body='table'``, σu, σv and γ uniform, a JIT variant);
+    ``use_aniso_stack``: 4-D tables combined per lane for a textured σu and/or σv (``body='table'``,
+    γ uniform, a JIT variant);
     ``multiscatter``: ``None`` for single scattering.
     """
 
@@ -64,6 +66,7 @@ class PluginProperties:
     use_gamma_stack: bool
     use_sigma_gamma_stack: bool
     use_aniso_table: bool
+    use_aniso_stack: bool
     body_samples: int
     table_theta: int
     table_phi: int
@@ -134,8 +137,11 @@ def read_properties(props) -> PluginProperties:
     both_textured = isinstance(sigma, mi.Texture) and isinstance(gamma, mi.Texture)
     use_sigma_gamma_stack = body == "table" and not anisotropic and both_textured and dr.is_jit_v(mi.Float)
     use_aniso_table = body == "table" and anisotropic and not textured and dr.is_jit_v(mi.Float)
-    tabulated = use_table or use_stack or use_gamma_stack or use_sigma_gamma_stack or use_aniso_table
-    body_samples = _read_int(props, "body_samples", DEFAULT_ANISO_SAMPLES if use_aniso_table
+    use_aniso_stack = body == "table" and anisotropic and textured and not isinstance(gamma, mi.Texture) and \
+        dr.is_jit_v(mi.Float)
+    tabulated = use_table or use_stack or use_gamma_stack or use_sigma_gamma_stack or use_aniso_table or \
+        use_aniso_stack
+    body_samples = _read_int(props, "body_samples", DEFAULT_ANISO_SAMPLES if use_aniso_table or use_aniso_stack
                              else DEFAULT_BUILD_SAMPLES if tabulated else RENDER_BODY_SAMPLES, 1, 4096)
     table_theta = _read_int(props, "table_theta", DEFAULT_TABLE_THETA, 2, 512)
     table_phi = _read_int(props, "table_phi", DEFAULT_TABLE_PHI, 2, 512)
@@ -145,6 +151,7 @@ def read_properties(props) -> PluginProperties:
                             use_table=use_table, use_stack=use_stack,
                             use_gamma_stack=use_gamma_stack,
                             use_sigma_gamma_stack=use_sigma_gamma_stack, use_aniso_table=use_aniso_table,
+                            use_aniso_stack=use_aniso_stack,
                             body_samples=body_samples,
                             table_theta=table_theta, table_phi=table_phi,
                             multiscatter=multiscatter)

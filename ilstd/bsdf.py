@@ -39,9 +39,10 @@
        log σ), a textured γ with a uniform σ a stack over γ's range (cubic in
        log(γ − 3/2)), σ and γ both textured a stack over both ranges (bicubic), and a
        uniform ``sigma_u``/``sigma_v`` a 4-D table over (θi, θo, Δφ, mean azimuth)
-       (``BodyAnisoTable``).  They need a JIT variant; a textured ``sigma_u``/``sigma_v``
-       and ``scalar_*`` variants fall
-       back to the quadrature.  ``quadrature``
+       (``BodyAnisoTable``), a textured ``sigma_u`` and/or ``sigma_v`` with a uniform γ
+       such tables combined per lane over the textures' ranges (``BodyAnisoStack``).
+       They need a JIT variant; an anisotropic σ with a textured γ and ``scalar_*``
+       variants fall back to the quadrature.  ``quadrature``
        evaluates the polar product rule at every eval (the reference).
    * - ``body_samples``
      - integer
@@ -86,6 +87,7 @@ from .distributions import GGX, STD, SamplingTables, STDShape
 from .fresnel import diffuse_reflectance_internal
 from ._numerics.interpolation import LogNodes
 from .il._body_aniso import BodyAnisoTable
+from .il._body_aniso_stack import BodyAnisoStack
 from .il._body_stack import DEFAULT_LOG_GAMMA_STEP, DEFAULT_LOG_SIGMA_STEP, BodyGammaStack, BodySigmaStack
 from .il._body_stack2d import BodySigmaGammaStack
 from .il._body_basis import AnisoTableBasis, BodyTableBasis
@@ -137,6 +139,7 @@ def _define_class():
             self._use_table, self._use_stack, self._use_gamma_stack = p.use_table, p.use_stack, p.use_gamma_stack
             self._use_sigma_gamma_stack = p.use_sigma_gamma_stack
             self._use_aniso_table = p.use_aniso_table
+            self._use_aniso_stack = p.use_aniso_stack
             self.body_samples, self.table_theta, self.table_phi = p.body_samples, p.table_theta, p.table_phi
             self._table = None
             self._tables = None       # the BodyTableBasis (or AnisoTableBasis) that gives self._table
@@ -212,6 +215,8 @@ def _define_class():
                 if self._tables is None:
                     self._tables = AnisoTableBasis(self.gaf, self.body_samples, self.table_theta, self.table_phi)
                 self._table = self._tables.table(std_dist.sigma_u, std_dist.sigma_v, std_dist.gamma, self._ni)
+            if self._use_aniso_stack and not self._kd_zero:
+                self._update_aniso_stack()
             # textured parameters of an isotropic STD: a stack of tables over their ranges (the
             # body's, when tabulated, and the compensation's; plugin_options checked the rest)
             per_lane = self._textured_parameter()
@@ -257,9 +262,14 @@ def _define_class():
             return (BodyGammaStack, self._gamma_texture_range(), dr.maximum(self.sigma, _SIGMA_MIN), 1.5,
                     DEFAULT_LOG_GAMMA_STEP)
 
-        def _sigma_texture_range(self):
-            """The σ range of a textured σ: the texture's values, at least ``STACK_SIGMA_MIN``."""
-            rng = texture_range(self.sigma) or (STACK_SIGMA_MIN, STACK_SIGMA_MAX)
+        def _sigma_texture_range(self, name="sigma"):
+            """The range of the roughness ``name`` (``sigma``, ``sigma_u`` or ``sigma_v``): a
+            texture's values or a uniform value, at least ``STACK_SIGMA_MIN``."""
+            value = getattr(self, name)
+            if isinstance(value, mi.Texture):
+                rng = texture_range(value) or (STACK_SIGMA_MIN, STACK_SIGMA_MAX)
+            else:
+                rng = (float(dr.detach(value)[0]),) * 2
             lo = max(rng[0], STACK_SIGMA_MIN)
             return lo, max(rng[1], lo)
 
@@ -279,6 +289,18 @@ def _define_class():
             else:
                 self._stack = cls(lo, hi, other, self._ni, self.gaf, self.body_samples,
                                   self.table_theta, self.table_phi)
+
+        def _update_aniso_stack(self):
+            """The 4-D tables of a textured σu and/or σv over their ranges at the uniform γ,
+            re-attached when they still cover the ranges at the same γ and ni, else rebuilt."""
+            ranges = self._sigma_texture_range("sigma_u"), self._sigma_texture_range("sigma_v")
+            gamma = dr.maximum(self.gamma, _GAMMA_MIN)
+            if isinstance(self._stack, BodyAnisoStack) and self._stack.can_rebind(*ranges, gamma, self._ni):
+                self._stack.rebind(gamma, self._ni)
+                return
+            self._stack = None
+            self._stack = BodyAnisoStack(*ranges, gamma, self._ni, self.gaf, self.body_samples,
+                                         iso_theta=self.table_theta, iso_phi=self.table_phi)
 
         def _update_stack_2d(self, sigma_range, gamma_range):
             """The σ × γ stack over ``sigma_range`` × ``gamma_range``, re-attached when it still
@@ -401,6 +423,8 @@ def _define_class():
             """How the body term is evaluated, for :meth:`to_string`."""
             if isinstance(self._table, BodyAnisoTable):
                 return "anisotropic table"
+            if isinstance(self._stack, BodyAnisoStack):
+                return "anisotropic stack"
             if self._table is not None:
                 return "table"
             for cls, kind in ((BodySigmaStack, "σ stack"), (BodyGammaStack, "γ stack"),
@@ -408,7 +432,7 @@ def _define_class():
                 if isinstance(self._stack, cls):
                     return kind
             tabulated = self._use_table or self._use_stack or self._use_gamma_stack or \
-                self._use_sigma_gamma_stack or self._use_aniso_table
+                self._use_sigma_gamma_stack or self._use_aniso_table or self._use_aniso_stack
             return "none: Kd = 0" if tabulated else "quadrature"
 
         def to_string(self):

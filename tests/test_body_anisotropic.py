@@ -173,10 +173,11 @@ def test_body_derivatives_match_reference_differences(gaf):
     assert not bad, "\n".join(bad)
 
 
-def _derivative_mismatches(points, params, body):
+def _derivative_mismatches(points, params, body, tol=0.01):
     """The forward-mode derivatives of ``body()`` in ``params`` (σu, σv, γ, ni, one at a
     time) against central differences of the reference at every point: a line for each one
-    whose elasticity ∂ log B/∂ log p misses by more than 1 % (0.01 where it is below 1)."""
+    whose elasticity ∂ log B/∂ log p misses by more than ``tol`` (1 %; absolute where it is
+    below 1)."""
     names = ("sigma_u", "sigma_v", "gamma", "ni")
     got = {}
     for name, x in zip(names, params):
@@ -191,7 +192,7 @@ def _derivative_mismatches(points, params, body):
             h = 1e-3 * (x if name.startswith("sigma") else min(1.0, x - 1.5) if name == "gamma" else 1.0)
             want = (reference_body(points, k, **{name: x + h}) - reference_body(points, k, **{name: x - h})) / (2 * h)
             scale = value / x
-            if abs(got[name][k] - want) > 0.01 * max(abs(want), scale):
+            if abs(got[name][k] - want) > tol * max(abs(want), scale):
                 bad.append(f"{name}: elasticity {got[name][k] / scale:.5f} vs {want / scale:.5f} at "
                            + _describe(points, k, value, value))
     return bad
@@ -264,9 +265,12 @@ def test_table_derivatives_match_reference_differences(config):
 
 
 # ------------------------------------------------------------------ the plugin
-def plugin_f(points, kd=KD, **props):
+def plugin_f(points, kd=KD, bsdf=None, uv=None, **props):
     """The plugin's ``f = eval / cos θo`` (the first channel; ``kd`` grey) at the points, with
-    the extra plugin properties ``props``; one BSDF per run of equal parameters."""
+    the extra plugin properties ``props``; one BSDF per run of equal parameters, or ``bsdf``
+    for all of them at the texture coordinates ``uv`` (n × 2)."""
+    if bsdf is not None:
+        return _eval_f(bsdf, points["wi"], points["wo"], uv)
     out = np.empty(len(points["gaf"]))
     keys = ("sigma_u", "sigma_v", "gamma", "ni", "gaf")
     k = 0
@@ -277,14 +281,21 @@ def plugin_f(points, kd=KD, **props):
         bsdf = mi.load_dict({"type": "ilstd", "sigma_u": float(points["sigma_u"][k]),
                              "sigma_v": float(points["sigma_v"][k]), "gamma": float(points["gamma"][k]),
                              "ni": float(points["ni"][k]), "kd": kd, "gaf": str(points["gaf"][k]), **props})
-        si = dr.zeros(mi.SurfaceInteraction3f, end - k)
-        si.wi = _vec(points["wi"][k:end])
-        si.n = mi.Vector3f(0, 0, 1)
-        si.sh_frame = mi.Frame3f(si.n)
-        f = bsdf.eval(mi.BSDFContext(), si, _vec(points["wo"][k:end]))
-        out[k:end] = f.numpy()[0] / points["wo"][k:end, 2]
+        out[k:end] = _eval_f(bsdf, points["wi"][k:end], points["wo"][k:end])
         k = end
     return out
+
+
+def _eval_f(bsdf, wi, wo, uv=None):
+    """``f = eval / cos θo`` (the first channel) of ``bsdf`` at the direction pairs."""
+    si = dr.zeros(mi.SurfaceInteraction3f, len(wi))
+    si.wi = _vec(wi)
+    si.n = mi.Vector3f(0, 0, 1)
+    si.sh_frame = mi.Frame3f(si.n)
+    if uv is not None:
+        si.uv = mi.Point2f(*[mi.Float(np.ascontiguousarray(c)) for c in np.asarray(uv, np.float32).T])
+    f = bsdf.eval(mi.BSDFContext(), si, _vec(wo))
+    return f.numpy()[0] / wo[:, 2]
 
 
 def reference_f(points, bodies, kd=KD):

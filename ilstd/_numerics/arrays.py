@@ -15,7 +15,7 @@ import drjit as dr
 
 __all__ = ["ArrayLike", "tangent", "float_t", "float64_t", "to_float", "to_float64", "as_type", "log1p",
            "expm1", "replace_grad", "safe_sqrt", "tiny", "is_double", "lgamma64", "log1p_sq",
-           "hypot"]
+           "hypot", "interleaved"]
 
 #: The annotation of a kernel argument or result: a Python float or a Dr.Jit array of any
 #: backend, precision and depth (a scalar, or a 3-vector such as ``mi.Vector3f``).  Dr.Jit's
@@ -163,3 +163,16 @@ def hypot(a, b):
     k = dr.maximum(dr.maximum(aa, ab), tiny(t))
     ra, rb = aa / k, ab / k
     return k * dr.sqrt(ra * ra + rb * rb)
+
+
+def interleaved(arrays):
+    """The arrays ``a_0 … a_{S−1}`` (Dr.Jit, one length) interleaved entry-major:
+    ``out[e · S + s] = a_s[e]``, so that the ``S`` values of one entry are adjacent."""
+    n = len(arrays)
+    stacked = dr.concat(list(arrays)) if n > 1 else arrays[0]
+    if n > 1:
+        u_t = dr.uint32_array_t(type(stacked))
+        idx = dr.arange(u_t, dr.width(stacked))
+        entry = idx // n
+        stacked = dr.gather(type(stacked), stacked, (idx - entry * n) * (dr.width(stacked) // n) + entry)
+    return stacked

@@ -8,7 +8,7 @@ import math
 
 import drjit as dr
 
-__all__ = ["LogNodes"]
+__all__ = ["LogNodes", "catmull_rom_weights"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -47,8 +47,14 @@ class LogNodes:
         shifted = x - self.offset if self.offset else x
         s = dr.clip((dr.log(dr.maximum(shifted, 1e-30)) - self.u0) / self.step, 1, self.n - 2)
         k = dr.minimum(u_t(dr.floor(s)), self.n - 3)
-        f = s - t(k)
-        f2 = f * f
-        f3 = f2 * f
-        return k - 1, (0.5 * (-f + 2 * f2 - f3), 0.5 * (2 - 5 * f2 + 3 * f3),
-                       0.5 * (f + 4 * f2 - 3 * f3), 0.5 * (f3 - f2))
+        return k - 1, catmull_rom_weights(s - t(k))
+
+
+def catmull_rom_weights(f):
+    """The Catmull-Rom weights of the four nodes ``k − 1 … k + 2`` at the fraction ``f`` of
+    the interval ``[k, k + 1]``: ``c₋₁ = (−f + 2f² − f³)/2``, ``c₀ = (2 − 5f² + 3f³)/2``,
+    ``c₁ = (f + 4f² − 3f³)/2``, ``c₂ = (f³ − f²)/2``."""
+    f2 = f * f
+    f3 = f2 * f
+    return (0.5 * (-f + 2 * f2 - f3), 0.5 * (2 - 5 * f2 + 3 * f3),
+            0.5 * (f + 4 * f2 - 3 * f3), 0.5 * (f3 - f2))

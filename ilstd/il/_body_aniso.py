@@ -32,12 +32,13 @@ import math
 import drjit as dr
 
 from .._numerics.arrays import tangent
+from .._numerics.interpolation import catmull_rom_weights
 from ._body_quadrature import PolarBodyRule
 from ._body_table import (DEFAULT_BUILD_SAMPLES, DEFAULT_TABLE_PHI, DEFAULT_TABLE_THETA, THETA_MAX_DEG,
                           BodyTable, _Grid, _vector3_t, body_from_ratio, integrate_ratio, ratio_columns)
 
 __all__ = ["BodyAnisoTable", "DEFAULT_ANISO_THETA", "DEFAULT_ANISO_DELTA", "DEFAULT_ANISO_SAMPLES",
-           "default_n_psi"]
+           "default_n_psi", "aniso_model"]
 
 #: Default grid of the anisotropic table (docs/accuracy.md#anisotropic-table).
 DEFAULT_ANISO_THETA = 48
@@ -133,30 +134,34 @@ class _AnisoGrid:
         u = psi * (n / math.pi)
         u = dr.select(u < 0, u + n, u)
         fl = dr.floor(u)
-        f = u - fl
         k = u_t(fl)
         k = dr.select(k >= n, k - n, k)
-        f2, f3 = f * f, f * f * f
-        w = ((-f + 2 * f2 - f3) * 0.5, (2 - 5 * f2 + 3 * f3) * 0.5,
-             (f + 4 * f2 - 3 * f3) * 0.5, (f3 - f2) * 0.5)
-        return k, w
+        return k, catmull_rom_weights(u - fl)
+
+    def taps(self, wi, wo, psi_shift=None):
+        """The 24 ``(entry index, weight)`` pairs of the interpolation at ``(wi, wo)``: the 4
+        ψ nodes × 2 Δ nodes × 3 (θa, θb) triangle corners.  ``psi_shift``: lanes (a mask)
+        whose ψ nodes move by ``n_psi/2``, i.e. ψ by π/2: the lookup of the directions
+        rotated by 90° about the normal (σu and σv swapped)."""
+        n = self.n_psi
+        corners, weights, d_weights = self.base._cell(wi, wo)
+        k, psi_w = self.psi_weights(wi, wo)
+        if psi_shift is not None:
+            k = dr.select(psi_shift, (k + n // 2) % n, k)
+        out = []
+        for j, wj in enumerate(psi_w):
+            kj = (k + (j + n - 1)) % n           # nodes k − 1 … k + 2, periodic
+            for off, wd in zip((0, n), d_weights):
+                for idx, wc in zip(corners, weights):
+                    out.append((idx * n + (kj + off), wj * (wd * wc)))
+        return out
 
     def interp(self, values, wi, wo):
         """Interpolation of a full table ``values`` of this grid at ``(wi, wo)``."""
         t = type(wi.z)
-        n = self.n_psi
-        corners, weights, d_weights = self.base._cell(wi, wo)
-        k, psi_w = self.psi_weights(wi, wo)
         res = 0
-        for j, wj in enumerate(psi_w):
-            kj = (k + (j + n - 1)) % n           # nodes k − 1 … k + 2, periodic
-            v = 0
-            for off, wd in zip((0, self.n_psi), d_weights):
-                acc = 0
-                for idx, wc in zip(corners, weights):
-                    acc = acc + wc * dr.gather(t, values, idx * n + (kj + off))
-                v = v + wd * acc
-            res = res + wj * v
+        for idx, w in self.taps(wi, wo):
+            res = dr.fma(w, dr.gather(t, values, idx), res)
         return res
 
 
@@ -236,10 +241,7 @@ class BodyAnisoTable:
     _params_key = staticmethod(BodyTable._params_key)
 
     def _model_of(self, ps):
-        from ..distributions import STD
-        from ._model import InterfacedLambertian
-        return InterfacedLambertian(STD((ps[0], ps[1]), ps[2], validate=False), ps[3], 1.0, gaf=self.gaf,
-                                    body_samples=self.body_samples, body=self.rule, validate=False)
+        return aniso_model(self.gaf, self.body_samples, self.rule, ps)
 
     def _log_ratio(self, params, diff, grid):
         """``log R`` at the half-grid nodes of ``grid`` and its Jacobian columns."""
@@ -309,6 +311,15 @@ class BodyAnisoTable:
         """``B(i, o)`` as a body evaluator of ``model`` (:meth:`eval`; the table holds its
         own parameters and masking)."""
         return self.eval(wi, wo)
+
+
+def aniso_model(gaf, body_samples, rule, ps):
+    """The model of ``ps`` = [σu, σv, γ, ni] with the body rule ``rule`` of ``body_samples``
+    nodes and the masking ``gaf``."""
+    from ..distributions import STD
+    from ._model import InterfacedLambertian
+    return InterfacedLambertian(STD((ps[0], ps[1]), ps[2], validate=False), ps[3], 1.0, gaf=gaf,
+                                body_samples=body_samples, body=rule, validate=False)
 
 
 def default_n_psi(sigma_u: float, sigma_v: float) -> int:

@@ -104,10 +104,15 @@ class _BodyStack:
     def eval(self, wi, wo, x):
         """``B(i, o)`` at the per-lane parameter ``x`` (0 unless both directions are above
         the surface)."""
-        first, weights = self.nodes.weights(x)
-        size = self.grid.n_theta * self.grid.n_theta * self.grid.n_phi
-        log_r = self.grid.interp_stack(self.values, wi, wo, first * size, size, weights)
+        log_r = self.log_ratio(wi, wo, *self.nodes.weights(x))
         return body_from_ratio(dr.exp(log_r), wi, wo, self.ni)
+
+    def log_ratio(self, wi, wo, first, weights):
+        """``log R`` at ``(wi, wo)`` by the cubic through the slices ``first … first + 3``
+        with ``weights`` (:meth:`LogNodes.weights <ilstd._numerics.interpolation.LogNodes.weights>`
+        of the per-lane parameter)."""
+        size = self.grid.n_theta * self.grid.n_theta * self.grid.n_phi
+        return self.grid.interp_stack(self.values, wi, wo, first * size, size, weights)
 
     def integral(self, model, wi, wo):
         """``B(i, o)`` as a body evaluator of ``model``: its distribution's per-lane

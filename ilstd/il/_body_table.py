@@ -504,3 +504,10 @@ def float_array_t(t, n):
     precision, AD; ``n`` = 2, 3 or 4): the target of packet gathers."""
     mod = _jit_module(t)
     return getattr(mod, f"Array{n}f64" if dr.type_v(t) == dr.VarType.Float64 else f"Array{n}f")
+
+
+def _array_xf_t(t):
+    """The dynamic-size array type (``ArrayXf``) of float array type ``t`` (same backend,
+    precision, AD): the target of packet gathers."""
+    mod = _jit_module(t)
+    return mod.ArrayXf64 if dr.type_v(t) == dr.VarType.Float64 else mod.ArrayXf

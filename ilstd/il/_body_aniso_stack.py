@@ -1,0 +1,351 @@
+"""Body term of the IL model for a per-lane (textured) anisotropic σu, σv at uniform γ and ni.
+
+Write a lane's roughness as its mean and its anisotropy,
+
+    s = √(σu σv),   ρ = ½ log(σu/σv),
+
+and split the log ratio ``log R = log(B/(T_i T_o))`` (Ribardière et al. 2017, MAM, Eq. 1
+and 4; docs/theory/interfaced-lambertian.md#anisotropic-stack) as in the uniform anisotropic
+table (:class:`~ilstd.il._body_aniso.BodyAnisoTable`):
+
+    log R(s, ρ) = log R_iso(s) + C(s, ρ; θa, θb, Δ, ψ).
+
+The isotropic part is a σ stack (:class:`~ilstd.il._body_stack.BodySigmaStack`) over the
+range of ``s``.  The correction ``C`` is a combination of ``K`` built 4-D tables ``C_k``
+(each the ``C`` of a :class:`~ilstd.il._body_aniso.BodyAnisoTable` at a node ``(s_k, ρ_k)``)
+with per-lane coefficients:
+
+    C(s, ρ) = Σ_k c_k(s, ρ) C_k,   c_k(s, ρ) = Σ_{a,b=−1..2} w_a(log s) w_b(ρ) c_k[i + a, j + b],
+
+the bicubic Catmull-Rom interpolation (:func:`~ilstd._numerics.interpolation.catmull_rom_weights`)
+of coefficients stored at a node grid: the σ stack's nodes in ``log s`` times nodes
+``ρ_j = j h`` in ``ρ``.
+
+* **Symmetries.**  Swapping σu and σv is a 90° rotation of the frame:
+  ``C(s, −ρ, ψ) = C(s, ρ, ψ + π/2)``.  Only ``ρ ≥ 0`` is stored; a lane with ``ρ < 0``
+  looks up ``|ρ|`` with its ψ nodes moved by ``n_psi/2`` (the same cell and weights).  At
+  ``ρ = 0`` the correction is 0 (a lane with σu = σv is the σ stack), and the node below,
+  ``ρ = −h``, is the quadratic extrapolation ``C₋₁ = 3C₀ − 3C₁ + C₂ = C₂ − 3C₁``.
+* **Which tables.**  At every node whose coefficients a lane in the textures' ranges can
+  use, the exact rule is evaluated at ``check_entries`` fixed entries of the 4-D half table
+  (minus the σ stack's slice there).  Tables are built in turn at the node whose check
+  entries the span of the tables built so far reproduces worst, until every node is
+  reproduced to ``max |r − A c| ≤ value_tol``; a node's coefficients are then its
+  least-squares projection ``c = A⁺ r`` (docs/theory/interfaced-lambertian.md#reduced-basis).
+* **Layout.**  The ``K`` tables are stored interleaved entry-major (``values[e · K + k]``,
+  ``K`` padded with zero tables to a packet width), so that a tap of the 4-D lookup reads
+  one packet of ``K`` adjacent values; the coefficients likewise (``K`` per node).  A lookup
+  is 16 packets of coefficients, 24 packets of tables and the σ stack's 24 gathers.
+* **Derivatives.**  In the per-lane σu, σv through the interpolation weights of both parts;
+  in γ and ni through the built tables' and the σ stack's Jacobian columns (the projected
+  nodes take the combination of the built tables' columns, which the check does not test).
+* Exactly reciprocal (every table is); a σu or σv outside the ranges is clamped to the
+  node grid (``s`` to its range, ``|ρ|`` to the largest ``ρ`` of the ranges).
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import drjit as dr
+import numpy as np
+
+from .._numerics.arrays import interleaved
+from .._numerics.interpolation import catmull_rom_weights
+from .._numerics.reduced_basis import SnapshotProjection, check_settings
+from ._body_aniso import (DEFAULT_ANISO_DELTA, DEFAULT_ANISO_SAMPLES, DEFAULT_ANISO_THETA, BodyAnisoTable,
+                          _AnisoGrid, aniso_model, default_n_psi)
+from ._body_basis import DEFAULT_CHECK_ENTRIES, check_entries_of, rule_at_entries
+from ._body_quadrature import PolarBodyRule
+from ._body_stack import DEFAULT_LOG_SIGMA_STEP, BodySigmaStack
+from ._body_stack2d import DEFAULT_STACK2D_VALUE_TOL
+from ._body_table import (DEFAULT_BUILD_SAMPLES, DEFAULT_TABLE_PHI, DEFAULT_TABLE_THETA, THETA_MAX_DEG,
+                          BodyTable, _Grid, _array_xf_t, body_from_ratio)
+
+__all__ = ["BodyAnisoStack", "RhoNodes", "DEFAULT_RHO_STEP"]
+
+#: Spacing of the coefficient nodes in ρ = ½ log(σu/σv) (docs/accuracy.md#anisotropic-stack).
+DEFAULT_RHO_STEP = 0.1
+
+
+@dataclasses.dataclass(frozen=True)
+class RhoNodes:
+    """Nodes ``ρ_j = j h``, ``j = 0 … n − 1``, with ``ρ_{n−2} = ρ_max`` (one node beyond, the
+    support of the Catmull-Rom cubic) and the extrapolated node ``j = −1`` (module
+    docstring); row ``j + 1`` of a coefficient table holds node ``j``."""
+
+    step: float
+    n: int
+
+    @classmethod
+    def covering(cls, rho_max: float, step: float) -> "RhoNodes":
+        if not step > 0 or not rho_max >= 0:
+            raise ValueError(f"need rho_max >= 0 and step > 0, got {rho_max!r}, {step!r}")
+        n_inner = max(1, math.ceil(rho_max / step - 1e-9))
+        return cls(rho_max / n_inner if rho_max > 0 else float(step), n_inner + 2)
+
+    @property
+    def rows(self) -> int:
+        """Rows of a coefficient table: the nodes and the extrapolated one."""
+        return self.n + 1
+
+    def values(self) -> list[float]:
+        """``ρ_j`` of each node ``j ≥ 0``."""
+        return [j * self.step for j in range(self.n)]
+
+    def weights(self, rho):
+        """``(r, (c₋₁, c₀, c₁, c₂))``: the first of the four rows ``r … r + 3`` (nodes
+        ``k − 1 … k + 2``) around each lane's ``ρ ≥ 0`` (clamped to ``[0, ρ_max]``) and their
+        Catmull-Rom weights at ``ρ = (k + f) h``."""
+        t = type(rho)
+        u_t = dr.uint32_array_t(t)
+        x = dr.clip(rho * (1 / self.step), 0, self.n - 2)
+        k = dr.minimum(u_t(dr.floor(x)), self.n - 3)
+        return k, catmull_rom_weights(x - t(k))
+
+
+class BodyAnisoStack:
+    """``B(i, o)`` for a per-lane anisotropic σu in ``sigma_u_range`` and σv in
+    ``sigma_v_range`` at one uniform γ and ni (module docstring).
+
+    **Arguments:** ``sigma_u_range``, ``sigma_v_range``: ``(min, max)`` (Python floats,
+    ``0 < min ≤ max``); ``gamma``, ``ni``: single (opaque) values, may carry AD; ``gaf``;
+    ``body_samples``, ``n_theta``, ``n_delta``, ``n_psi``: the rule and grid of the 4-D tables
+    (:class:`~ilstd.il._body_aniso.BodyAnisoTable`; ``n_psi`` by default from the largest
+    anisotropy of the ranges); ``iso_samples``, ``iso_theta``, ``iso_phi``, ``sigma_step``:
+    the σ stack's rule, grid and node spacing in log s; ``rho_step``: the node spacing in ρ;
+    ``check_entries``, ``value_tol``: the check of the projected nodes.
+
+    ``built`` counts the 4-D tables integrated in full, ``projected`` the nodes whose
+    coefficients are projections.
+    """
+
+    def __init__(self, sigma_u_range, sigma_v_range, gamma, ni, gaf="smith", body_samples=DEFAULT_ANISO_SAMPLES,
+                 n_theta=DEFAULT_ANISO_THETA, n_delta=DEFAULT_ANISO_DELTA, n_psi=None,
+                 iso_samples=DEFAULT_BUILD_SAMPLES, iso_theta=DEFAULT_TABLE_THETA, iso_phi=DEFAULT_TABLE_PHI,
+                 sigma_step=DEFAULT_LOG_SIGMA_STEP, rho_step=DEFAULT_RHO_STEP, *,
+                 check_entries=DEFAULT_CHECK_ENTRIES, value_tol=DEFAULT_STACK2D_VALUE_TOL):
+        name = type(self).__name__
+        (u_lo, u_hi), (v_lo, v_hi) = [(float(a), float(b)) for a, b in (sigma_u_range, sigma_v_range)]
+        if not (0 < u_lo <= u_hi and 0 < v_lo <= v_hi):
+            raise ValueError(f"{name}: need 0 < min <= max for both ranges, got {sigma_u_range!r}, "
+                             f"{sigma_v_range!r}")
+        check_settings(name, "check_entries", check_entries, value_tol, 1.0, 1)
+        self.sigma_u_range, self.sigma_v_range = (u_lo, u_hi), (v_lo, v_hi)
+        rho_max = 0.5 * max(math.log(u_hi / v_lo), math.log(v_hi / u_lo), 0.0)
+        try:
+            self.rho_nodes = RhoNodes.covering(rho_max, rho_step)
+        except ValueError as e:
+            raise ValueError(f"{name}: {e}") from None
+        self.iso = BodySigmaStack(math.sqrt(u_lo * v_lo), math.sqrt(u_hi * v_hi), gamma, ni, gaf, iso_samples,
+                                  iso_theta, iso_phi, sigma_step)
+        if n_psi is None:
+            n_psi = default_n_psi(math.exp(2 * rho_max), 1.0)
+        if n_theta < 2 or n_delta < 2 or n_psi < 4 or n_psi % 2:
+            raise ValueError(f"{name}: n_theta and n_delta must be >= 2 and n_psi even and >= 4")
+        self.grid = _AnisoGrid(_Grid(int(n_theta), int(n_delta), math.radians(THETA_MAX_DEG), 1.0, 0.5),
+                               int(n_psi))
+        self.gaf, self.body_samples = gaf, body_samples
+        self.check_entries, self.value_tol = int(check_entries), float(value_tol)
+        self.ni = ni
+        self._key = BodyTable._params_key([gamma, ni])
+        self.tables, self.coefficients = self._build(gamma, ni)
+        self.built = len(self.tables)
+        self.projected = len(self._needed_nodes()) - self.built
+        self.values = self._stack()
+
+    # ------------------------------------------------------------------ nodes
+    def _node_sigmas(self, a, j):
+        """``(σu, σv)`` of node ``(a, j)``: ``s_a e^{±ρ_j}`` (σu the larger)."""
+        s, rho = self.iso.node_values()[a], self.rho_nodes.values()[j]
+        return s * math.exp(rho), s * math.exp(-rho)
+
+    def _needed_nodes(self):
+        """The nodes ``(a, j)``, ``j ≥ 1``, whose coefficients a lane within the ranges uses:
+        those of the cells that meet the ranges (module docstring)."""
+        sn, rn = self.iso.nodes, self.rho_nodes
+        (u_lo, u_hi), (v_lo, v_hi) = self.sigma_u_range, self.sigma_v_range
+        lu, lv = (math.log(u_lo), math.log(u_hi)), (math.log(v_lo), math.log(v_hi))
+        needed = set()
+        for i in range(1, sn.n - 2):                # the cells a clamped lane can be in
+            x0, x1 = sn.u0 + i * sn.step, sn.u0 + (i + 1) * sn.step
+            for k in range(rn.n - 2):
+                y0, y1 = k * rn.step, (k + 1) * rn.step
+                # the larger σ is s e^ρ: (σ_big, σ_small) in U × V or V × U
+                if _cell_meets(x0, x1, y0, y1, lu, lv) or _cell_meets(x0, x1, y0, y1, lv, lu):
+                    needed.update((a, j) for a in range(i - 1, i + 3) for j in range(k - 1, k + 3) if j >= 1)
+        return sorted(needed)
+
+    # ------------------------------------------------------------------ build
+    def _table_at(self, a, j, gamma, ni):
+        t = type(ni)
+        su, sv = self._node_sigmas(a, j)
+        g = self.grid
+        return BodyAnisoTable(dr.opaque(t, su), dr.opaque(t, sv), gamma, ni, gaf=self.gaf,
+                              body_samples=self.body_samples, n_theta=g.base.n_theta, n_delta=g.base.n_phi,
+                              n_psi=g.n_psi, iso=self.iso.slices[a])
+
+    def _build(self, gamma, ni):
+        t = type(ni)
+        check = check_entries_of(self.grid, t, self.check_entries)
+        _, cwi, cwo = check
+        rule = PolarBodyRule(self.body_samples)
+        nodes = self._needed_nodes()
+        exact = {}
+        for a, j in nodes:
+            su, sv = self._node_sigmas(a, j)
+            ps = [dr.opaque(t, su), dr.opaque(t, sv), gamma, ni]
+            r, _ = rule_at_entries(self.gaf, self.body_samples, rule, cwi, cwo, ps, [],
+                                   model_of=lambda p: aniso_model(self.gaf, self.body_samples, rule, p))
+            iso = self.iso.slices[a]
+            exact[a, j] = r - np.asarray(iso.grid.interp(dr.detach(iso.values), cwi, cwo), np.float64)
+        built, vectors, proj = {}, [], None
+        while True:
+            worst, worst_node = 1.0, None
+            for node in nodes:
+                if node in built:
+                    continue
+                miss = math.inf if proj is None else self._misfit(proj, exact[node])
+                if miss > worst:
+                    worst, worst_node = miss, node
+            if worst_node is None:
+                break
+            table = self._table_at(*worst_node, gamma, ni)
+            if built:      # every table has the same nodes: keep one copy
+                table._nodes = next(iter(built.values()))._nodes
+            built[worst_node] = table
+            vectors.append(self._half_correction(table))
+            proj = SnapshotProjection(vectors, check[0])
+        order = list(built)
+        k_pad = _packet_width(len(order))
+        coef = np.zeros((self.iso.nodes.n, self.rho_nodes.rows, k_pad))
+        for node in nodes:
+            a, j = node
+            coef[a, j + 1, :len(order)] = np.eye(len(order))[order.index(node)] if node in built else \
+                proj.pinv @ exact[node]
+        coef[:, 0] = coef[:, 3] - 3 * coef[:, 2]        # ρ = −h: C₂ − 3C₁ (C₀ = 0)
+        coefficients = t(np.asarray(coef.ravel(), np.float32 if dr.type_v(t) == dr.VarType.Float32 else np.float64))
+        dr.make_opaque(coefficients)
+        return [built[n] for n in order], coefficients
+
+    def _half_correction(self, table):
+        """``C`` of a built table at its half-grid nodes (detached): ``log R`` minus its
+        isotropic slice there."""
+        wa, wb = table._nodes[:2]
+        iso = table.iso
+        value = table._base - iso.grid.interp(dr.detach(iso.values), wa, wb)
+        dr.eval(value)
+        return value
+
+    def _misfit(self, proj, r):
+        """``max |r − A A⁺ r|`` relative to ``value_tol`` (≤ 1: accepted)."""
+        return float(np.max(np.abs(r - proj.rows @ (proj.pinv @ r)))) / self.value_tol
+
+    def _stack(self):
+        """The tables interleaved entry-major, padded with zero tables to the packet width."""
+        t = type(self.coefficients)
+        k_pad = dr.width(self.coefficients) // (self.iso.nodes.n * self.rho_nodes.rows)
+        tables = [tab.values for tab in self.tables]
+        tables += [dr.zeros(t, self.grid.size)] * (k_pad - len(tables))
+        values = interleaved(tables)
+        dr.make_opaque(values)
+        for tab in self.tables:      # rebuilt by rebind()
+            tab.values = None
+        return values
+
+    @property
+    def width(self) -> int:
+        """Values per entry (the tables, padded)."""
+        return dr.width(self.values) // self.grid.size
+
+    # ------------------------------------------------------------------ rebinding
+    def can_rebind(self, sigma_u_range, sigma_v_range, gamma, ni) -> bool:
+        """True when the stack covers both ranges, was built for these γ and ni and holds
+        the Jacobian columns of those that carry AD now."""
+        (u_lo, u_hi), (v_lo, v_hi) = self.sigma_u_range, self.sigma_v_range
+        if not (u_lo <= sigma_u_range[0] and sigma_u_range[1] <= u_hi and
+                v_lo <= sigma_v_range[0] and sigma_v_range[1] <= v_hi):
+            return False
+        try:
+            if BodyTable._params_key([gamma, ni]) != self._key:
+                return False
+        except (TypeError, IndexError):
+            return False
+        diff = [k for k, p in ((2, gamma), (3, ni)) if dr.grad_enabled(p)]
+        return all(k in tab._cols for tab in self.tables for k in diff) and \
+            self.iso.can_rebind(*self.iso.range, gamma, ni)
+
+    def rebind(self, gamma, ni):
+        """Re-attach the stored tables to (new AD variables of) the same γ and ni."""
+        t = type(ni)
+        self.iso.rebind(gamma, ni)
+        for tab in self.tables:
+            su, sv = tab._key[:2]
+            tab.ni = ni
+            tab.values = tab._attach([dr.opaque(t, su), dr.opaque(t, sv), gamma, ni])
+        self.ni = ni
+        self.values = self._stack()
+        return self
+
+    # ------------------------------------------------------------------ eval
+    def log_correction(self, wi, wo, s_weights, rho, swap):
+        """``C`` at ``(wi, wo)``: ``s_weights`` = the σ stack's ``(first node, weights)`` of
+        the lane's ``s``, ``rho = |ρ|``, ``swap``: lanes with σu < σv."""
+        t = type(wi.z)
+        xf = _array_xf_t(t)
+        width = self.width
+        fs, ws = s_weights
+        fr, wr = self.rho_nodes.weights(rho)
+        rows = self.rho_nodes.rows
+        coef = [0] * width
+        for a, ca in enumerate(ws):
+            for b, cb in enumerate(wr):
+                row = (fs + a) * rows + (fr + b)
+                packet = dr.gather(xf, self.coefficients, row, shape=(width, dr.width(row)))
+                w = ca * cb
+                coef = [dr.fma(w, packet[k], c) for k, c in enumerate(coef)]
+        acc = [0] * width
+        for idx, w in self.grid.taps(wi, wo, swap):
+            packet = dr.gather(xf, self.values, idx, shape=(width, dr.width(idx)))
+            acc = [dr.fma(w, packet[k], v) for k, v in enumerate(acc)]
+        out = 0
+        for c, v in zip(coef, acc):
+            out = dr.fma(c, v, out)
+        return out
+
+    def eval(self, wi, wo, sigma_u, sigma_v):
+        """``B(i, o)`` at the per-lane ``sigma_u``, ``sigma_v`` (0 unless both directions are
+        above the surface); ``wi``, ``wo`` in the frame of the roughness axes."""
+        s = dr.sqrt(sigma_u * sigma_v)
+        rho = 0.5 * dr.log(sigma_u / sigma_v)
+        s_weights = self.iso.nodes.weights(s)
+        log_r = self.iso.log_ratio(wi, wo, *s_weights) + self.log_correction(wi, wo, s_weights, dr.abs(rho),
+                                                                              rho < 0)
+        return body_from_ratio(dr.exp(log_r), wi, wo, self.ni)
+
+    def integral(self, model, wi, wo):
+        """``B(i, o)`` as a body evaluator of ``model``: its distribution's per-lane σu and
+        σv; γ, ni and the masking are the stack's."""
+        dist = model.distribution
+        return self.eval(wi, wo, dist.sigma_u, dist.sigma_v)
+
+
+def _cell_meets(x0, x1, y0, y1, big, small):
+    """True when the cell ``[x0, x1] × [y0, y1]`` of ``(x, y) = (log s, ρ)`` meets the
+    rectangle ``x + y ∈ big``, ``x − y ∈ small`` (log σ of the larger and the smaller σ):
+    their projections overlap on the four axes x, y, x + y, x − y (separating axes of two
+    convex polygons)."""
+    eps = 1e-12
+
+    def overlap(a, b):
+        return a[0] <= b[1] + eps and b[0] <= a[1] + eps
+    rect_x = (0.5 * (big[0] + small[0]), 0.5 * (big[1] + small[1]))
+    rect_y = (0.5 * (big[0] - small[1]), 0.5 * (big[1] - small[0]))
+    return overlap((x0, x1), rect_x) and overlap((y0, y1), rect_y) and \
+        overlap((x0 + y0, x1 + y1), big) and overlap((x0 - y1, x1 - y0), small)
+
+
+def _packet_width(k: int) -> int:
+    """``k`` rounded up to a packet of the gathers: 1, 2, 4, or a multiple of 8."""
+    return next(w for w in (1, 2, 4) if k <= w) if k <= 4 else 8 * math.ceil(k / 8)
+
