@@ -21,7 +21,8 @@ process, one after the other:
   (another pattern; the σ × γ stack);
 * ``ilstd_aniso`` / ``ilstd_aniso_std``: ``ilstd_default`` / ``ilstd_default_std`` with
   σu = 0.2, σv = 0.45 (the 4-D anisotropic table); ``ilstd_aniso_quad180``: the same at
-  γ = 2 + 1 ulp with ``body='quadrature'``;
+  γ = 2 + 1 ulp with ``body='quadrature'``; ``ilstd_aniso_textured``: σu and σv from two
+  bitmaps of values in 0.1–0.6 (other patterns) at γ = 2 + 1 ulp (the anisotropic stack);
 * ``ilstd_table48``: a 48³ table; ``ilstd_quad180`` / ``ilstd_bs80`` / ``ilstd_bs320`` /
   ``ilstd_bs480``: ``body='quadrature'`` with 180 / 80 / 320 / 480 nodes per eval
   (the fallback for anisotropy; 480 meets the 0.5 % body accuracy);
@@ -100,6 +101,9 @@ def materials():
         # per-eval quadrature; γ = 2 and γ = 2 + 1 ulp
         "ilstd_aniso": {**aniso, "kd": {"type": "rgb", "value": KD}},
         "ilstd_aniso_std": {**aniso, "gamma": GAMMA_STD, "kd": {"type": "rgb", "value": KD}},
+        # σu, σv textured over 0.1–0.6 (the anisotropic stack), γ = 2 + 1 ulp
+        "ilstd_aniso_textured": {**aniso, "sigma_u": sigma_texture(seed=5), "sigma_v": sigma_texture(seed=6),
+                                 "gamma": GAMMA_STD, "kd": {"type": "rgb", "value": KD}},
         "ilstd_aniso_quad180": {**aniso, "gamma": GAMMA_STD, "kd": {"type": "rgb", "value": KD},
                                 "body": "quadrature"},
         "roughplastic": {"type": "roughplastic", "distribution": "ggx", "alpha": 0.3, "int_ior": 1.5,

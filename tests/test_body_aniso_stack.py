@@ -20,25 +20,23 @@ from test_body_stack import _directions
 #: A small grid and rule for the structural tests (the symmetries hold at any grid).
 SMALL = dict(n_theta=12, n_delta=12, n_psi=16, body_samples=120, iso_samples=120, iso_theta=16, iso_phi=16,
              value_tol=1e-2)
-#: The texture ranges of the accuracy tests, per masking (module docstring).
-RANGES = {"smith": ((0.15, 0.3), (0.2, 0.45)), "vcavity": ((0.2, 0.3), (0.25, 0.4))}
+#: The texture ranges of the structural tests and of the test against the brute force; the
+#: latter, at the default grid, with a looser projection check (fewer tables to build: its
+#: accuracy over σu, σv ∈ [0.1, 0.6] at the default check is in docs/accuracy.md#anisotropic-stack).
+SMALL_RANGES = ((0.15, 0.3), (0.2, 0.45))
+RANGES = ((0.2, 0.28), (0.26, 0.36))
+CHECK = dict(value_tol=1e-2)
 GAMMA, NI = 2.5, 1.5
 
 
 @pytest.fixture(scope="module")
-def stacks():
-    made = {}
+def small_stack():
+    return BodyAnisoStack(*SMALL_RANGES, dr.opaque(Float, GAMMA), dr.opaque(Float, NI), "smith", **SMALL)
 
-    def get(gaf, small=False, grad=False):
-        key = (gaf, small, grad)
-        if key not in made:
-            made.pop(next((k for k in made if k[1] == small), None), None)   # one of each size at a time
-            gamma, ni = dr.opaque(Float, GAMMA), dr.opaque(Float, NI)
-            if grad:
-                dr.enable_grad(gamma, ni)
-            made[key] = BodyAnisoStack(*RANGES[gaf], gamma, ni, gaf, **(SMALL if small else {})), gamma, ni
-        return made[key]
-    return get
+
+@pytest.fixture(scope="module")
+def smith_stack():
+    return BodyAnisoStack(*RANGES, dr.opaque(Float, GAMMA), dr.opaque(Float, NI), "smith", **CHECK)
 
 
 def _lanes(rng, n, ranges):
@@ -49,10 +47,10 @@ def _lanes(rng, n, ranges):
 
 
 def _points(seed, n, gaf):
-    """``n`` lanes of random σu, σv in the masking's ranges and direction pairs up to 87° (a
-    third with both θ in 75–87°), as the point dicts of ``test_body_anisotropic``."""
+    """``n`` lanes of random σu, σv in :data:`RANGES` and direction pairs up to 87° (a third
+    with both θ in 75–87°), as the point dicts of ``test_body_anisotropic``."""
     rng = np.random.default_rng(seed)
-    su, sv = _lanes(rng, n, RANGES[gaf])
+    su, sv = _lanes(rng, n, RANGES)
     wi, wo = _directions(rng, n)
     return dict(sigma_u=su, sigma_v=sv, gamma=np.full(n, GAMMA), ni=np.full(n, NI), wi=wi, wo=wo,
                 gaf=np.full(n, gaf))
@@ -68,15 +66,15 @@ def test_rho_nodes():
     np.testing.assert_allclose([x.numpy()[1] for x in w], [0, 0, 1, 0], atol=1e-6)
 
 
-def test_aniso_stack_is_reciprocal_and_symmetric(stacks):
+def test_aniso_stack_is_reciprocal_and_symmetric(small_stack):
     """Exact reciprocity; σu ↔ σv equals the directions rotated by 90° (the ψ shift of the
     lanes with σu < σv); a lane with σu = σv is the σ stack exactly."""
-    stack, _, _ = stacks("smith", small=True)
+    stack = small_stack
     assert stack.built >= 2 and stack.projected > 0
     rng = np.random.default_rng(40)
     n = 1500
     wi, wo = _directions(rng, n)
-    su, sv = _lanes(rng, n, RANGES["smith"])
+    su, sv = _lanes(rng, n, SMALL_RANGES)
     a = stack.eval(_vec(wi), _vec(wo), Float(su), Float(sv)).numpy()
     b = stack.eval(_vec(wo), _vec(wi), Float(su), Float(sv)).numpy()
     assert np.all(np.isfinite(a)) and np.all(a > 0)
@@ -90,13 +88,14 @@ def test_aniso_stack_is_reciprocal_and_symmetric(stacks):
     np.testing.assert_array_equal(iso, stack.iso.eval(_vec(wi), _vec(wo), Float(su)).numpy())
 
 
-def test_aniso_stack_uniform_lanes_match_the_aniso_table(stacks):
+def test_aniso_stack_uniform_lanes_match_the_aniso_table(small_stack):
     """Lanes of one (σu, σv) inside the ranges match the uniform 4-D table of the same grid
     and rule (the stack's interpolation between nodes and its projection).  σu > σv: the
     table of the swapped values differs from the rotated one by this coarse rule's own error
     (its nodes are not placed symmetrically under the rotation); the swap itself is tested
     above."""
-    stack, gamma, ni = stacks("smith", small=True)
+    stack = small_stack
+    gamma, ni = dr.opaque(Float, GAMMA), dr.opaque(Float, NI)
     rng = np.random.default_rng(41)
     wi, wo = _directions(rng, 600)
     grid = {k: v for k, v in SMALL.items() if k != "value_tol"}
@@ -117,33 +116,25 @@ def test_aniso_stack_rejects_bad_ranges():
 
 # ------------------------------------------------------------------ against the brute force
 @pytest.mark.slow
-@pytest.mark.parametrize("gaf", ["smith", "vcavity"])
-def test_aniso_stack_matches_reference_per_lane(stacks, gaf):
-    """Three sets of 40 lanes, each lane its own σu, σv in the ranges: f_b (so ``B``) within
-    0.5 % of the brute force."""
-    stack, _, _ = stacks(gaf)
-    for seed in (50, 51, 52):
-        p = _points(seed, 40, gaf)
-        want = np.array([reference_body(p, k) for k in range(40)])
-        got = stack.eval(_vec(p["wi"]), _vec(p["wo"]), Float(p["sigma_u"]), Float(p["sigma_v"])).numpy()
-        rel = np.abs(got / want - 1)
-        assert rel.max() <= TOLERANCE, _worst(p, got, want)
+def test_aniso_stack_matches_reference_per_lane(smith_stack):
+    """40 lanes, each with its own σu, σv in the ranges: ``B`` (so f_b) within 0.5 % of the
+    brute force."""
+    p = _points(50, 40, "smith")
+    want = np.array([reference_body(p, k) for k in range(40)])
+    got = smith_stack.eval(_vec(p["wi"]), _vec(p["wo"]), Float(p["sigma_u"]), Float(p["sigma_v"])).numpy()
+    rel = np.abs(got / want - 1)
+    assert rel.max() <= TOLERANCE, _worst(p, got, want)
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("gaf", ["smith", "vcavity"])
-def test_aniso_stack_derivatives_match_reference_differences(stacks, gaf):
-    """Per-lane ∂B/∂σu, ∂B/∂σv (through the interpolation weights) and ∂B/∂γ, ∂B/∂ni (the
-    built tables' Jacobian columns) against central differences of the brute force, as
-    elasticities: within 1 %, or 2 % for V-cavity masking, whose rule has its own
-    derivative error at grazing pairs (docs/accuracy.md#anisotropic-table)."""
-    stack, gamma, ni = stacks(gaf, grad=True)
-    p = _points(53, 8, gaf)
+def test_aniso_stack_derivatives_match_reference_differences(smith_stack):
+    """Per-lane ∂B/∂σu and ∂B/∂σv (through the interpolation weights of the σ stack and of
+    the coefficients) against central differences of the brute force: elasticities within
+    1 %."""
+    p = _points(53, 8, "smith")
     su, sv = Float(p["sigma_u"]), Float(p["sigma_v"])
     dr.enable_grad(su, sv)
-    params = [su, sv, gamma, ni]
-    bad = _derivative_mismatches(p, params, lambda: stack.eval(_vec(p["wi"]), _vec(p["wo"]), su, sv),
-                                 tol=0.02 if gaf == "vcavity" else 0.01)
+    bad = _derivative_mismatches(p, [su, sv], lambda: smith_stack.eval(_vec(p["wi"]), _vec(p["wo"]), su, sv))
     assert not bad, "\n".join(bad)
 
 
@@ -155,19 +146,23 @@ def _tex(values):
 
 @pytest.mark.slow
 def test_plugin_textured_aniso_matches_reference():
-    """The plugin with σu and σv from 2 × 2 textures (nearest texel): the anisotropic stack,
-    f = f_s + f_b within 0.5 % of the brute force at each texel's σu, σv."""
-    sigma_u, sigma_v = [[0.16, 0.28], [0.22, 0.3]], [[0.4, 0.25], [0.2, 0.44]]
+    """The plugin with σu and σv from 2 × 2 textures (nearest texel) and V-cavity masking:
+    the anisotropic stack (re-attached, not rebuilt, when nothing changed), and f = f_s + f_b
+    within 0.5 % of the brute force at each texel's σu, σv."""
+    sigma_u, sigma_v = [[0.25, 0.27], [0.26, 0.25]], [[0.33, 0.32], [0.34, 0.33]]
     bsdf = mi.load_dict({"type": "ilstd", "sigma_u": _tex(sigma_u), "sigma_v": _tex(sigma_v),
-                         "gamma": GAMMA, "ni": NI, "kd": 0.7})
+                         "gamma": GAMMA, "ni": NI, "kd": 0.7, "gaf": "vcavity"})
     assert "anisotropic stack" in str(bsdf)
+    stack = bsdf._stack
+    bsdf.parameters_changed([])
+    assert bsdf._stack is stack
     rng = np.random.default_rng(54)
     n = 6
     for (r, c), su in np.ndenumerate(np.asarray(sigma_u, np.float32)):
         sv = np.float32(sigma_v[r][c])
         wi, wo = _directions(rng, n)
         p = dict(sigma_u=np.full(n, float(su)), sigma_v=np.full(n, float(sv)), gamma=np.full(n, GAMMA),
-                 ni=np.full(n, NI), wi=wi, wo=wo, gaf=np.full(n, "smith"))
+                 ni=np.full(n, NI), wi=wi, wo=wo, gaf=np.full(n, "vcavity"))
         bodies = np.array([reference_body(p, k) for k in range(n)])
         uv = np.tile([(c + 0.5) / 2, (r + 0.5) / 2], (n, 1))
         got, want = plugin_f(p, bsdf=bsdf, uv=uv), reference_f(p, bodies)

@@ -22,7 +22,9 @@ The model and the evaluation of its body integral are kept apart:
     check entries, else built;
   - ``_body_samples.py``: ``BodySampleBasis``, the same for the body term at a fit's
     fixed sample directions;
-  - ``_body_stack.py``: ``BodySigmaStack``, tables at σ nodes for a per-lane σ.
+  - ``_body_stack.py``: ``BodySigmaStack``, tables at σ nodes for a per-lane σ;
+  - ``_body_aniso_stack.py``: ``BodyAnisoStack``, for a per-lane anisotropic σu, σv: a σ
+    stack plus a few 4-D tables combined with per-lane coefficients.
 
   A new evaluator (e.g. a parametric fit of ``B``) goes into a new private module
   here and implements ``integral``; the model takes it as ``body=`` and nothing else

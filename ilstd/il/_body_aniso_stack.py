@@ -54,18 +54,25 @@ from .._numerics.arrays import interleaved
 from .._numerics.interpolation import catmull_rom_weights
 from .._numerics.reduced_basis import SnapshotProjection, check_settings
 from ._body_aniso import (DEFAULT_ANISO_DELTA, DEFAULT_ANISO_SAMPLES, DEFAULT_ANISO_THETA, BodyAnisoTable,
-                          _AnisoGrid, aniso_model, default_n_psi)
+                          _AnisoGrid, aniso_model)
 from ._body_basis import DEFAULT_CHECK_ENTRIES, check_entries_of, rule_at_entries
 from ._body_quadrature import PolarBodyRule
 from ._body_stack import DEFAULT_LOG_SIGMA_STEP, BodySigmaStack
-from ._body_stack2d import DEFAULT_STACK2D_VALUE_TOL
 from ._body_table import (DEFAULT_BUILD_SAMPLES, DEFAULT_TABLE_PHI, DEFAULT_TABLE_THETA, THETA_MAX_DEG,
                           BodyTable, _Grid, _array_xf_t, body_from_ratio)
 
-__all__ = ["BodyAnisoStack", "RhoNodes", "DEFAULT_RHO_STEP"]
+__all__ = ["BodyAnisoStack", "RhoNodes", "DEFAULT_RHO_STEP", "DEFAULT_ANISO_STACK_VALUE_TOL",
+           "DEFAULT_ANISO_STACK_PSI"]
 
 #: Spacing of the coefficient nodes in ρ = ½ log(σu/σv) (docs/accuracy.md#anisotropic-stack).
 DEFAULT_RHO_STEP = 0.1
+#: Acceptance threshold (absolute, in log R, at every check entry) of a projected node: at
+#: 1e-3 the span needs about 21 tables over σu, σv ∈ [0.1, 0.6], at 3e-3 about 15, with the
+#: same accuracy against the brute force (docs/accuracy.md#anisotropic-stack).
+DEFAULT_ANISO_STACK_VALUE_TOL = 3e-3
+#: ψ nodes of the stack's tables (the uniform table takes 64 above an anisotropy ratio of 4,
+#: which doubles every build; docs/accuracy.md#anisotropic-stack).
+DEFAULT_ANISO_STACK_PSI = 32
 
 
 @dataclasses.dataclass(frozen=True)
@@ -111,8 +118,7 @@ class BodyAnisoStack:
     **Arguments:** ``sigma_u_range``, ``sigma_v_range``: ``(min, max)`` (Python floats,
     ``0 < min ≤ max``); ``gamma``, ``ni``: single (opaque) values, may carry AD; ``gaf``;
     ``body_samples``, ``n_theta``, ``n_delta``, ``n_psi``: the rule and grid of the 4-D tables
-    (:class:`~ilstd.il._body_aniso.BodyAnisoTable`; ``n_psi`` by default from the largest
-    anisotropy of the ranges); ``iso_samples``, ``iso_theta``, ``iso_phi``, ``sigma_step``:
+    (:class:`~ilstd.il._body_aniso.BodyAnisoTable`); ``iso_samples``, ``iso_theta``, ``iso_phi``, ``sigma_step``:
     the σ stack's rule, grid and node spacing in log s; ``rho_step``: the node spacing in ρ;
     ``check_entries``, ``value_tol``: the check of the projected nodes.
 
@@ -121,10 +127,10 @@ class BodyAnisoStack:
     """
 
     def __init__(self, sigma_u_range, sigma_v_range, gamma, ni, gaf="smith", body_samples=DEFAULT_ANISO_SAMPLES,
-                 n_theta=DEFAULT_ANISO_THETA, n_delta=DEFAULT_ANISO_DELTA, n_psi=None,
+                 n_theta=DEFAULT_ANISO_THETA, n_delta=DEFAULT_ANISO_DELTA, n_psi=DEFAULT_ANISO_STACK_PSI,
                  iso_samples=DEFAULT_BUILD_SAMPLES, iso_theta=DEFAULT_TABLE_THETA, iso_phi=DEFAULT_TABLE_PHI,
                  sigma_step=DEFAULT_LOG_SIGMA_STEP, rho_step=DEFAULT_RHO_STEP, *,
-                 check_entries=DEFAULT_CHECK_ENTRIES, value_tol=DEFAULT_STACK2D_VALUE_TOL):
+                 check_entries=DEFAULT_CHECK_ENTRIES, value_tol=DEFAULT_ANISO_STACK_VALUE_TOL):
         name = type(self).__name__
         (u_lo, u_hi), (v_lo, v_hi) = [(float(a), float(b)) for a, b in (sigma_u_range, sigma_v_range)]
         if not (0 < u_lo <= u_hi and 0 < v_lo <= v_hi):
@@ -137,12 +143,10 @@ class BodyAnisoStack:
             self.rho_nodes = RhoNodes.covering(rho_max, rho_step)
         except ValueError as e:
             raise ValueError(f"{name}: {e}") from None
-        self.iso = BodySigmaStack(math.sqrt(u_lo * v_lo), math.sqrt(u_hi * v_hi), gamma, ni, gaf, iso_samples,
-                                  iso_theta, iso_phi, sigma_step)
-        if n_psi is None:
-            n_psi = default_n_psi(math.exp(2 * rho_max), 1.0)
         if n_theta < 2 or n_delta < 2 or n_psi < 4 or n_psi % 2:
             raise ValueError(f"{name}: n_theta and n_delta must be >= 2 and n_psi even and >= 4")
+        self.iso = BodySigmaStack(math.sqrt(u_lo * v_lo), math.sqrt(u_hi * v_hi), gamma, ni, gaf, iso_samples,
+                                  iso_theta, iso_phi, sigma_step)
         self.grid = _AnisoGrid(_Grid(int(n_theta), int(n_delta), math.radians(THETA_MAX_DEG), 1.0, 0.5),
                                int(n_psi))
         self.gaf, self.body_samples = gaf, body_samples

@@ -37,7 +37,8 @@ i = o, which bilinear interpolation across the diagonal smears), linearly in φ:
   reciprocal.
 
 Valid for a spatially uniform, isotropic STD (σ, γ, ni not textured); the
-plugin falls back to the quadrature otherwise.  :class:`BodyTable` is a body evaluator
+stacks of :mod:`~ilstd.il._body_stack`, :mod:`~ilstd.il._body_stack2d`, the anisotropic table
+and stack cover the textured and anisotropic cases.  :class:`BodyTable` is a body evaluator
 of :class:`~ilstd.il.InterfacedLambertian` (``body=``).
 """
 from __future__ import annotations
