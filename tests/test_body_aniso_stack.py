@@ -20,13 +20,15 @@ from test_body_stack import _directions
 #: A small grid and rule for the structural tests (the symmetries hold at any grid).
 SMALL = dict(n_theta=12, n_delta=12, n_psi=16, body_samples=120, iso_samples=120, iso_theta=16, iso_phi=16,
              value_tol=1e-2)
-#: The texture ranges of the structural tests and of the test against the brute force; the
-#: latter, at the default grid, with a looser projection check (fewer tables to build: its
-#: accuracy over σu, σv ∈ [0.1, 0.6] at the default check is in docs/accuracy.md#anisotropic-stack).
+#: The texture ranges of the structural tests.
 SMALL_RANGES = ((0.15, 0.3), (0.2, 0.45))
-RANGES = ((0.2, 0.28), (0.26, 0.36))
-CHECK = dict(value_tol=1e-2)
 GAMMA, NI = 2.5, 1.5
+#: The plugin's textures (2 × 2, nearest texel) of the tests against the brute force: its stack
+#: (default grid and check) serves the per-lane tests too, over the textures' ranges
+#: :data:`RANGES` (the accuracy over σu, σv ∈ [0.1, 0.6] and with V-cavity masking is in
+#: docs/accuracy.md#anisotropic-stack).
+SIGMA_U, SIGMA_V = [[0.2, 0.28], [0.24, 0.22]], [[0.36, 0.26], [0.3, 0.33]]
+RANGES = ((0.2, 0.28), (0.26, 0.36))
 
 
 @pytest.fixture(scope="module")
@@ -34,9 +36,15 @@ def small_stack():
     return BodyAnisoStack(*SMALL_RANGES, dr.opaque(Float, GAMMA), dr.opaque(Float, NI), "smith", **SMALL)
 
 
+def _tex(values):
+    values = np.asarray(values, np.float32)
+    return {"type": "bitmap", "bitmap": mi.Bitmap(values[..., None]), "raw": True, "filter_type": "nearest"}
+
+
 @pytest.fixture(scope="module")
-def smith_stack():
-    return BodyAnisoStack(*RANGES, dr.opaque(Float, GAMMA), dr.opaque(Float, NI), "smith", **CHECK)
+def plugin():
+    return mi.load_dict({"type": "ilstd", "sigma_u": _tex(SIGMA_U), "sigma_v": _tex(SIGMA_V), "gamma": GAMMA,
+                         "ni": NI, "kd": 0.7})
 
 
 def _lanes(rng, n, ranges):
@@ -116,53 +124,48 @@ def test_aniso_stack_rejects_bad_ranges():
 
 # ------------------------------------------------------------------ against the brute force
 @pytest.mark.slow
-def test_aniso_stack_matches_reference_per_lane(smith_stack):
+def test_aniso_stack_matches_reference_per_lane(plugin):
     """40 lanes, each with its own σu, σv in the ranges: ``B`` (so f_b) within 0.5 % of the
     brute force."""
     p = _points(50, 40, "smith")
     want = np.array([reference_body(p, k) for k in range(40)])
-    got = smith_stack.eval(_vec(p["wi"]), _vec(p["wo"]), Float(p["sigma_u"]), Float(p["sigma_v"])).numpy()
+    stack = plugin._stack
+    assert stack.sigma_u_range == pytest.approx(RANGES[0]) and stack.sigma_v_range == pytest.approx(RANGES[1])
+    got = stack.eval(_vec(p["wi"]), _vec(p["wo"]), Float(p["sigma_u"]), Float(p["sigma_v"])).numpy()
     rel = np.abs(got / want - 1)
     assert rel.max() <= TOLERANCE, _worst(p, got, want)
 
 
 @pytest.mark.slow
-def test_aniso_stack_derivatives_match_reference_differences(smith_stack):
+def test_aniso_stack_derivatives_match_reference_differences(plugin):
     """Per-lane ∂B/∂σu and ∂B/∂σv (through the interpolation weights of the σ stack and of
     the coefficients) against central differences of the brute force: elasticities within
     1 %."""
     p = _points(53, 8, "smith")
     su, sv = Float(p["sigma_u"]), Float(p["sigma_v"])
     dr.enable_grad(su, sv)
-    bad = _derivative_mismatches(p, [su, sv], lambda: smith_stack.eval(_vec(p["wi"]), _vec(p["wo"]), su, sv))
+    bad = _derivative_mismatches(p, [su, sv], lambda: plugin._stack.eval(_vec(p["wi"]), _vec(p["wo"]), su, sv))
     assert not bad, "\n".join(bad)
 
 
 # ------------------------------------------------------------------ the plugin
-def _tex(values):
-    values = np.asarray(values, np.float32)
-    return {"type": "bitmap", "bitmap": mi.Bitmap(values[..., None]), "raw": True, "filter_type": "nearest"}
-
-
 @pytest.mark.slow
-def test_plugin_textured_aniso_matches_reference():
-    """The plugin with σu and σv from 2 × 2 textures (nearest texel) and V-cavity masking:
-    the anisotropic stack (re-attached, not rebuilt, when nothing changed), and f = f_s + f_b
-    within 0.5 % of the brute force at each texel's σu, σv."""
-    sigma_u, sigma_v = [[0.25, 0.27], [0.26, 0.25]], [[0.33, 0.32], [0.34, 0.33]]
-    bsdf = mi.load_dict({"type": "ilstd", "sigma_u": _tex(sigma_u), "sigma_v": _tex(sigma_v),
-                         "gamma": GAMMA, "ni": NI, "kd": 0.7, "gaf": "vcavity"})
+def test_plugin_textured_aniso_matches_reference(plugin):
+    """The plugin with σu and σv from textures: the anisotropic stack (re-attached, not
+    rebuilt, when nothing changed), and f = f_s + f_b within 0.5 % of the brute force at each
+    texel's σu, σv."""
+    bsdf = plugin
     assert "anisotropic stack" in str(bsdf)
     stack = bsdf._stack
     bsdf.parameters_changed([])
     assert bsdf._stack is stack
     rng = np.random.default_rng(54)
     n = 6
-    for (r, c), su in np.ndenumerate(np.asarray(sigma_u, np.float32)):
-        sv = np.float32(sigma_v[r][c])
+    for (r, c), su in np.ndenumerate(np.asarray(SIGMA_U, np.float32)):
+        sv = np.float32(SIGMA_V[r][c])
         wi, wo = _directions(rng, n)
         p = dict(sigma_u=np.full(n, float(su)), sigma_v=np.full(n, float(sv)), gamma=np.full(n, GAMMA),
-                 ni=np.full(n, NI), wi=wi, wo=wo, gaf=np.full(n, "vcavity"))
+                 ni=np.full(n, NI), wi=wi, wo=wo, gaf=np.full(n, "smith"))
         bodies = np.array([reference_body(p, k) for k in range(n)])
         uv = np.tile([(c + 0.5) / 2, (r + 0.5) / 2], (n, 1))
         got, want = plugin_f(p, bsdf=bsdf, uv=uv), reference_f(p, bodies)

@@ -168,6 +168,11 @@ def test_plugin_uses_the_aniso_table():
         _rule_body(wi, wo, c["sigma_u"], c["sigma_v"], c["gamma"], c["ni"], "smith")
     rel = np.abs(got / ref - 1)
     assert rel.max() < 5e-3, (rel.max(), np.argmax(rel))
-    textured = mi.load_dict({"type": "ilstd", "sigma_u": {"type": "bitmap", "bitmap": mi.Bitmap(
-        np.full((2, 2, 1), 0.2, np.float32)), "raw": True}, "sigma_v": 0.3, "kd": 0.5})
-    assert "quadrature" in str(textured)
+    # a textured σu: the anisotropic stack (tests/test_body_aniso_stack.py; not built while Kd ≡ 0),
+    # and with a textured γ too the per-eval quadrature
+    tex = {"type": "bitmap", "bitmap": mi.Bitmap(np.full((2, 2, 1), 0.2, np.float32)), "raw": True}
+    textured = mi.load_dict({"type": "ilstd", "sigma_u": tex, "sigma_v": 0.3, "kd": 0.0})
+    assert textured._use_aniso_stack and textured._stack is None and "none: Kd = 0" in str(textured)
+    both = mi.load_dict({"type": "ilstd", "sigma_u": tex, "sigma_v": 0.3, "gamma": {**tex, "bitmap": mi.Bitmap(
+        np.full((2, 2, 1), 2.5, np.float32))}, "kd": 0.5})
+    assert "quadrature" in str(both)

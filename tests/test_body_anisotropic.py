@@ -187,7 +187,7 @@ def _derivative_mismatches(points, params, body, tol=0.01):
     bad = []
     for k in range(len(points["gaf"])):
         value = reference_body(points, k)
-        for name in names:
+        for name in got:
             x = points[name][k]
             h = 1e-3 * (x if name.startswith("sigma") else min(1.0, x - 1.5) if name == "gamma" else 1.0)
             want = (reference_body(points, k, **{name: x + h}) - reference_body(points, k, **{name: x - h})) / (2 * h)
