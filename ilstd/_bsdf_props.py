@@ -24,8 +24,9 @@ __all__ = ["PluginProperties", "read_properties", "is_constant_zero", "KNOWN_KEY
 BODY_OPTIONS = ("table", "quadrature")
 
 #: Nodes of the body rule when the plugin evaluates it per eval (``body='quadrature'`` and
-#: the fallback for an anisotropic σ with a textured γ and the ``scalar_*`` variants): inside a render's loop the rule is unrolled
-#: into the kernel, so it uses fewer nodes than the 0.5 % rule (docs/accuracy.md#body-quadrature).
+#: the fallback for an anisotropic σ with a textured γ and the ``scalar_*`` variants): inside
+#: a render's loop the rule is unrolled into the kernel, so it uses fewer nodes than the 0.5 %
+#: rule (docs/accuracy.md#body-quadrature).
 RENDER_BODY_SAMPLES = 180
 #: Every property name the plugin reads.
 KNOWN_KEYS = frozenset({"sigma", "sigma_u", "sigma_v", "gamma", "ni", "kd", "gaf", "body_samples",

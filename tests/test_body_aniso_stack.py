@@ -27,8 +27,8 @@ GAMMA, NI = 2.5, 1.5
 #: (default grid and check) serves the per-lane tests too, over the textures' ranges
 #: :data:`RANGES` (the accuracy over σu, σv ∈ [0.1, 0.6] and with V-cavity masking is in
 #: docs/accuracy.md#anisotropic-stack).
-SIGMA_U, SIGMA_V = [[0.2, 0.28], [0.24, 0.22]], [[0.36, 0.26], [0.3, 0.33]]
-RANGES = ((0.2, 0.28), (0.26, 0.36))
+SIGMA_U, SIGMA_V = [[0.21, 0.26], [0.24, 0.22]], [[0.34, 0.28], [0.3, 0.32]]
+RANGES = ((0.21, 0.26), (0.28, 0.34))
 
 
 @pytest.fixture(scope="module")

@@ -101,7 +101,7 @@ class RhoNodes:
         return [j * self.step for j in range(self.n)]
 
     def weights(self, rho):
-        """``(r, (c₋₁, c₀, c₁, c₂))``: the first of the four rows ``r … r + 3`` (nodes
+        """``(k, (c₋₁, c₀, c₁, c₂))``: the first of the four rows ``k … k + 3`` (nodes
         ``k − 1 … k + 2``) around each lane's ``ρ ≥ 0`` (clamped to ``[0, ρ_max]``) and their
         Catmull-Rom weights at ``ρ = (k + f) h``."""
         t = type(rho)
@@ -118,8 +118,9 @@ class BodyAnisoStack:
     **Arguments:** ``sigma_u_range``, ``sigma_v_range``: ``(min, max)`` (Python floats,
     ``0 < min ≤ max``); ``gamma``, ``ni``: single (opaque) values, may carry AD; ``gaf``;
     ``body_samples``, ``n_theta``, ``n_delta``, ``n_psi``: the rule and grid of the 4-D tables
-    (:class:`~ilstd.il._body_aniso.BodyAnisoTable`); ``iso_samples``, ``iso_theta``, ``iso_phi``, ``sigma_step``:
-    the σ stack's rule, grid and node spacing in log s; ``rho_step``: the node spacing in ρ;
+    (:class:`~ilstd.il._body_aniso.BodyAnisoTable`); ``iso_samples``, ``iso_theta``,
+    ``iso_phi``, ``sigma_step``: the σ stack's rule, grid and node spacing in log s;
+    ``rho_step``: the node spacing in ρ;
     ``check_entries``, ``value_tol``: the check of the projected nodes.
 
     ``built`` counts the 4-D tables integrated in full, ``projected`` the nodes whose
