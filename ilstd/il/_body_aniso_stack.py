@@ -70,6 +70,8 @@ DEFAULT_RHO_STEP = 0.1
 #: 1e-3 the span needs about 21 tables over σu, σv ∈ [0.1, 0.6], at 3e-3 about 15, with the
 #: same accuracy against the brute force (docs/accuracy.md#anisotropic-stack).
 DEFAULT_ANISO_STACK_VALUE_TOL = 3e-3
+#: Values per packet gather of the lookup (a multiple of it pads the tables).
+PACKET = 8
 #: ψ nodes of the stack's tables (the uniform table takes 64 above an anisotropy ratio of 4,
 #: which doubles every build; docs/accuracy.md#anisotropic-stack).
 DEFAULT_ANISO_STACK_PSI = 32
@@ -295,27 +297,31 @@ class BodyAnisoStack:
     # ------------------------------------------------------------------ eval
     def log_correction(self, wi, wo, s_weights, rho, swap):
         """``C`` at ``(wi, wo)``: ``s_weights`` = the σ stack's ``(first node, weights)`` of
-        the lane's ``s``, ``rho = |ρ|``, ``swap``: lanes with σu < σv."""
+        the lane's ``s``, ``rho = |ρ|``, ``swap``: lanes with σu < σv.  The ``K`` values are
+        taken in packets of at most 8 (the coefficients of a packet, then its tables), which
+        keeps the live values within the vector registers."""
         t = type(wi.z)
         xf = _array_xf_t(t)
         width = self.width
+        chunk = min(width, PACKET)
+        n_chunks = width // chunk
         fs, ws = s_weights
         fr, wr = self.rho_nodes.weights(rho)
         rows = self.rho_nodes.rows
-        coef = [0] * width
-        for a, ca in enumerate(ws):
-            for b, cb in enumerate(wr):
-                row = (fs + a) * rows + (fr + b)
-                packet = dr.gather(xf, self.coefficients, row, shape=(width, dr.width(row)))
-                w = ca * cb
-                coef = [dr.fma(w, packet[k], c) for k, c in enumerate(coef)]
-        acc = [0] * width
-        for idx, w in self.grid.taps(wi, wo, swap):
-            packet = dr.gather(xf, self.values, idx, shape=(width, dr.width(idx)))
-            acc = [dr.fma(w, packet[k], v) for k, v in enumerate(acc)]
+        nodes = [((fs + a) * rows + (fr + b), ca * cb) for a, ca in enumerate(ws) for b, cb in enumerate(wr)]
+        taps = self.grid.taps(wi, wo, swap)
         out = 0
-        for c, v in zip(coef, acc):
-            out = dr.fma(c, v, out)
+        for part in range(n_chunks):
+            coef = [0] * chunk
+            for row, w in nodes:
+                packet = dr.gather(xf, self.coefficients, row * n_chunks + part, shape=(chunk, dr.width(row)))
+                coef = [dr.fma(w, packet[k], c) for k, c in enumerate(coef)]
+            for idx, w in taps:
+                packet = dr.gather(xf, self.values, idx * n_chunks + part, shape=(chunk, dr.width(idx)))
+                dot = 0
+                for c, v in zip(coef, (packet[k] for k in range(chunk))):
+                    dot = dr.fma(c, v, dot)
+                out = dr.fma(w, dot, out)
         return out
 
     def eval(self, wi, wo, sigma_u, sigma_v):
@@ -351,6 +357,6 @@ def _cell_meets(x0, x1, y0, y1, big, small):
 
 
 def _packet_width(k: int) -> int:
-    """``k`` rounded up to a packet of the gathers: 1, 2, 4, or a multiple of 8."""
-    return next(w for w in (1, 2, 4) if k <= w) if k <= 4 else 8 * math.ceil(k / 8)
+    """``k`` rounded up to a packet of the gathers: 1, 2, 4, or a multiple of :data:`PACKET`."""
+    return next(w for w in (1, 2, 4) if k <= w) if k <= 4 else PACKET * math.ceil(k / PACKET)
 
