@@ -33,9 +33,10 @@ of coefficients stored at a node grid: the σ stack's nodes in ``log s`` times n
   reproduced to ``max |r − A c| ≤ value_tol``; a node's coefficients are then its
   least-squares projection ``c = A⁺ r`` (docs/theory/interfaced-lambertian.md#reduced-basis).
 * **Layout.**  The ``K`` tables are stored interleaved entry-major (``values[e · K + k]``,
-  ``K`` padded with zero tables to a packet width), so that a tap of the 4-D lookup reads
-  one packet of ``K`` adjacent values; the coefficients likewise (``K`` per node).  A lookup
-  is 16 packets of coefficients, 24 packets of tables and the σ stack's 24 gathers.
+  ``K`` padded with zero tables to a multiple of :data:`PACKET`), so that a tap of the 4-D
+  lookup reads ``K`` adjacent values in packets; the coefficients likewise (``K`` per node).
+  Per packet of values a lookup gathers 16 packets of coefficients and 24 of tables; the σ
+  stack adds its 24 gathers.
 * **Derivatives.**  In the per-lane σu, σv through the interpolation weights of both parts;
   in γ and ni through the built tables' and the σ stack's Jacobian columns (the projected
   nodes take the combination of the built tables' columns, which the check does not test).
