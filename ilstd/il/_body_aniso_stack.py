@@ -60,7 +60,7 @@ from ._body_basis import DEFAULT_CHECK_ENTRIES, check_entries_of, rule_at_entrie
 from ._body_quadrature import PolarBodyRule
 from ._body_stack import DEFAULT_LOG_SIGMA_STEP, BodySigmaStack
 from ._body_table import (DEFAULT_BUILD_SAMPLES, DEFAULT_TABLE_PHI, DEFAULT_TABLE_THETA, THETA_MAX_DEG,
-                          BodyTable, _Grid, _array_xf_t, body_from_ratio)
+                          BodyTable, _Grid, body_from_ratio, float_array_t)
 
 __all__ = ["BodyAnisoStack", "RhoNodes", "DEFAULT_RHO_STEP", "DEFAULT_ANISO_STACK_VALUE_TOL",
            "DEFAULT_ANISO_STACK_PSI"]
@@ -302,7 +302,7 @@ class BodyAnisoStack:
         taken in packets of at most 8 (the coefficients of a packet, then its tables), which
         keeps the live values within the vector registers."""
         t = type(wi.z)
-        xf = _array_xf_t(t)
+        xf = float_array_t(t)
         width = self.width
         chunk = min(width, PACKET)
         n_chunks = width // chunk

@@ -496,19 +496,13 @@ def _jit_module(t):
 
 def _vector3_t(t):
     """The 3-vector type of float array type ``t`` (same backend, precision, AD)."""
+    return float_array_t(t, 3)
+
+
+def float_array_t(t, n=None):
+    """The ``n``-component static array type (``n`` = 2, 3 or 4), or for ``n=None`` the
+    dynamic-size ``ArrayXf``, of float array type ``t`` (same backend, precision, AD): the
+    target of packet gathers."""
     mod = _jit_module(t)
-    return mod.Array3f64 if dr.type_v(t) == dr.VarType.Float64 else mod.Array3f
-
-
-def float_array_t(t, n):
-    """The ``n``-component static array type of float array type ``t`` (same backend,
-    precision, AD; ``n`` = 2, 3 or 4): the target of packet gathers."""
-    mod = _jit_module(t)
-    return getattr(mod, f"Array{n}f64" if dr.type_v(t) == dr.VarType.Float64 else f"Array{n}f")
-
-
-def _array_xf_t(t):
-    """The dynamic-size array type (``ArrayXf``) of float array type ``t`` (same backend,
-    precision, AD): the target of packet gathers."""
-    mod = _jit_module(t)
-    return mod.ArrayXf64 if dr.type_v(t) == dr.VarType.Float64 else mod.ArrayXf
+    name = f"Array{n if n is not None else 'X'}f"
+    return getattr(mod, name + "64" if dr.type_v(t) == dr.VarType.Float64 else name)
