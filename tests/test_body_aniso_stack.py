@@ -115,6 +115,66 @@ def test_aniso_stack_uniform_lanes_match_the_aniso_table(small_stack):
         assert rel.max() < 1e-2, (su, sv, rel.max())
 
 
+def _unrolled_lookup(stack, gamma, ni, wi, wo, su, sv):
+    """``B`` of ``stack`` at per-lane ``su``, ``sv``, computed plainly: every coefficient and
+    every tap gathered one value at a time from its own table attached to the AD graph of
+    ``gamma`` and ``ni``, with derivatives by AD through all of it (the reference of the
+    symbolic loops and their first-order attachment)."""
+    from ilstd.il._body_table import body_from_ratio
+    s = dr.sqrt(su * sv)
+    rho = 0.5 * dr.log(su / sv)
+    fs, ws = stack.iso.nodes.weights(s)
+    fr, wr = stack.rho_nodes.weights(dr.abs(rho))
+    width, rows = stack.width, stack.rho_nodes.rows
+    stack.iso.rebind(gamma, ni)
+    tables = [tab._attach([tab._key[0], tab._key[1], gamma, ni]) for tab in stack.tables]
+    taps = stack.grid.taps(wi, wo, rho < 0)
+    corr = 0
+    for k, values in enumerate(tables):
+        c = 0
+        for a, wa in enumerate(ws):
+            for b, wb in enumerate(wr):
+                c = c + wa * wb * dr.gather(Float, stack.coefficients, ((fs + a) * rows + fr + b) * width + k)
+        d = 0
+        for idx, w in taps:
+            d = d + w * dr.gather(Float, values, idx)
+        corr = corr + c * d
+        dr.eval(corr)          # one small kernel per table (a single one compiles for minutes)
+    log_r = stack.iso.log_ratio(wi, wo, fs, ws) + corr
+    return body_from_ratio(dr.exp(log_r), wi, wo, ni)
+
+
+@pytest.mark.slow
+def test_aniso_stack_loops_match_an_unrolled_lookup():
+    """The lookup's symbolic loops on detached tables, with derivatives attached to first
+    order: value and forward derivatives in the per-lane σu, σv and in γ and ni equal those of
+    the plain lookup by AD through every gather."""
+    gamma, ni = dr.opaque(Float, GAMMA), dr.opaque(Float, NI)
+    dr.enable_grad(gamma, ni)
+    stack = BodyAnisoStack(*SMALL_RANGES, gamma, ni, "smith", **SMALL)
+    assert len(stack.tangents) == 2
+    rng = np.random.default_rng(42)
+    n = 200
+    wi, wo = _vec(_directions(rng, n)[0]), _vec(_directions(rng, n)[1])
+    su_np, sv_np = _lanes(rng, n, SMALL_RANGES)
+    for name in ("value", "sigma_u", "sigma_v", "gamma", "ni"):
+        results = []
+        for fn in (lambda su, sv: stack.eval(wi, wo, su, sv),
+                   lambda su, sv: _unrolled_lookup(stack, gamma, ni, wi, wo, su, sv)):
+            su, sv = Float(su_np), Float(sv_np)
+            dr.enable_grad(su, sv)
+            out = fn(su, sv)
+            if name != "value":
+                source = {"sigma_u": su, "sigma_v": sv, "gamma": gamma, "ni": ni}[name]
+                dr.forward_from(source, flags=dr.ADFlag.ClearVertices)
+                out = dr.grad(out)
+            results.append(dr.detach(out).numpy())
+        got, want = results
+        assert np.all(np.isfinite(got)) and np.any(got != 0), name
+        np.testing.assert_allclose(got, want, rtol=2e-4, atol=2e-5 * np.abs(want).max(), err_msg=name)
+    stack.rebind(gamma, ni)
+
+
 def test_aniso_stack_rejects_bad_ranges():
     with pytest.raises(ValueError, match="BodyAnisoStack: need 0 < min"):
         BodyAnisoStack((0.3, 0.1), (0.2, 0.3), dr.opaque(Float, 2.0), dr.opaque(Float, 1.5))

@@ -15,7 +15,7 @@ import drjit as dr
 
 __all__ = ["ArrayLike", "tangent", "float_t", "float64_t", "to_float", "to_float64", "as_type", "log1p",
            "expm1", "replace_grad", "safe_sqrt", "tiny", "is_double", "lgamma64", "log1p_sq",
-           "hypot", "interleaved"]
+           "hypot", "interleaved", "pick"]
 
 #: The annotation of a kernel argument or result: a Python float or a Dr.Jit array of any
 #: backend, precision and depth (a scalar, or a 3-vector such as ``mi.Vector3f``).  Dr.Jit's
@@ -176,3 +176,12 @@ def interleaved(arrays):
         entry = idx // n
         stacked = dr.gather(type(stacked), stacked, (idx - entry * n) * (dr.width(stacked) // n) + entry)
     return stacked
+
+
+def pick(i, values):
+    """``values[i]`` for an index ``i`` that varies per lane or per iteration of a symbolic
+    loop (a chain of ``dr.select``)."""
+    out = values[-1]
+    for k in range(len(values) - 2, -1, -1):
+        out = dr.select(i == k, values[k], out)
+    return out

@@ -8,7 +8,7 @@ import math
 
 import drjit as dr
 
-__all__ = ["LogNodes", "catmull_rom_weights"]
+__all__ = ["LogNodes", "catmull_rom_weights", "catmull_rom_derivatives"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -42,12 +42,19 @@ class LogNodes:
         each lane's ``x`` (clamped to the range) and their Catmull-Rom weights,
         ``c₋₁ = (−f + 2f² − f³)/2``, ``c₀ = (2 − 5f² + 3f³)/2``, ``c₁ = (f + 4f² − 3f³)/2``,
         ``c₂ = (f³ − f²)/2`` at ``log(x − offset) = u0 + (k + f) h``; ``k − 1`` is returned."""
+        first, f = self.cell(x)
+        return first, catmull_rom_weights(f)
+
+    def cell(self, x):
+        """``(k − 1, f)``: the first of the four nodes around each lane's ``x`` (clamped to
+        the range) and the fraction ``f`` of its interval, ``log(x − offset) = u0 + (k + f) h``
+        (:meth:`weights` takes the weights at ``f``)."""
         t = type(x)
         u_t = dr.uint32_array_t(t)
         shifted = x - self.offset if self.offset else x
         s = dr.clip((dr.log(dr.maximum(shifted, 1e-30)) - self.u0) / self.step, 1, self.n - 2)
         k = dr.minimum(u_t(dr.floor(s)), self.n - 3)
-        return k - 1, catmull_rom_weights(s - t(k))
+        return k - 1, s - t(k)
 
 
 def catmull_rom_weights(f):
@@ -58,3 +65,10 @@ def catmull_rom_weights(f):
     f3 = f2 * f
     return (0.5 * (-f + 2 * f2 - f3), 0.5 * (2 - 5 * f2 + 3 * f3),
             0.5 * (f + 4 * f2 - 3 * f3), 0.5 * (f3 - f2))
+
+
+def catmull_rom_derivatives(f):
+    """The derivatives in ``f`` of :func:`catmull_rom_weights`: ``(−1 + 4f − 3f²)/2``,
+    ``(−10f + 9f²)/2``, ``(1 + 8f − 9f²)/2``, ``(3f² − 2f)/2``."""
+    f2 = f * f
+    return (0.5 * (-1 + 4 * f - 3 * f2), 0.5 * (9 * f2 - 10 * f), 0.5 * (1 + 8 * f - 9 * f2), 0.5 * (3 * f2 - 2 * f))

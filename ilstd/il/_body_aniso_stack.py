@@ -35,11 +35,17 @@ of coefficients stored at a node grid: the σ stack's nodes in ``log s`` times n
 * **Layout.**  The ``K`` tables are stored interleaved entry-major (``values[e · K + k]``,
   ``K`` padded with zero tables to a multiple of :data:`PACKET`), so that a tap of the 4-D
   lookup reads ``K`` adjacent values in packets; the coefficients likewise (``K`` per node).
-  Per packet of values a lookup gathers 16 packets of coefficients and 24 of tables; the σ
-  stack adds its 24 gathers.
-* **Derivatives.**  In the per-lane σu, σv through the interpolation weights of both parts;
-  in γ and ni through the built tables' and the σ stack's Jacobian columns (the projected
-  nodes take the combination of the built tables' columns, which the check does not test).
+* **Lookup.**  Two symbolic loops, so that the kernel holds the code of one node and one
+  tap, not of 16 and 24 (its compile time grows faster than its size): one over the 16 coefficient nodes (the ``K`` coefficients of the lane), one over the
+  24 taps (the ``K`` tables interpolated at its directions); then ``C = Σ_k c_k D_k``.  The
+  σ stack adds its 24 gathers, unrolled.
+* **Derivatives.**  The loops run on detached values, and the result carries its first-order
+  derivatives: in σu, σv through the tangents of the lane's fractions in ``log s`` and ``ρ``
+  times ``Σ_k (∂c_k/∂f) D_k`` (the Catmull-Rom weights' derivatives), in γ and ni through
+  their tangents times ``Σ_k c_k ∂D_k/∂p``, where ``∂values/∂p`` (the built tables' and their
+  isotropic slices' Jacobian columns) is taken once, when the stack is built or re-attached.
+  The projected nodes take the combination of the built tables' columns, which the check does
+  not test.  The directions enter the correction detached.
 * Exactly reciprocal (every table is); a σu or σv outside the ranges is clamped to the
   node grid (``s`` to its range, ``|ρ|`` to the largest ``ρ`` of the ranges).
 """
@@ -51,8 +57,8 @@ import math
 import drjit as dr
 import numpy as np
 
-from .._numerics.arrays import interleaved
-from .._numerics.interpolation import catmull_rom_weights
+from .._numerics.arrays import interleaved, pick, tangent
+from .._numerics.interpolation import catmull_rom_derivatives, catmull_rom_weights
 from .._numerics.reduced_basis import SnapshotProjection, check_settings
 from ._body_aniso import (DEFAULT_ANISO_DELTA, DEFAULT_ANISO_SAMPLES, DEFAULT_ANISO_THETA, BodyAnisoTable,
                           _AnisoGrid, aniso_model)
@@ -107,11 +113,16 @@ class RhoNodes:
         """``(k, (c₋₁, c₀, c₁, c₂))``: the first of the four rows ``k … k + 3`` (nodes
         ``k − 1 … k + 2``) around each lane's ``ρ ≥ 0`` (clamped to ``[0, ρ_max]``) and their
         Catmull-Rom weights at ``ρ = (k + f) h``."""
+        k, f = self.cell(rho)
+        return k, catmull_rom_weights(f)
+
+    def cell(self, rho):
+        """``(k, f)`` of :meth:`weights`: the first row and the fraction ``f``."""
         t = type(rho)
         u_t = dr.uint32_array_t(t)
         x = dr.clip(rho * (1 / self.step), 0, self.n - 2)
         k = dr.minimum(u_t(dr.floor(x)), self.n - 3)
-        return k, catmull_rom_weights(x - t(k))
+        return k, x - t(k)
 
 
 class BodyAnisoStack:
@@ -161,6 +172,9 @@ class BodyAnisoStack:
         self.built = len(self.tables)
         self.projected = len(self._needed_nodes()) - self.built
         self.values = self._stack()
+        self.tangents = self._tangents(gamma, ni)
+        for tab in self.tables:      # rebuilt by _tangents() where needed
+            tab.values = None
 
     # ------------------------------------------------------------------ nodes
     def _node_sigmas(self, a, j):
@@ -249,17 +263,40 @@ class BodyAnisoStack:
         """``max |r − A A⁺ r|`` relative to ``value_tol`` (≤ 1: accepted)."""
         return float(np.max(np.abs(r - proj.rows @ (proj.pinv @ r)))) / self.value_tol
 
-    def _stack(self):
-        """The tables interleaved entry-major, padded with zero tables to the packet width."""
+    def _stack(self, tables=None):
+        """The tables (detached; or ``tables``) interleaved entry-major, padded with zero
+        tables to the packet width."""
         t = type(self.coefficients)
         k_pad = dr.width(self.coefficients) // (self.iso.nodes.n * self.rho_nodes.rows)
-        tables = [tab.values for tab in self.tables]
-        tables += [dr.zeros(t, self.grid.size)] * (k_pad - len(tables))
+        if tables is None:
+            tables = [dr.detach(tab.values) for tab in self.tables]
+        tables = list(tables) + [dr.zeros(t, self.grid.size)] * (k_pad - len(tables))
         values = interleaved(tables)
         dr.make_opaque(values)
-        for tab in self.tables:      # rebuilt by rebind()
-            tab.values = None
         return values
+
+    def _tangents(self, gamma, ni):
+        """``[(p, ∂values/∂p)]`` for each of γ and ni that carries AD: the stacked tables'
+        Jacobian column in ``p`` (the built tables' own minus their isotropic slices'),
+        taken by forward-mode AD from a private copy of ``p``; the lookup attaches it to
+        ``p`` (:meth:`log_correction`)."""
+        t = type(self.coefficients)
+        out = []
+        for k, p in ((2, gamma), (3, ni)):
+            if not dr.grad_enabled(p):
+                continue
+            leaf = t(dr.detach(p))
+            dr.enable_grad(leaf)
+            g, n = (leaf, dr.detach(ni)) if k == 2 else (dr.detach(gamma), leaf)
+            self.iso.rebind(g, n)
+            stacked = self._stack([tab._attach([tab._key[0], tab._key[1], g, n]) for tab in self.tables])
+            dr.forward(leaf)
+            column = dr.grad(stacked)
+            dr.make_opaque(column)
+            out.append((p, column))
+        if out:
+            self.iso.rebind(gamma, ni)
+        return out
 
     @property
     def width(self) -> int:
@@ -284,55 +321,118 @@ class BodyAnisoStack:
             self.iso.can_rebind(*self.iso.range, gamma, ni)
 
     def rebind(self, gamma, ni):
-        """Re-attach the stored tables to (new AD variables of) the same γ and ni."""
-        t = type(ni)
+        """Re-attach the stored tables to (new AD variables of) the same γ and ni: the
+        stacked values are unchanged, their Jacobian columns are taken again."""
         self.iso.rebind(gamma, ni)
         for tab in self.tables:
-            su, sv = tab._key[:2]
             tab.ni = ni
-            tab.values = tab._attach([dr.opaque(t, su), dr.opaque(t, sv), gamma, ni])
         self.ni = ni
-        self.values = self._stack()
+        self.tangents = self._tangents(gamma, ni)
         return self
 
     # ------------------------------------------------------------------ eval
-    def log_correction(self, wi, wo, s_weights, rho, swap):
-        """``C`` at ``(wi, wo)``: ``s_weights`` = the σ stack's ``(first node, weights)`` of
-        the lane's ``s``, ``rho = |ρ|``, ``swap``: lanes with σu < σv.  The ``K`` values are
-        taken in packets of at most 8 (the coefficients of a packet, then its tables), which
-        keeps the live values within the vector registers."""
+    def log_correction(self, wi, wo, s_cell, rho, swap):
+        """``C`` at ``(wi, wo)``: ``s_cell`` = the σ stack's ``(first node, fraction)`` of
+        the lane's ``s`` (:meth:`LogNodes.cell <ilstd._numerics.interpolation.LogNodes.cell>`),
+        ``rho = |ρ|``, ``swap``: lanes with σu < σv.
+
+        ``C = Σ_k c_k D_k``, with the ``K`` coefficients ``c_k`` of the lane's ``(s, ρ)``
+        (:meth:`_coefficients`) and the ``K`` tables ``D_k`` interpolated at its directions
+        (:meth:`_table_values`), each in a symbolic loop (over the 16 coefficient nodes and
+        the 24 taps) on detached values, so that the kernel's size does not grow with
+        them.  The derivatives are attached to the result to first order: in ``s`` and
+        ``ρ`` through the fractions' tangents times ``Σ_k (∂c_k/∂f) D_k``, in γ and ni
+        through their tangents times ``Σ_k c_k ∂D_k/∂p`` (:meth:`_tangents`).  The
+        directions enter detached."""
+        fs, f_s = s_cell
+        fr, f_r = self.rho_nodes.cell(rho)
+        wi, wo = dr.detach(wi), dr.detach(wo)
+        diff = [f for f in (f_s, f_r) if dr.grad_enabled(f)]
+        coef, d_coef = self._coefficients(fs, dr.detach(f_s), fr, dr.detach(f_r), bool(diff))
+        columns = [col for _, col in self.tangents]
+        d, d_cols = self._table_values(wi, wo, swap, columns)
+
+        def dot(a, b):
+            out = 0
+            for x, y in zip(a, b):
+                out = dr.fma(x, y, out)
+            return out
+        out = type(wi.z)(dot(coef, d))
+        if diff:
+            out = out + dot(d_coef[0], d) * tangent(f_s) + dot(d_coef[1], d) * tangent(f_r)
+        for (p, _), dc in zip(self.tangents, d_cols):
+            out = out + dot(coef, dc) * tangent(p)
+        return out
+
+    def _coefficients(self, fs, f_s, fr, f_r, derivatives):
+        """The ``K`` per-lane coefficients at the fractions ``f_s`` (of row ``fs`` of log s)
+        and ``f_r`` (of row ``fr`` of ρ), and for ``derivatives`` their derivatives in
+        ``f_s`` and in ``f_r``: a symbolic loop over the 16 nodes of the bicubic, each
+        gathering its ``K`` coefficients in packets."""
+        t = type(f_s)
+        xf = float_array_t(t)
+        width = self.width
+        chunk = min(width, PACKET)
+        rows = self.rho_nodes.rows
+        ws, wr = catmull_rom_weights(f_s), catmull_rom_weights(f_r)
+        dws, dwr = (catmull_rom_derivatives(f_s), catmull_rom_derivatives(f_r)) if derivatives else ((), ())
+        sets = 3 if derivatives else 1
+
+        def body(i, *acc):
+            a, b = i >> 2, i & 3
+            wa, wb = pick(a, ws), pick(b, wr)
+            weights = (wa * wb, pick(a, dws) * wb, wa * pick(b, dwr)) if derivatives else (wa * wb,)
+            row = ((fs + a) * rows + (fr + b)) * (width // chunk)
+            acc = list(acc)
+            for part in range(width // chunk):
+                packet = dr.gather(xf, self.coefficients, row + part, shape=(chunk, dr.width(row)))
+                for q in range(chunk):
+                    for m, w in enumerate(weights):
+                        e = m * width + part * chunk + q
+                        acc[e] = dr.fma(w, packet[q], acc[e])
+            return (i + 1, *acc)
+        state = _loop(t, dr.width(f_s), 16, sets * width, body, "ilstd_aniso_coefficients")
+        return state[:width], (state[width:2 * width], state[2 * width:])
+
+    def _table_values(self, wi, wo, swap, columns):
+        """The ``K`` tables (and the ``K`` values of each Jacobian column in ``columns``)
+        interpolated at ``(wi, wo)``: a symbolic loop over the 24 taps of the 4-D lookup
+        (:meth:`_AnisoGrid.taps <ilstd.il._body_aniso._AnisoGrid.taps>`), each gathering
+        ``K`` adjacent values in packets."""
         t = type(wi.z)
         xf = float_array_t(t)
         width = self.width
         chunk = min(width, PACKET)
-        n_chunks = width // chunk
-        fs, ws = s_weights
-        fr, wr = self.rho_nodes.weights(rho)
-        rows = self.rho_nodes.rows
-        nodes = [((fs + a) * rows + (fr + b), ca * cb) for a, ca in enumerate(ws) for b, cb in enumerate(wr)]
-        taps = self.grid.taps(wi, wo, swap)
-        out = 0
-        for part in range(n_chunks):
-            coef = [0] * chunk
-            for row, w in nodes:
-                packet = dr.gather(xf, self.coefficients, row * n_chunks + part, shape=(chunk, dr.width(row)))
-                coef = [dr.fma(w, packet[k], c) for k, c in enumerate(coef)]
-            for idx, w in taps:
-                packet = dr.gather(xf, self.values, idx * n_chunks + part, shape=(chunk, dr.width(idx)))
-                dot = 0
-                for c, v in zip(coef, (packet[k] for k in range(chunk))):
-                    dot = dr.fma(c, v, dot)
-                out = dr.fma(w, dot, out)
-        return out
+        n = self.grid.n_psi
+        corners, weights, d_weights = self.grid.base._cell(wi, wo)
+        k, psi_w = self.grid.psi_weights(wi, wo)
+        k = dr.select(swap, (k + n // 2) % n, k)
+        arrays = [self.values] + list(columns)
+
+        def body(i, *acc):
+            j, r = i // 6, i % 6               # ψ node j, then Δ node and triangle corner
+            off, c = r // 3, r % 3
+            idx = pick(c, corners) * n + (k + (j + n - 1)) % n + off * n
+            w = pick(j, psi_w) * (pick(off, d_weights) * pick(c, weights))
+            acc = list(acc)
+            for m, values in enumerate(arrays):
+                for part in range(width // chunk):
+                    packet = dr.gather(xf, values, idx * (width // chunk) + part, shape=(chunk, dr.width(idx)))
+                    for q in range(chunk):
+                        e = m * width + part * chunk + q
+                        acc[e] = dr.fma(w, packet[q], acc[e])
+            return (i + 1, *acc)
+        state = _loop(t, dr.width(k), 24, len(arrays) * width, body, "ilstd_aniso_taps")
+        return state[:width], [state[(m + 1) * width:(m + 2) * width] for m in range(len(columns))]
 
     def eval(self, wi, wo, sigma_u, sigma_v):
         """``B(i, o)`` at the per-lane ``sigma_u``, ``sigma_v`` (0 unless both directions are
         above the surface); ``wi``, ``wo`` in the frame of the roughness axes."""
         s = dr.sqrt(sigma_u * sigma_v)
         rho = 0.5 * dr.log(sigma_u / sigma_v)
-        s_weights = self.iso.nodes.weights(s)
-        log_r = self.iso.log_ratio(wi, wo, *s_weights) + self.log_correction(wi, wo, s_weights, dr.abs(rho),
-                                                                              rho < 0)
+        first, f = self.iso.nodes.cell(s)
+        log_r = self.iso.log_ratio(wi, wo, first, catmull_rom_weights(f)) + \
+            self.log_correction(wi, wo, (first, f), dr.abs(rho), rho < 0)
         return body_from_ratio(dr.exp(log_r), wi, wo, self.ni)
 
     def integral(self, model, wi, wo):
@@ -340,6 +440,16 @@ class BodyAnisoStack:
         σv; γ, ni and the masking are the stack's."""
         dist = model.distribution
         return self.eval(wi, wo, dist.sigma_u, dist.sigma_v)
+
+
+def _loop(t, width, count, n_acc, body, label):
+    """``n_acc`` accumulators of type ``t`` (``width`` lanes, from 0) after ``count``
+    iterations of ``body(i, *acc) → (i + 1, *acc)``: one symbolic loop."""
+    u_t = dr.uint32_array_t(t)
+    zero = dr.zeros(t, width)
+    state = dr.while_loop((dr.zeros(u_t, width),) + (zero,) * n_acc, lambda i, *acc: i < count, body,
+                          label=label)
+    return list(state[1:])
 
 
 def _cell_meets(x0, x1, y0, y1, big, small):
