@@ -197,14 +197,19 @@ def test_aniso_stack_matches_reference_per_lane(plugin):
 
 
 @pytest.mark.slow
-def test_aniso_stack_derivatives_match_reference_differences(plugin):
-    """Per-lane ∂B/∂σu and ∂B/∂σv (through the interpolation weights of the σ stack and of
-    the coefficients) against central differences of the brute force: elasticities within
-    1 %."""
+def test_aniso_stack_derivatives_match_reference_differences():
+    """Per-lane ∂B/∂σu, ∂B/∂σv (through the interpolation weights of the σ stack and of the
+    coefficients) and ∂B/∂γ, ∂B/∂ni (through the Jacobian columns of the built tables, and
+    their combinations at the projected nodes) of a stack built with γ and ni carrying AD,
+    against central differences of the brute force: elasticities within 1 %."""
+    gamma, ni = dr.opaque(Float, GAMMA), dr.opaque(Float, NI)
+    dr.enable_grad(gamma, ni)
+    stack = BodyAnisoStack(*RANGES, gamma, ni, "smith")
+    assert stack.projected > 0
     p = _points(53, 8, "smith")
     su, sv = Float(p["sigma_u"]), Float(p["sigma_v"])
     dr.enable_grad(su, sv)
-    bad = _derivative_mismatches(p, [su, sv], lambda: plugin._stack.eval(_vec(p["wi"]), _vec(p["wo"]), su, sv))
+    bad = _derivative_mismatches(p, [su, sv, gamma, ni], lambda: stack.eval(_vec(p["wi"]), _vec(p["wo"]), su, sv))
     assert not bad, "\n".join(bad)
 
 

@@ -45,7 +45,8 @@ of coefficients stored at a node grid: the σ stack's nodes in ``log s`` times n
   their tangents times ``Σ_k c_k ∂D_k/∂p``, where ``∂values/∂p`` (the built tables' and their
   isotropic slices' Jacobian columns) is taken once, when the stack is built or re-attached.
   The projected nodes take the combination of the built tables' columns, which the check does
-  not test.  The directions enter the correction detached.
+  not test (tests/test_body_aniso_stack.py compares them with central differences of the
+  brute force).  The directions enter the correction detached.
 * Exactly reciprocal (every table is); a σu or σv outside the ranges is clamped to the
   node grid (``s`` to its range, ``|ρ|`` to the largest ``ρ`` of the ranges).
 """
