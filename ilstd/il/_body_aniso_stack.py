@@ -35,10 +35,11 @@ of coefficients stored at a node grid: the σ stack's nodes in ``log s`` times n
 * **Layout.**  The ``K`` tables are stored interleaved entry-major (``values[e · K + k]``,
   ``K`` padded with zero tables to a multiple of :data:`PACKET`), so that a tap of the 4-D
   lookup reads ``K`` adjacent values in packets; the coefficients likewise (``K`` per node).
-* **Lookup.**  Two symbolic loops, so that the kernel holds the code of one node and one
-  tap, not of 16 and 24 (its compile time grows faster than its size): one over the 16 coefficient nodes (the ``K`` coefficients of the lane), one over the
-  24 taps (the ``K`` tables interpolated at its directions); then ``C = Σ_k c_k D_k``.  The
-  σ stack adds its 24 gathers, unrolled.
+* **Lookup.**  Two symbolic loops, so that the kernel holds the code of one node and three
+  taps, not of 16 and 24 (its compile time grows faster than its size): one over the 16
+  coefficient nodes (the ``K`` coefficients of the lane), one over the 24 taps in 8 steps
+  of 3 (the ``K`` tables interpolated at its directions); then ``C = Σ_k c_k D_k``.  The σ
+  stack adds its 24 gathers, unrolled.
 * **Derivatives.**  The loops run on detached values, and the result carries its first-order
   derivatives: in σu, σv through the tangents of the lane's fractions in ``log s`` and ``ρ``
   times ``Σ_k (∂c_k/∂f) D_k`` (the Catmull-Rom weights' derivatives), in γ and ni through
@@ -340,8 +341,8 @@ class BodyAnisoStack:
         ``C = Σ_k c_k D_k``, with the ``K`` coefficients ``c_k`` of the lane's ``(s, ρ)``
         (:meth:`_coefficients`) and the ``K`` tables ``D_k`` interpolated at its directions
         (:meth:`_table_values`), each in a symbolic loop (over the 16 coefficient nodes and
-        the 24 taps) on detached values, so that the kernel's size does not grow with
-        them.  The derivatives are attached to the result to first order: in ``s`` and
+        over the 8 ψ × Δ nodes of the taps) on detached values, so that the kernel's size
+        does not grow with them.  The derivatives are attached to the result to first order: in ``s`` and
         ``ρ`` through the fractions' tangents times ``Σ_k (∂c_k/∂f) D_k``, in γ and ni
         through their tangents times ``Σ_k c_k ∂D_k/∂p`` (:meth:`_tangents`).  The
         directions enter detached."""
@@ -397,9 +398,10 @@ class BodyAnisoStack:
 
     def _table_values(self, wi, wo, swap, columns):
         """The ``K`` tables (and the ``K`` values of each Jacobian column in ``columns``)
-        interpolated at ``(wi, wo)``: a symbolic loop over the 24 taps of the 4-D lookup
-        (:meth:`_AnisoGrid.taps <ilstd.il._body_aniso._AnisoGrid.taps>`), each gathering
-        ``K`` adjacent values in packets."""
+        interpolated at ``(wi, wo)``: the 24 taps of the 4-D lookup
+        (:meth:`_AnisoGrid.taps <ilstd.il._body_aniso._AnisoGrid.taps>`) as a symbolic loop
+        over the 4 ψ × 2 Δ nodes, each taking the 3 corners of the (θa, θb) triangle; a tap
+        gathers ``K`` adjacent values in packets."""
         t = type(wi.z)
         xf = float_array_t(t)
         width = self.width
@@ -411,19 +413,20 @@ class BodyAnisoStack:
         arrays = [self.values] + list(columns)
 
         def body(i, *acc):
-            j, r = i // 6, i % 6               # ψ node j, then Δ node and triangle corner
-            off, c = r // 3, r % 3
-            idx = pick(c, corners) * n + (k + (j + n - 1)) % n + off * n
-            w = pick(j, psi_w) * (pick(off, d_weights) * pick(c, weights))
+            j, off = i >> 1, i & 1             # ψ node j and Δ node off; the 3 corners unrolled
+            node = (k + (j + n - 1)) % n + off * n
+            w_node = pick(j, psi_w) * pick(off, d_weights)
             acc = list(acc)
-            for m, values in enumerate(arrays):
-                for part in range(width // chunk):
-                    packet = dr.gather(xf, values, idx * (width // chunk) + part, shape=(chunk, dr.width(idx)))
-                    for q in range(chunk):
-                        e = m * width + part * chunk + q
-                        acc[e] = dr.fma(w, packet[q], acc[e])
+            for corner, w_corner in zip(corners, weights):
+                idx, w = corner * n + node, w_node * w_corner
+                for m, values in enumerate(arrays):
+                    for part in range(width // chunk):
+                        packet = dr.gather(xf, values, idx * (width // chunk) + part, shape=(chunk, dr.width(idx)))
+                        for q in range(chunk):
+                            e = m * width + part * chunk + q
+                            acc[e] = dr.fma(w, packet[q], acc[e])
             return (i + 1, *acc)
-        state = _loop(t, dr.width(k), 24, len(arrays) * width, body, "ilstd_aniso_taps")
+        state = _loop(t, dr.width(k), 8, len(arrays) * width, body, "ilstd_aniso_taps")
         return state[:width], [state[(m + 1) * width:(m + 2) * width] for m in range(len(columns))]
 
     def eval(self, wi, wo, sigma_u, sigma_v):
