@@ -31,7 +31,9 @@ process, one after the other:
 * a ``prb`` forward+backward pass (d mean / d all parameters), ilstd vs roughplastic,
   each pass as in tests/test_render_gradients.py (enable gradients, ``params.update()``,
   render, backward, disable, ``params.update()``); for ilstd also with a small σ step
-  before each pass (an optimiser step: the body table is rebuilt with its Jacobian).
+  before each pass (an optimiser step: the body table is rebuilt with its Jacobian);
+  with ``--prb-textured``, the textured-σ scene ``ilstd_textured_std`` instead, with a γ or
+  ni step (the σ stack's slices projected onto their stored tables, or built).
 
 Method: every case is loaded and warmed up by one untimed render (it
 compiles the kernels), then the cases are timed round-robin, ``--reps`` rounds, with
@@ -311,6 +313,9 @@ def main(argv=None):
                                        "ilstd_quad180")
     ap.add_argument("--no-accuracy", action="store_true")
     ap.add_argument("--prb-only", action="store_true", help="only the prb forward+backward passes")
+    ap.add_argument("--prb-textured", action="store_true",
+                    help="prb passes of the textured-σ scene (ilstd_textured_std: d/dγ, ni, Kd), without and "
+                         "with a γ or ni step, instead of the uniform ones")
     ap.add_argument("--no-prb", action="store_true", help="no prb forward+backward passes")
     ap.add_argument("--quick", action="store_true", help="64x64, 8 spp, 2^18 eval queries, 2 reps")
     ap.add_argument("--threads", type=int, default=0, help="Dr.Jit worker threads (0: its default)")
@@ -376,13 +381,19 @@ def main(argv=None):
         il_keys = ("mat.sigma", "mat.gamma", "mat.ni", "mat.kd.value")
         rp_keys = ("mat.alpha", "mat.diffuse_reflectance.value")
         step = f"{args.prb_step:g} step"
-        for label, name, keys, step_key in (
-                ("roughplastic", "roughplastic", rp_keys, None),
-                (f"roughplastic, α {step} before each pass", "roughplastic", rp_keys, "mat.alpha"),
-                ("ilstd_default", "ilstd_default", il_keys, None),
-                (f"ilstd_default, σ {step} before each pass", "ilstd_default", il_keys, "mat.sigma"),
-                (f"ilstd_default, γ {step} before each pass", "ilstd_default", il_keys, "mat.gamma"),
-                (f"ilstd_default, ni {step} before each pass", "ilstd_default", il_keys, "mat.ni")):
+        rows = [("roughplastic", "roughplastic", rp_keys, None),
+                (f"roughplastic, α {step} before each pass", "roughplastic", rp_keys, "mat.alpha")]
+        if args.prb_textured:
+            tex_keys = ("mat.gamma", "mat.ni", "mat.kd.value")
+            rows += [("ilstd_textured_std", "ilstd_textured_std", tex_keys, None),
+                     (f"ilstd_textured_std, γ {step} before each pass", "ilstd_textured_std", tex_keys, "mat.gamma"),
+                     (f"ilstd_textured_std, ni {step} before each pass", "ilstd_textured_std", tex_keys, "mat.ni")]
+        else:
+            rows += [("ilstd_default", "ilstd_default", il_keys, None),
+                     (f"ilstd_default, σ {step} before each pass", "ilstd_default", il_keys, "mat.sigma"),
+                     (f"ilstd_default, γ {step} before each pass", "ilstd_default", il_keys, "mat.gamma"),
+                     (f"ilstd_default, ni {step} before each pass", "ilstd_default", il_keys, "mat.ni")]
+        for label, name, keys, step_key in rows:
             r = bench_prb(mats[name], keys, args.prb_res, args.prb_spp, args.prb_reps, step_key=step_key,
                           step=args.prb_step)
             pr[label] = r

@@ -282,10 +282,11 @@ def _define_class():
 
         def _update_stack(self, cls, lo, hi, other):
             """The stack ``cls`` (σ or γ stack) of a textured σ or γ over ``[lo, hi]`` at the
-            uniform parameter ``other``, re-attached when it still covers the range at the same
-            ``other`` and ni, else rebuilt."""
-            if isinstance(self._stack, cls) and self._stack.can_rebind(lo, hi, other, self._ni):
-                self._stack.rebind(other, self._ni)
+            uniform parameter ``other``: while it covers the range, its slices move to the new
+            ``other`` and ni (re-attached, projected onto their stored tables, or built), else
+            it is rebuilt."""
+            if isinstance(self._stack, cls) and self._stack.covers(lo, hi):
+                self._stack.update(other, self._ni)
             else:
                 self._stack = cls(lo, hi, other, self._ni, self.gaf, self.body_samples,
                                   self.table_theta, self.table_phi)

@@ -113,6 +113,48 @@ def test_sigma_stack_derivatives_match_reference_differences(stacks):
             assert abs(got - want) <= 0.01 * max(abs(want), scale), (name, k, got, want, scale)
 
 
+@pytest.mark.slow
+def test_sigma_stack_steps_in_gamma_and_ni_are_projected():
+    """An optimiser's steps of 1 % in γ and ni move the slices by projection onto their
+    stored tables and Jacobian columns: once the first steps have stored a second table in
+    the slices, most slices of the next steps are projected.  B then stays within 0.5 % of
+    the brute force per lane, and ∂B/∂γ, ∂B/∂ni within 1 % (elasticities) of its central
+    differences."""
+    gaf = "smith"
+
+    def params(gamma, ni):
+        g, n = dr.opaque(Float, gamma), dr.opaque(Float, ni)
+        dr.enable_grad(g, n)
+        return g, n
+    stack = BodySigmaStack(0.2, 0.4, *params(1.8, 1.5), gaf)
+    assert stack.built == stack.n_slices and stack.projected == 0
+    for gamma in (1.818, 1.836):                  # warm-up: a second table in most slices
+        stack.update(*params(gamma, 1.5))
+    before = stack.projected
+    for gamma, ni in ((1.854, 1.5), (1.854, 1.515)):
+        g, nn = params(gamma, ni)
+        stack.update(g, nn)
+    assert stack.projected - before > stack.n_slices, stack.projected - before
+    rng = np.random.default_rng(14)
+    n = 8
+    wi, wo = _directions(rng, n)
+    sigma = np.exp(rng.uniform(*np.log((0.2, 0.4)), n))
+    got = {}
+    for name, p in (("gamma", g), ("ni", nn)):
+        y = _stack_body(stack, wi, wo, Float(sigma), g, nn, gaf)
+        dr.forward_from(p, flags=dr.ADFlag.ClearInterior | dr.ADFlag.ClearInput)
+        got[name] = dr.grad(y).numpy()
+        got["value"] = dr.detach(y).numpy()
+    for k in range(n):
+        value = _ref_body(wi[k], wo[k], sigma[k], gamma, ni, gaf)
+        assert abs(got["value"][k] / value - 1) <= 5e-3, (k, got["value"][k], value)
+        for name, x, h in (("gamma", gamma, 1e-3), ("ni", ni, 1e-3)):
+            args = dict(sigma=sigma[k], gamma=gamma, ni=ni)
+            hi, lo = dict(args, **{name: x + h}), dict(args, **{name: x - h})
+            want = (_ref_body(wi[k], wo[k], gaf=gaf, **hi) - _ref_body(wi[k], wo[k], gaf=gaf, **lo)) / (2 * h)
+            assert abs(got[name][k] - want) <= 0.01 * max(abs(want), value / x), (name, k, got[name][k], want)
+
+
 def test_sigma_stack_is_reciprocal(stacks):
     rng = np.random.default_rng(13)
     wi, wo = _directions(rng, 500)

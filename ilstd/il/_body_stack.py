@@ -18,8 +18,11 @@ cubic in ``u`` through the four nearest slices (docs/theory/interfaced-lambertia
 * Exactly reciprocal (each slice is), and a σ outside the stack's range takes the value
   at the nearest end of the range.
 * The σ nodes are plain numbers, so a σ texture that changes within the range needs no
-  rebuild; a change of γ or ni rebuilds the slices (or re-attaches them when the values
-  are unchanged, :meth:`can_rebind`).
+  rebuild.  Each slice has its own :class:`~ilstd.il._body_basis.BodyTableBasis`: new
+  values of γ or ni (:meth:`update`; an optimiser step) re-attach a slice when they are
+  unchanged, project it onto that slice's stored tables and their Jacobian columns where
+  that reproduces the rule at the check entries, and build it otherwise
+  (docs/theory/interfaced-lambertian.md#reduced-basis).
 
 :class:`BodyGammaStack` is the same over a per-lane γ at uniform σ and ni, with nodes
 equally spaced in ``u = log(γ − 3/2)`` (spacing :data:`DEFAULT_LOG_GAMMA_STEP`), in which
@@ -30,6 +33,7 @@ from __future__ import annotations
 import drjit as dr
 
 from .._numerics.interpolation import LogNodes
+from ._body_basis import BodyTableBasis
 from ._body_table import DEFAULT_BUILD_SAMPLES, DEFAULT_TABLE_PHI, DEFAULT_TABLE_THETA, BodyTable, body_from_ratio
 
 __all__ = ["BodySigmaStack", "BodyGammaStack", "DEFAULT_LOG_SIGMA_STEP", "DEFAULT_LOG_GAMMA_STEP"]
@@ -38,6 +42,12 @@ __all__ = ["BodySigmaStack", "BodyGammaStack", "DEFAULT_LOG_SIGMA_STEP", "DEFAUL
 DEFAULT_LOG_SIGMA_STEP = 0.25
 #: Spacing of the γ nodes in log(γ − 3/2) (docs/accuracy.md#gamma-stack).
 DEFAULT_LOG_GAMMA_STEP = 0.4
+#: Stored tables per slice (the projection basis of a slice's steps in the uniform
+#: parameters), and the elasticity threshold of its projections: half the uniform table's,
+#: so that a projected slice's derivatives stay within 1 % per lane, not only in the mean
+#: (docs/accuracy.md#reduced-basis).
+STACK_SNAPSHOTS = 2
+STACK_JACOBIAN_TOL = 5e-3
 
 
 class _BodyStack:
@@ -53,13 +63,11 @@ class _BodyStack:
         except ValueError as e:
             raise ValueError(f"{type(self).__name__}: {e}") from None
         self.range = (float(lo), float(hi))
-        t = type(other)
-        self.slices = [BodyTable(*self._slice_params(dr.opaque(t, x), other), ni, gaf, body_samples,
-                                 n_theta, n_phi)
-                       for x in self.nodes.values()]
+        self._bases = [BodyTableBasis(gaf, body_samples, n_theta, n_phi, max_snapshots=STACK_SNAPSHOTS,
+                                      jacobian_tol=STACK_JACOBIAN_TOL)
+                       for _ in range(self.nodes.n)]
+        self.update(other, ni)
         self.grid = self.slices[0].grid
-        self.ni = ni
-        self.values = self._stack()
 
     @staticmethod
     def _slice_params(x, other):
@@ -81,25 +89,47 @@ class _BodyStack:
         dr.make_opaque(values)
         return values
 
+    def covers(self, lo, hi) -> bool:
+        """True when the stack's range contains ``[lo, hi]``."""
+        r_lo, r_hi = self.range
+        return r_lo <= lo and hi <= r_hi
+
     def can_rebind(self, lo, hi, other, ni) -> bool:
         """True when the stack covers ``[lo, hi]`` and every slice can be re-attached to
         the uniform parameter ``other`` and ``ni`` (:meth:`BodyTable.can_rebind`)."""
-        r_lo, r_hi = self.range
-        if not (r_lo <= lo and hi <= r_hi):
+        if not self.covers(lo, hi):
             return False
         return all(s.can_rebind(*self._slice_params(x, other), ni)
                    for s, x in zip(self.slices, self._opaque_nodes(type(other))))
 
+    @property
+    def projected(self) -> int:
+        """Slices taken by projection (not built) so far, over all updates."""
+        return sum(b.projected for b in self._bases)
+
+    @property
+    def built(self) -> int:
+        """Tables built in full and stored (at most :data:`STACK_SNAPSHOTS` per slice)."""
+        return sum(len(b.snapshots) for b in self._bases)
+
     def _opaque_nodes(self, t):
         return [dr.opaque(t, x) for x in self.node_values()]
 
-    def rebind(self, other, ni):
-        """Re-attach the slices to (new AD variables of) the same uniform parameter and ni."""
-        for s, x in zip(self.slices, self._opaque_nodes(type(other))):
-            s.rebind(*self._slice_params(x, other), ni)
+    def update(self, other, ni):
+        """The slices at the uniform parameter ``other`` and ``ni`` (single opaque values,
+        may carry AD): each re-attached, projected or built by its
+        :class:`~ilstd.il._body_basis.BodyTableBasis` (module docstring)."""
+        t = type(other)
+        self.slices = [basis.table(*self._slice_params(x, other), ni)
+                       for basis, x in zip(self._bases, self._opaque_nodes(t))]
         self.ni = ni
         self.values = self._stack()
         return self
+
+    def rebind(self, other, ni):
+        """Re-attach the slices to (new AD variables of) the same uniform parameter and ni
+        (:meth:`can_rebind`)."""
+        return self.update(other, ni)
 
     def eval(self, wi, wo, x):
         """``B(i, o)`` at the per-lane parameter ``x`` (0 unless both directions are above
