@@ -33,7 +33,9 @@ process, one after the other:
   render, backward, disable, ``params.update()``); for ilstd also with a small σ step
   before each pass (an optimiser step: the body table is rebuilt with its Jacobian);
   with ``--prb-textured``, the textured-σ scene ``ilstd_textured_std`` instead, with a γ or
-  ni step (the σ stack's slices projected onto their stored tables, or built).
+  ni step (the σ stack's slices projected onto their stored tables, or built); with
+  ``--prb-textured-aniso`` the same for ``ilstd_aniso_textured_narrow`` (σu, σv textured over
+  0.2–0.25 and 0.3–0.36: the anisotropic stack's tables projected, or built).
 
 Method: every case is loaded and warmed up by one untimed render (it
 compiles the kernels), then the cases are timed round-robin, ``--reps`` rounds, with
@@ -106,6 +108,10 @@ def materials():
         # σu, σv textured over 0.1–0.6 (the anisotropic stack), γ = 2 + 1 ulp
         "ilstd_aniso_textured": {**aniso, "sigma_u": sigma_texture(seed=5), "sigma_v": sigma_texture(seed=6),
                                  "gamma": GAMMA_STD, "kd": {"type": "rgb", "value": KD}},
+        # narrower textures (σu 0.2–0.25, σv 0.3–0.36: 6 tables) for the PRB steps of the stack
+        "ilstd_aniso_textured_narrow": {**aniso, "sigma_u": sigma_texture(lo=0.2, hi=0.25, seed=5),
+                                        "sigma_v": sigma_texture(lo=0.3, hi=0.36, seed=6), "gamma": GAMMA_STD,
+                                        "kd": {"type": "rgb", "value": KD}},
         "ilstd_aniso_quad180": {**aniso, "gamma": GAMMA_STD, "kd": {"type": "rgb", "value": KD},
                                 "body": "quadrature"},
         "roughplastic": {"type": "roughplastic", "distribution": "ggx", "alpha": 0.3, "int_ior": 1.5,
@@ -316,6 +322,9 @@ def main(argv=None):
     ap.add_argument("--prb-textured", action="store_true",
                     help="prb passes of the textured-σ scene (ilstd_textured_std: d/dγ, ni, Kd), without and "
                          "with a γ or ni step, instead of the uniform ones")
+    ap.add_argument("--prb-textured-aniso", action="store_true",
+                    help="prb passes of a textured σu, σv (ilstd_aniso_textured_narrow: d/dγ, ni, Kd), without "
+                         "and with a γ or ni step, instead of the uniform ones")
     ap.add_argument("--no-prb", action="store_true", help="no prb forward+backward passes")
     ap.add_argument("--quick", action="store_true", help="64x64, 8 spp, 2^18 eval queries, 2 reps")
     ap.add_argument("--threads", type=int, default=0, help="Dr.Jit worker threads (0: its default)")
@@ -383,11 +392,12 @@ def main(argv=None):
         step = f"{args.prb_step:g} step"
         rows = [("roughplastic", "roughplastic", rp_keys, None),
                 (f"roughplastic, α {step} before each pass", "roughplastic", rp_keys, "mat.alpha")]
-        if args.prb_textured:
+        if args.prb_textured or args.prb_textured_aniso:
             tex_keys = ("mat.gamma", "mat.ni", "mat.kd.value")
-            rows += [("ilstd_textured_std", "ilstd_textured_std", tex_keys, None),
-                     (f"ilstd_textured_std, γ {step} before each pass", "ilstd_textured_std", tex_keys, "mat.gamma"),
-                     (f"ilstd_textured_std, ni {step} before each pass", "ilstd_textured_std", tex_keys, "mat.ni")]
+            tex = "ilstd_textured_std" if args.prb_textured else "ilstd_aniso_textured_narrow"
+            rows += [(tex, tex, tex_keys, None),
+                     (f"{tex}, γ {step} before each pass", tex, tex_keys, "mat.gamma"),
+                     (f"{tex}, ni {step} before each pass", tex, tex_keys, "mat.ni")]
         else:
             rows += [("ilstd_default", "ilstd_default", il_keys, None),
                      (f"ilstd_default, σ {step} before each pass", "ilstd_default", il_keys, "mat.sigma"),

@@ -292,12 +292,13 @@ def _define_class():
                                   self.table_theta, self.table_phi)
 
         def _update_aniso_stack(self):
-            """The 4-D tables of a textured σu and/or σv over their ranges at the uniform γ,
-            re-attached when they still cover the ranges at the same γ and ni, else rebuilt."""
+            """The 4-D tables of a textured σu and/or σv over their ranges at the uniform γ:
+            while they cover the ranges, moved to the new γ and ni (re-attached, projected
+            onto their stored tables, or built), else rebuilt."""
             ranges = self._sigma_texture_range("sigma_u"), self._sigma_texture_range("sigma_v")
             gamma = dr.maximum(self.gamma, _GAMMA_MIN)
-            if isinstance(self._stack, BodyAnisoStack) and self._stack.can_rebind(*ranges, gamma, self._ni):
-                self._stack.rebind(gamma, self._ni)
+            if isinstance(self._stack, BodyAnisoStack) and self._stack.covers(*ranges):
+                self._stack.update(gamma, self._ni)
                 return
             self._stack = None
             self._stack = BodyAnisoStack(*ranges, gamma, self._ni, self.gaf, self.body_samples,

@@ -196,20 +196,50 @@ def test_aniso_stack_matches_reference_per_lane(plugin):
     assert rel.max() <= TOLERANCE, _worst(p, got, want)
 
 
+def _params(gamma, ni):
+    g, n = dr.opaque(Float, gamma), dr.opaque(Float, ni)
+    dr.enable_grad(g, n)
+    return g, n
+
+
+def _stack_mismatches(stack, seed, gamma, ni):
+    """Lines for the lanes whose ``B`` misses the brute force by more than 0.5 %, or whose
+    derivatives in σu, σv, γ, ni miss its central differences by more than 1 % (elasticities):
+    8 lanes of random σu, σv in :data:`RANGES` at the stack's ``gamma``, ``ni`` (its AD
+    variables)."""
+    p = dict(_points(seed, 8, "smith"), gamma=np.full(8, gamma.numpy()[0]), ni=np.full(8, ni.numpy()[0]))
+    su, sv = Float(p["sigma_u"]), Float(p["sigma_v"])
+    dr.enable_grad(su, sv)
+    bad = _derivative_mismatches(p, [su, sv, gamma, ni],
+                                 lambda: stack.eval(_vec(p["wi"]), _vec(p["wo"]), su, sv))
+    got = dr.detach(stack.eval(_vec(p["wi"]), _vec(p["wo"]), su, sv)).numpy()
+    want = np.array([reference_body(p, k) for k in range(8)])
+    rel = np.abs(got / want - 1)
+    return bad + ([_worst(p, got, want)] if rel.max() > TOLERANCE else [])
+
+
 @pytest.mark.slow
 def test_aniso_stack_derivatives_match_reference_differences():
     """Per-lane ∂B/∂σu, ∂B/∂σv (through the interpolation weights of the σ stack and of the
     coefficients) and ∂B/∂γ, ∂B/∂ni (through the Jacobian columns of the built tables, and
     their combinations at the projected nodes) of a stack built with γ and ni carrying AD,
-    against central differences of the brute force: elasticities within 1 %."""
-    gamma, ni = dr.opaque(Float, GAMMA), dr.opaque(Float, NI)
-    dr.enable_grad(gamma, ni)
-    stack = BodyAnisoStack(*RANGES, gamma, ni, "smith")
+    against central differences of the brute force: elasticities within 1 %.  Then an
+    optimiser's steps of 1 % in γ and in ni: the first stores a second table at every built
+    node, the next ones move every table by projection (none is built), and B and its
+    derivatives stay within the same bounds."""
+    params = _params(GAMMA, NI)
+    stack = BodyAnisoStack(*RANGES, *params, "smith")
     assert stack.projected > 0
-    p = _points(53, 8, "smith")
-    su, sv = Float(p["sigma_u"]), Float(p["sigma_v"])
-    dr.enable_grad(su, sv)
-    bad = _derivative_mismatches(p, [su, sv, gamma, ni], lambda: stack.eval(_vec(p["wi"]), _vec(p["wo"]), su, sv))
+    bad = _stack_mismatches(stack, 53, *params)
+    assert not bad, "\n".join(bad)
+    n_tables = len(stack.tables)
+    stack.update(*_params(GAMMA * 1.01, NI))
+    assert stack.built == 2 * n_tables and stack.tables_projected == 0
+    for gamma, ni in ((GAMMA * 1.02, NI), (GAMMA * 1.02, NI * 1.01)):
+        params = _params(gamma, ni)
+        stack.update(*params)
+    assert stack.built == 2 * n_tables and stack.tables_projected == 2 * n_tables
+    bad = _stack_mismatches(stack, 55, *params)
     assert not bad, "\n".join(bad)
 
 

@@ -48,6 +48,12 @@ of coefficients stored at a node grid: the σ stack's nodes in ``log s`` times n
   The projected nodes take the combination of the built tables' columns, which the check does
   not test (tests/test_body_aniso_stack.py compares them with central differences of the
   brute force).  The directions enter the correction detached.
+* **Steps.**  Each built node keeps an :class:`~ilstd.il._body_basis.AnisoTableBasis` of
+  its table (:data:`~ilstd.il._body_stack.STACK_SNAPSHOTS` stored tables, on the σ stack's
+  slice).  New values of γ or ni (:meth:`update`; an optimiser step) move the σ stack's
+  slices, project each built table onto its node's stored tables and their Jacobian columns
+  (checked at the check entries, else built again), and project every node's coefficients
+  again onto the moved tables (docs/theory/interfaced-lambertian.md#anisotropic-stack).
 * Exactly reciprocal (every table is); a σu or σv outside the ranges is clamped to the
   node grid (``s`` to its range, ``|ρ|`` to the largest ``ρ`` of the ranges).
 """
@@ -62,11 +68,11 @@ import numpy as np
 from .._numerics.arrays import interleaved, pick, tangent
 from .._numerics.interpolation import catmull_rom_derivatives, catmull_rom_weights
 from .._numerics.reduced_basis import SnapshotProjection, check_settings
-from ._body_aniso import (DEFAULT_ANISO_DELTA, DEFAULT_ANISO_SAMPLES, DEFAULT_ANISO_THETA, BodyAnisoTable,
+from ._body_aniso import (DEFAULT_ANISO_DELTA, DEFAULT_ANISO_SAMPLES, DEFAULT_ANISO_THETA,
                           _AnisoGrid, aniso_model)
-from ._body_basis import DEFAULT_CHECK_ENTRIES, check_entries_of, rule_at_entries
+from ._body_basis import DEFAULT_CHECK_ENTRIES, AnisoTableBasis, check_entries_of, rule_at_entries
 from ._body_quadrature import PolarBodyRule
-from ._body_stack import DEFAULT_LOG_SIGMA_STEP, BodySigmaStack
+from ._body_stack import DEFAULT_LOG_SIGMA_STEP, STACK_JACOBIAN_TOL, STACK_SNAPSHOTS, BodySigmaStack
 from ._body_table import (DEFAULT_BUILD_SAMPLES, DEFAULT_TABLE_PHI, DEFAULT_TABLE_THETA, THETA_MAX_DEG,
                           BodyTable, _Grid, body_from_ratio, float_array_t)
 
@@ -139,7 +145,8 @@ class BodyAnisoStack:
     ``rho_step``: the node spacing in ρ;
     ``check_entries``, ``value_tol``: the check of the projected nodes.
 
-    ``built`` counts the 4-D tables integrated in full, ``projected`` the nodes whose
+    ``built`` counts the 4-D tables integrated in full (over every update),
+    ``tables_projected`` those taken by projection in steps, ``projected`` the nodes whose
     coefficients are projections.
     """
 
@@ -168,15 +175,26 @@ class BodyAnisoStack:
                                int(n_psi))
         self.gaf, self.body_samples = gaf, body_samples
         self.check_entries, self.value_tol = int(check_entries), float(value_tol)
+        self._bases = {}             # node -> AnisoTableBasis of its 4-D table
+        self._shared_nodes = None    # the half grid's directions and index maps (one copy)
+        self.tables_projected = 0
+        self._set(gamma, ni)
+
+    def _set(self, gamma, ni):
+        """The tables, coefficients, stacked values and Jacobian columns at γ, ni."""
         self.ni = ni
         self._key = BodyTable._params_key([gamma, ni])
         self.tables, self.coefficients = self._build(gamma, ni)
-        self.built = len(self.tables)
-        self.projected = len(self._needed_nodes()) - self.built
+        self.projected = len(self._needed_nodes()) - len(self.tables)
         self.values = self._stack()
         self.tangents = self._tangents(gamma, ni)
         for tab in self.tables:      # rebuilt by _tangents() where needed
             tab.values = None
+
+    @property
+    def built(self) -> int:
+        """4-D tables integrated in full so far (over every update)."""
+        return sum(b.built for b in self._bases.values())
 
     # ------------------------------------------------------------------ nodes
     def _node_sigmas(self, a, j):
@@ -202,12 +220,31 @@ class BodyAnisoStack:
 
     # ------------------------------------------------------------------ build
     def _table_at(self, a, j, gamma, ni):
+        """The 4-D table of node ``(a, j)`` at γ, ni from the node's basis
+        (:class:`~ilstd.il._body_basis.AnisoTableBasis`: its stored table re-attached,
+        projected onto that table and its Jacobian columns, or built), on the σ stack's
+        current slice ``a``."""
         t = type(ni)
         su, sv = self._node_sigmas(a, j)
-        g = self.grid
-        return BodyAnisoTable(dr.opaque(t, su), dr.opaque(t, sv), gamma, ni, gaf=self.gaf,
-                              body_samples=self.body_samples, n_theta=g.base.n_theta, n_delta=g.base.n_phi,
-                              n_psi=g.n_psi, iso=self.iso.slices[a])
+        basis = self._bases.get((a, j))
+        if basis is None:
+            g = self.grid
+            basis = self._bases[a, j] = AnisoTableBasis(
+                self.gaf, self.body_samples, self.iso.grid.n_theta, self.iso.grid.n_phi,
+                grid=dict(n_theta=g.base.n_theta, n_delta=g.base.n_phi, n_psi=g.n_psi),
+                iso_of=lambda params, a=a: self.iso.slices[a], check_entries=self.check_entries,
+                max_snapshots=STACK_SNAPSHOTS, jacobian_tol=STACK_JACOBIAN_TOL)
+        params = [dr.opaque(t, su), dr.opaque(t, sv), gamma, ni]
+        projected = basis.projected
+        table = basis.table(*params)
+        self.tables_projected += basis.projected - projected
+        if table.iso is not self.iso.slices[a]:       # a stored table re-attached: the current slice
+            table.iso = self.iso.slices[a]
+            table.values = table._attach(params)
+        if self._shared_nodes is None:
+            self._shared_nodes = table._nodes
+        table._nodes = self._shared_nodes             # every table has the same nodes: keep one copy
+        return table
 
     def _build(self, gamma, ni):
         t = type(ni)
@@ -224,6 +261,11 @@ class BodyAnisoStack:
             iso = self.iso.slices[a]
             exact[a, j] = r - np.asarray(iso.grid.interp(dr.detach(iso.values), cwi, cwo), np.float64)
         built, vectors, proj = {}, [], None
+        for node in sorted(self._bases):       # a step: the nodes' stored tables first
+            built[node] = self._table_at(*node, gamma, ni)
+            vectors.append(self._half_correction(built[node]))
+        if vectors:
+            proj = SnapshotProjection(vectors, check[0])
         while True:
             worst, worst_node = 1.0, None
             for node in nodes:
@@ -235,8 +277,6 @@ class BodyAnisoStack:
             if worst_node is None:
                 break
             table = self._table_at(*worst_node, gamma, ni)
-            if built:      # every table has the same nodes: keep one copy
-                table._nodes = next(iter(built.values()))._nodes
             built[worst_node] = table
             vectors.append(self._half_correction(table))
             proj = SnapshotProjection(vectors, check[0])
@@ -306,12 +346,16 @@ class BodyAnisoStack:
         return dr.width(self.values) // self.grid.size
 
     # ------------------------------------------------------------------ rebinding
+    def covers(self, sigma_u_range, sigma_v_range) -> bool:
+        """True when the stack's ranges contain ``sigma_u_range`` and ``sigma_v_range``."""
+        (u_lo, u_hi), (v_lo, v_hi) = self.sigma_u_range, self.sigma_v_range
+        return u_lo <= sigma_u_range[0] and sigma_u_range[1] <= u_hi and \
+            v_lo <= sigma_v_range[0] and sigma_v_range[1] <= v_hi
+
     def can_rebind(self, sigma_u_range, sigma_v_range, gamma, ni) -> bool:
         """True when the stack covers both ranges, was built for these γ and ni and holds
         the Jacobian columns of those that carry AD now."""
-        (u_lo, u_hi), (v_lo, v_hi) = self.sigma_u_range, self.sigma_v_range
-        if not (u_lo <= sigma_u_range[0] and sigma_u_range[1] <= u_hi and
-                v_lo <= sigma_v_range[0] and sigma_v_range[1] <= v_hi):
+        if not self.covers(sigma_u_range, sigma_v_range):
             return False
         try:
             if BodyTable._params_key([gamma, ni]) != self._key:
@@ -321,6 +365,20 @@ class BodyAnisoStack:
         diff = [k for k, p in ((2, gamma), (3, ni)) if dr.grad_enabled(p)]
         return all(k in tab._cols for tab in self.tables for k in diff) and \
             self.iso.can_rebind(*self.iso.range, gamma, ni)
+
+    def update(self, gamma, ni):
+        """The stack at new values of γ and ni (an optimiser step) over the same ranges:
+        re-attached where they are unchanged (:meth:`rebind`); else the σ stack's slices move
+        (:meth:`BodySigmaStack.update <ilstd.il._body_stack.BodySigmaStack.update>`), each
+        built 4-D table is projected onto its stored table and that table's Jacobian columns
+        where this reproduces the rule at the check entries (else built again), and the
+        coefficients of every node are projected again onto the moved tables (a node that
+        they no longer reproduce gets a table of its own)."""
+        if self.can_rebind(self.sigma_u_range, self.sigma_v_range, gamma, ni):
+            return self.rebind(gamma, ni)
+        self.iso.update(gamma, ni)
+        self._set(gamma, ni)
+        return self
 
     def rebind(self, gamma, ni):
         """Re-attach the stored tables to (new AD variables of) the same γ and ni: the

@@ -70,6 +70,7 @@ class BodyTableBasis:
         self.max_snapshots = int(max_snapshots)
         self.snapshots: list[BodyTable] = []
         self.projected = 0            #: tables returned by projection
+        self.built = 0                #: tables built in full
         self._last = None             # the table last returned (re-attached when unchanged)
         self._check = None            # (entry indices, wi, wo) of the check entries
         self._projection = None       # SnapshotProjection onto the snapshots
@@ -102,6 +103,7 @@ class BodyTableBasis:
 
     def _snapshot(self, params):
         table = self._build(params)
+        self.built += 1
         self.snapshots = (self.snapshots + [table])[-self.max_snapshots:]
         self._set_basis()
         return table
@@ -149,17 +151,22 @@ class AnisoTableBasis(BodyTableBasis):
     **Arguments:** ``gaf``; ``body_samples``: the 4-D table's rule (default
     :data:`~ilstd.il._body_aniso.DEFAULT_ANISO_SAMPLES`); ``iso_theta``, ``iso_phi``: the
     isotropic table's grid; ``grid``: other keyword arguments of the 4-D tables (``n_theta``,
-    ``n_delta``, ``n_psi``); ``iso_samples``: the isotropic tables' rule; the others as for
-    :class:`BodyTableBasis`.
+    ``n_delta``, ``n_psi``); ``iso_samples``: the isotropic tables' rule; ``iso_of``: where
+    the caller owns the isotropic tables, a function of ``params`` that returns the one to
+    use (the basis then keeps none of its own); the others as for :class:`BodyTableBasis`.
     """
 
     def __init__(self, gaf="smith", body_samples=None, iso_theta=DEFAULT_TABLE_THETA,
-                 iso_phi=DEFAULT_TABLE_PHI, *, grid=None, iso_samples=DEFAULT_BUILD_SAMPLES, **kw):
+                 iso_phi=DEFAULT_TABLE_PHI, *, grid=None, iso_samples=DEFAULT_BUILD_SAMPLES, iso_of=None,
+                 **kw):
         super().__init__(gaf, body_samples or DEFAULT_ANISO_SAMPLES, iso_theta, iso_phi, **kw)
         self.grid = dict(grid or {})
-        self.iso = BodyTableBasis(gaf, iso_samples, iso_theta, iso_phi, **kw)
+        self.iso = BodyTableBasis(gaf, iso_samples, iso_theta, iso_phi, **kw) if iso_of is None else None
+        self._iso_of = iso_of
 
     def _iso_table(self, params):
+        if self._iso_of is not None:
+            return self._iso_of(params)
         return self.iso.table(BodyAnisoTable.mean_sigma(params), params[2], params[3])
 
     def _build(self, params):
