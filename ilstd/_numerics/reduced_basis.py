@@ -11,7 +11,9 @@ exact ``r = v(p)`` and ``∂r/∂p`` at ``M`` fixed check rows only, with ``A`` 
 
 accepted when ``max |r − A c| ≤ value_tol`` and, for every parameter, the elasticities
 ``e = p ∂r/∂p`` (``r`` a logarithm: ``∂ log v/∂ log p``) agree in the root mean square,
-``rms(p (∂r/∂p − A ∂c/∂p)) ≤ jacobian_tol · max(rms(e), 1)``.
+``rms(p (∂r/∂p − A ∂c/∂p)) ≤ jacobian_tol · max(rms(e), 1) + a_p``, where the allowance
+``a_p`` (0 unless given) is the misfit that the stored vectors' own Jacobian columns have at
+the check rows, where they are approximations (e.g. from a coarser grid).
 """
 from __future__ import annotations
 
@@ -20,7 +22,7 @@ import math
 import drjit as dr
 import numpy as np
 
-__all__ = ["SnapshotProjection", "check_settings", "elasticities_close"]
+__all__ = ["SnapshotProjection", "check_settings", "elasticities_close", "elasticity_misfit"]
 
 
 class SnapshotProjection:
@@ -33,10 +35,11 @@ class SnapshotProjection:
         self.rows = np.stack([np.asarray(dr.gather(t, v, check), np.float64) for v in vectors], axis=1)
         self.pinv = np.linalg.pinv(self.rows, rcond=1e-7)
 
-    def coefficients(self, r, jac, values, value_tol, jacobian_tol):
+    def coefficients(self, r, jac, values, value_tol, jacobian_tol, allowance=None):
         """``(c, {k: ∂c/∂p_k})`` for the exact values ``r`` (M,) and derivatives
         ``jac`` ({k: (M,)}) at the check rows, ``values`` ({k: p_k}) the parameters;
-        None when the projection does not reproduce them to the tolerances."""
+        None when the projection does not reproduce them to the tolerances
+        (``allowance``: {k: a_k}, module docstring)."""
         a, a_pinv = self.rows, self.pinv
         c = a_pinv @ r
         if not np.all(np.abs(r - a @ c) <= value_tol):
@@ -44,7 +47,7 @@ class SnapshotProjection:
         dcs = {}
         for k, dr_dp in jac.items():
             dc = a_pinv @ dr_dp
-            if not elasticities_close(a @ dc, dr_dp, values[k], jacobian_tol):
+            if not elasticities_close(a @ dc, dr_dp, values[k], jacobian_tol, (allowance or {}).get(k, 0.0)):
                 return None
             dcs[k] = dc
         return c, dcs
@@ -65,10 +68,14 @@ def check_settings(owner, check_name, n_check, value_tol, jacobian_tol, max_snap
         raise ValueError(f"{owner}: {check_name} and max_snapshots must be >= 1 and the tolerances > 0")
 
 
-def elasticities_close(approx, exact, p, tol):
-    """``rms(p (approx − exact)) ≤ tol · max(rms(p · exact), 1)``: the elasticities agree to
-    ``tol`` relative, or ``tol`` absolute where they are below 1 (the derivatives themselves
-    where ``p`` is not finite, as γ = ∞)."""
+def elasticities_close(approx, exact, p, tol, allowance=0.0):
+    """``rms(p (approx − exact)) ≤ tol · max(rms(p · exact), 1) + allowance``: the
+    elasticities agree to ``tol`` relative, or ``tol`` absolute where they are below 1 (the
+    derivatives themselves where ``p`` is not finite, as γ = ∞), beyond ``allowance``."""
+    return elasticity_misfit(approx, exact, p) <= tol * max(elasticity_misfit(0.0, exact, p), 1.0) + allowance
+
+
+def elasticity_misfit(approx, exact, p):
+    """``rms(p (approx − exact))`` (``p`` taken as 1 where it is not finite)."""
     p = p if math.isfinite(p) else 1.0
-    rms = lambda x: float(np.sqrt(np.mean(np.square(x))))     # noqa: E731
-    return rms(p * (approx - exact)) <= tol * max(rms(p * exact), 1.0)
+    return float(np.sqrt(np.mean(np.square(p * (approx - exact)))))

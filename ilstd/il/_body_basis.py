@@ -15,9 +15,11 @@ tables and of their Jacobian columns ``∂ log R/∂p``.  :class:`BodyTableBasis
 3. accepts the projection when it reproduces the rule at the check entries:
    ``max |r − A c| ≤ value_tol`` and, for each parameter with AD, the elasticities
    ``e = p ∂r/∂p`` agree in the root mean square,
-   ``rms(p (∂r/∂p − A ∂c/∂p)) ≤ jacobian_tol · max(rms(e), 1)`` (relative where the
-   elasticities are large, absolute where they are below 1); the table is then
-   ``Σ_k c_k U_k`` with the Jacobian columns ``Σ_k (∂c_k/∂p) U_k``;
+   ``rms(p (∂r/∂p − A ∂c/∂p)) ≤ jacobian_tol · max(rms(e), 1) + a_p`` (relative where the
+   elasticities are large, absolute where they are below 1), with the allowance ``a_p``
+   the largest misfit of a stored table's own column ``∂ log R/∂p`` there (the columns are
+   interpolated from a coarser grid: a projection need not be better than a build); the
+   table is then ``Σ_k c_k U_k`` with the Jacobian columns ``Σ_k (∂c_k/∂p) U_k``;
 4. otherwise builds the full table at ``p`` and stores it as a new snapshot (the oldest
    is dropped beyond ``max_snapshots``).
 
@@ -31,7 +33,7 @@ from __future__ import annotations
 import drjit as dr
 import numpy as np
 
-from .._numerics.reduced_basis import SnapshotProjection, check_settings
+from .._numerics.reduced_basis import SnapshotProjection, check_settings, elasticity_misfit
 from ..fresnel import fresnel_dielectric
 from ._body_aniso import DEFAULT_ANISO_SAMPLES, BodyAnisoTable
 from ._body_table import DEFAULT_BUILD_SAMPLES, DEFAULT_TABLE_PHI, DEFAULT_TABLE_THETA, BodyTable
@@ -74,6 +76,7 @@ class BodyTableBasis:
         self._last = None             # the table last returned (re-attached when unchanged)
         self._check = None            # (entry indices, wi, wo) of the check entries
         self._projection = None       # SnapshotProjection onto the snapshots
+        self._misfits = []            # per snapshot: {parameter: misfit of its column at the checks}
 
     # ------------------------------------------------------------------ public
     def table(self, *params) -> BodyTable:
@@ -105,16 +108,33 @@ class BodyTableBasis:
         table = self._build(params)
         self.built += 1
         self.snapshots = (self.snapshots + [table])[-self.max_snapshots:]
+        self._misfits = (self._misfits + [self._column_misfits(table, params)])[-self.max_snapshots:]
         self._set_basis()
         return table
+
+    def _checks(self, table):
+        """``(indices, wi, wo)`` of the check entries (chosen once, at random over the half
+        table)."""
+        if self._check is None:
+            self._check = check_entries_of(table.grid, type(table._base), self.check_entries)
+        return self._check
+
+    def _column_misfits(self, table, params):
+        """``{k: rms(p_k (col_k − ∂r/∂p_k))}`` at the check entries: how far a built table's
+        Jacobian columns are from the rule's derivatives (the projection's allowance)."""
+        diff = [k for k, p in enumerate(params) if dr.grad_enabled(p) and k in table._cols]
+        if not diff:
+            return {}
+        idx = self._checks(table)[0]
+        _, jac = self._rule_at_checks(table, params, diff)
+        t = type(table._base)
+        return {k: elasticity_misfit(np.asarray(dr.gather(t, table._cols[k], idx), np.float64), jac[k],
+                                     float(dr.detach(params[k])[0])) for k in diff}
 
     def _set_basis(self):
         """The projection onto every snapshot's half table and Jacobian columns, checked at
         the check entries (chosen once, at random over the half table)."""
-        first = self.snapshots[0]
-        t = type(first._base)
-        if self._check is None:
-            self._check = check_entries_of(first.grid, t, self.check_entries)
+        self._checks(self.snapshots[0])
         vectors = []
         for snap in self.snapshots:
             vectors.append(snap._base)
@@ -126,8 +146,9 @@ class BodyTableBasis:
         template = self.snapshots[-1]
         diff = [k for k, p in enumerate(params) if dr.grad_enabled(p)]
         r, jac = self._rule_at_checks(template, params, diff)
+        allowance = {k: max(m.get(k, 0.0) for m in self._misfits) for k in diff}
         found = self._projection.coefficients(r, jac, {k: float(dr.detach(params[k])[0]) for k in diff},
-                                              self.value_tol, self.jacobian_tol)
+                                              self.value_tol, self.jacobian_tol, allowance)
         if found is None:
             return None
         c, dcs = found
