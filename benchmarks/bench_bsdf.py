@@ -240,6 +240,7 @@ def bench_prb(bsdf, keys, res, spp, reps, max_depth=6, step_key=None, step=1e-3)
     r = _timeit(run, reps)
     r["update_first"] = run.update[0]
     r["update_median"] = statistics.median(run.update[1:])
+    r["updates"] = run.update
     return r
 
 
