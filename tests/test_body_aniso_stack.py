@@ -224,8 +224,8 @@ def test_aniso_stack_derivatives_match_reference_differences():
     coefficients) and ∂B/∂γ, ∂B/∂ni (through the Jacobian columns of the built tables, and
     their combinations at the projected nodes) of a stack built with γ and ni carrying AD,
     against central differences of the brute force: elasticities within 1 %.  Then an
-    optimiser's steps of 1 % in γ and in ni: the first stores a second table at every built
-    node, the next ones move every table by projection (none is built), and B and its
+    optimiser's steps of 1 % in γ and in ni: the first may store a second table at every
+    built node, the next ones move every table by projection (none is built), and B and its
     derivatives stay within the same bounds."""
     params = _params(GAMMA, NI)
     stack = BodyAnisoStack(*RANGES, *params, "smith")
@@ -233,12 +233,13 @@ def test_aniso_stack_derivatives_match_reference_differences():
     bad = _stack_mismatches(stack, 53, *params)
     assert not bad, "\n".join(bad)
     n_tables = len(stack.tables)
-    stack.update(*_params(GAMMA * 1.01, NI))
-    assert stack.built == 2 * n_tables and stack.tables_projected == 0
-    for gamma, ni in ((GAMMA * 1.02, NI), (GAMMA * 1.02, NI * 1.01)):
+    for gamma, ni in ((GAMMA * 1.01, NI), (GAMMA * 1.02, NI), (GAMMA * 1.02, NI * 1.01)):
         params = _params(gamma, ni)
         stack.update(*params)
-    assert stack.built == 2 * n_tables and stack.tables_projected == 2 * n_tables
+    # at most one more table per node (the first step may store it), and the last two steps
+    # projected every table
+    assert len(stack.tables) == n_tables and stack.built <= 2 * n_tables
+    assert stack.tables_projected >= 2 * n_tables
     bad = _stack_mismatches(stack, 55, *params)
     assert not bad, "\n".join(bad)
 

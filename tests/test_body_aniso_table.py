@@ -113,8 +113,8 @@ def test_aniso_basis_projects_small_steps():
     """An optimiser's 1 % steps in σu and γ: steps are projected onto the stored tables
     where that reproduces the rule at the check entries, and the projected table and its
     derivatives match a table built at the same values.  (V-cavity masking: its Jacobian
-    columns are the rule's at every node; Smith's come from a coarser grid, which at this
-    small test grid the check rejects.)"""
+    columns are the rule's at every node, so the comparison tests the projection alone;
+    Smith's come from a coarser grid.)"""
     grid = dict(n_theta=12, n_delta=12, n_psi=16)
     basis = AnisoTableBasis("vcavity", 480, 24, 24, grid=grid, iso_samples=480)
     rng = np.random.default_rng(9)
