@@ -293,11 +293,16 @@ class BodyAnisoTable:
         return all(k in self._cols for k, p in enumerate(params) if dr.grad_enabled(p)) and \
             self.iso.can_rebind(self.mean_sigma(params), gamma, ni)
 
-    def rebind(self, sigma_u, sigma_v, gamma, ni):
-        """Re-attach the stored tables to (new AD variables of) the same values."""
+    def rebind(self, sigma_u, sigma_v, gamma, ni, iso=None):
+        """Re-attach the stored tables to (new AD variables of) the same values; ``iso``:
+        the isotropic table to refer to from now on, when its owner has re-attached it
+        (else the table's own is re-attached)."""
         params = [sigma_u, sigma_v, gamma, ni]
         self.ni = ni
-        self.iso.rebind(self.mean_sigma(params), gamma, ni)
+        if iso is not None:
+            self.iso = iso
+        else:
+            self.iso.rebind(self.mean_sigma(params), gamma, ni)
         self.values = self._attach(params)
         return self
 

@@ -177,7 +177,6 @@ class BodyAnisoStack:
         self.check_entries, self.value_tol = int(check_entries), float(value_tol)
         self._bases = {}             # node -> AnisoTableBasis of its 4-D table
         self._shared_nodes = None    # the half grid's directions and index maps (one copy)
-        self.tables_projected = 0
         self._set(gamma, ni)
 
     def _set(self, gamma, ni):
@@ -195,6 +194,11 @@ class BodyAnisoStack:
     def built(self) -> int:
         """4-D tables integrated in full so far (over every update)."""
         return sum(b.built for b in self._bases.values())
+
+    @property
+    def tables_projected(self) -> int:
+        """4-D tables taken by projection in steps so far."""
+        return sum(b.projected for b in self._bases.values())
 
     # ------------------------------------------------------------------ nodes
     def _node_sigmas(self, a, j):
@@ -235,12 +239,7 @@ class BodyAnisoStack:
                 iso_of=lambda params, a=a: self.iso.slices[a], check_entries=self.check_entries,
                 max_snapshots=STACK_SNAPSHOTS, jacobian_tol=STACK_JACOBIAN_TOL)
         params = [dr.opaque(t, su), dr.opaque(t, sv), gamma, ni]
-        projected = basis.projected
         table = basis.table(*params)
-        self.tables_projected += basis.projected - projected
-        if table.iso is not self.iso.slices[a]:       # a stored table re-attached: the current slice
-            table.iso = self.iso.slices[a]
-            table.values = table._attach(params)
         if self._shared_nodes is None:
             self._shared_nodes = table._nodes
         table._nodes = self._shared_nodes             # every table has the same nodes: keep one copy

@@ -85,7 +85,7 @@ class BodyTableBasis:
         new snapshot."""
         for stored in [self._last] + self.snapshots[::-1]:
             if stored is not None and stored.can_rebind(*params):
-                self._last = stored.rebind(*params)
+                self._last = self._rebind(stored, params)
                 return self._last
         projected = self._project(list(params)) if self.snapshots else None
         if projected is not None:
@@ -96,6 +96,10 @@ class BodyTableBasis:
         return self._last
 
     # ------------------------------------------------------------------ internals
+    def _rebind(self, stored, params):
+        """``stored`` re-attached to (new AD variables of) the same ``params``."""
+        return stored.rebind(*params)
+
     def _build(self, params):
         """A new table at ``params``, built in full."""
         return BodyTable(*params, self.gaf, self.body_samples, self.n_theta, self.n_phi)
@@ -189,6 +193,11 @@ class AnisoTableBasis(BodyTableBasis):
         if self._iso_of is not None:
             return self._iso_of(params)
         return self.iso.table(BodyAnisoTable.mean_sigma(params), params[2], params[3])
+
+    def _rebind(self, stored, params):
+        if self._iso_of is not None:
+            return stored.rebind(*params, iso=self._iso_of(params))
+        return stored.rebind(*params)
 
     def _build(self, params):
         return BodyAnisoTable(*params, gaf=self.gaf, body_samples=self.body_samples, iso_theta=self.n_theta,
