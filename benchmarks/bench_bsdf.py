@@ -20,12 +20,15 @@ process, one after the other:
 * ``ilstd_textured_both``: ``ilstd_textured`` with also γ from a bitmap of values in 1.6–4
   (another pattern; the σ × γ stack);
 * ``ilstd_aniso`` / ``ilstd_aniso_std``: ``ilstd_default`` / ``ilstd_default_std`` with
-  σu = 0.2, σv = 0.45 (the 4-D anisotropic table); ``ilstd_aniso_quad180``: the same at
-  γ = 2 + 1 ulp with ``body='quadrature'``; ``ilstd_aniso_textured``: σu and σv from two
-  bitmaps of values in 0.1–0.6 (other patterns) at γ = 2 + 1 ulp (the anisotropic stack);
+  σu = 0.2, σv = 0.45 (the 4-D anisotropic table); ``ilstd_aniso_quad``: the same at
+  γ = 2 + 1 ulp with ``body='quadrature'`` (480 nodes per eval, a symbolic loop over the
+  rings); ``ilstd_aniso_textured_gamma``: σu = 0.2, σv = 0.45 with γ from a bitmap of values
+  in 1.6–4 (the same per-eval quadrature: no table covers it); ``ilstd_aniso_textured``: σu
+  and σv from two bitmaps of values in 0.1–0.6 (other patterns) at γ = 2 + 1 ulp (the
+  anisotropic stack);
 * ``ilstd_table48``: a 48³ table; ``ilstd_quad180`` / ``ilstd_bs80`` / ``ilstd_bs320`` /
   ``ilstd_bs480``: ``body='quadrature'`` with 180 / 80 / 320 / 480 nodes per eval
-  (the fallback for anisotropy; 480 meets the 0.5 % body accuracy);
+  (480, the default, meets the 0.5 % body accuracy);
 * eval throughput: ``bsdf.eval`` on a ``SurfaceInteraction3f`` with 2^22 lanes
   (random wi, wo in the upper hemisphere), ilstd vs roughplastic;
 * a ``prb`` forward+backward pass (d mean / d all parameters), ilstd vs roughplastic,
@@ -112,8 +115,10 @@ def materials():
         "ilstd_aniso_textured_narrow": {**aniso, "sigma_u": sigma_texture(lo=0.2, hi=0.25, seed=5),
                                         "sigma_v": sigma_texture(lo=0.3, hi=0.36, seed=6), "gamma": GAMMA_STD,
                                         "kd": {"type": "rgb", "value": KD}},
-        "ilstd_aniso_quad180": {**aniso, "gamma": GAMMA_STD, "kd": {"type": "rgb", "value": KD},
-                                "body": "quadrature"},
+        "ilstd_aniso_quad": {**aniso, "gamma": GAMMA_STD, "kd": {"type": "rgb", "value": KD},
+                             "body": "quadrature"},
+        "ilstd_aniso_textured_gamma": {**aniso, "gamma": sigma_texture(lo=1.6, hi=4.0, seed=4),
+                                       "kd": {"type": "rgb", "value": KD}},
         "roughplastic": {"type": "roughplastic", "distribution": "ggx", "alpha": 0.3, "int_ior": 1.5,
                          "diffuse_reflectance": {"type": "rgb", "value": KD}},
         "ilstd_kd0": {**base, "kd": {"type": "rgb", "value": 0.0}},
@@ -123,7 +128,7 @@ def materials():
         "ilstd_kd0_std": {**base, "gamma": GAMMA_STD, "kd": {"type": "rgb", "value": 0.0}},
         "ilstd_default_std": {**base, "gamma": GAMMA_STD, "kd": {"type": "rgb", "value": KD}},
         "ilstd_table48": {**base, "kd": {"type": "rgb", "value": KD}, "table_theta": 48, "table_phi": 48},
-        "ilstd_quad180": {**base, "kd": {"type": "rgb", "value": KD}, "body": "quadrature"},
+        "ilstd_quad180": {**base, "kd": {"type": "rgb", "value": KD}, "body": "quadrature", "body_samples": 180},
         "ilstd_bs80": {**base, "kd": {"type": "rgb", "value": KD}, "body": "quadrature", "body_samples": 80},
         "ilstd_bs320": {**base, "kd": {"type": "rgb", "value": KD}, "body": "quadrature", "body_samples": 320},
         "ilstd_bs480": {**base, "kd": {"type": "rgb", "value": KD}, "body": "quadrature", "body_samples": 480},

@@ -23,11 +23,6 @@ __all__ = ["PluginProperties", "read_properties", "is_constant_zero", "KNOWN_KEY
 #: Body-term evaluation options (plugin parameter ``body``).
 BODY_OPTIONS = ("table", "quadrature")
 
-#: Nodes of the body rule when the plugin evaluates it per eval (``body='quadrature'`` and
-#: the fallback for an anisotropic σ with a textured γ and the ``scalar_*`` variants): inside
-#: a render's loop the rule is unrolled into the kernel, so it uses fewer nodes than the 0.5 %
-#: rule (docs/accuracy.md#body-quadrature).
-RENDER_BODY_SAMPLES = 180
 #: Every property name the plugin reads.
 KNOWN_KEYS = frozenset({"sigma", "sigma_u", "sigma_v", "gamma", "ni", "kd", "gaf", "body_samples",
                         "body", "table_theta", "table_phi"}) | PLUGIN_KEYS
@@ -140,10 +135,8 @@ def read_properties(props) -> PluginProperties:
     use_aniso_table = body == "table" and anisotropic and not textured and dr.is_jit_v(mi.Float)
     use_aniso_stack = body == "table" and anisotropic and textured and not isinstance(gamma, mi.Texture) and \
         dr.is_jit_v(mi.Float)
-    tabulated = use_table or use_stack or use_gamma_stack or use_sigma_gamma_stack or use_aniso_table or \
-        use_aniso_stack
     body_samples = _read_int(props, "body_samples", DEFAULT_ANISO_SAMPLES if use_aniso_table or use_aniso_stack
-                             else DEFAULT_BUILD_SAMPLES if tabulated else RENDER_BODY_SAMPLES, 1, 4096)
+                             else DEFAULT_BUILD_SAMPLES, 1, 4096)
     table_theta = _read_int(props, "table_theta", DEFAULT_TABLE_THETA, 2, 512)
     table_phi = _read_int(props, "table_phi", DEFAULT_TABLE_PHI, 2, 512)
     multiscatter = plugin_options(props, gaf=gaf, textured=anisotropic and textured)

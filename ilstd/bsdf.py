@@ -46,11 +46,10 @@
        evaluates the polar product rule at every eval (the reference).
    * - ``body_samples``
      - integer
-     - Quadrature nodes of the body rule: per table entry when the table is
-       built (default 480, the 0.5 % rule; 960 for the anisotropic table), per eval
-       otherwise (default 180,
-       unrolled in the render kernel; 480 for 0.5 % accuracy).  See docs/accuracy.md and docs/performance.md for
-       the accuracy and speed trade-off.
+     - Quadrature nodes of the body rule, per table entry when the table is built
+       and per eval otherwise: default 480, the 0.5 % rule (960 for the anisotropic
+       tables).  See docs/accuracy.md and docs/performance.md for the accuracy and speed
+       trade-off.
    * - ``table_theta``, ``table_phi``
      - integer
      - Table nodes per θ axis and on φ ∈ [0, π] (defaults 96 and 96; 2 … 512).

@@ -145,6 +145,32 @@ def test_aniso_basis_projects_small_steps():
         assert np.abs(e_got - e_want).max() <= 0.05, np.abs(e_got - e_want).max()
 
 
+@pytest.mark.slow
+def test_aniso_basis_projects_the_correction_over_a_large_ni_step():
+    """A 6 % step in ni from a single stored table is projected: the basis projects the
+    correction of the 4-D table to its isotropic table, which depends on ni much less than
+    log R does (docs/theory/interfaced-lambertian.md#anisotropic-table), and the projected
+    table and its ni derivative match a table built at the new values."""
+    grid = dict(n_theta=12, n_delta=12, n_psi=16)
+    basis = AnisoTableBasis("vcavity", 480, 24, 24, grid=grid, iso_samples=480)
+    rng = np.random.default_rng(10)
+    wi, wo = _directions(rng, 800)
+    for ni in (1.5, 1.5 * 1.06):
+        params = [dr.opaque(Float, v) for v in (0.22, 0.33, 2.0, ni)]
+        dr.enable_grad(params[3])
+        table = basis.table(*params)
+    assert (basis.built, basis.projected) == (1, 1)
+    built = BodyAnisoTable(*params, gaf="vcavity", body_samples=480, iso_theta=24, iso_phi=24,
+                           iso_samples=480, **grid)
+    got, want = table.eval(_vec(wi), _vec(wo)), built.eval(_vec(wi), _vec(wo))
+    b = dr.detach(want).numpy()
+    np.testing.assert_allclose(dr.detach(got).numpy(), b, rtol=2e-3)
+    dr.forward_from(params[3], flags=dr.ADFlag.ClearInterior | dr.ADFlag.ClearInput)
+    e_got, e_want = (dr.grad(x).numpy() * 1.59 / b for x in (got, want))
+    assert np.abs(e_want).max() > 0.05
+    assert np.abs(e_got - e_want).max() <= 0.01, np.abs(e_got - e_want).max()
+
+
 def test_plugin_uses_the_aniso_table():
     mi.set_variant("llvm_ad_rgb")
     import ilstd

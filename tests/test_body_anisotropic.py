@@ -323,21 +323,15 @@ def test_plugin_default_matches_reference():
     assert rel.max() <= TOLERANCE, _worst(p, got, want)
 
 
-#: Per-eval quadrature settings under test (one BSDF per point): the default node count of
-#: the per-eval rule, and 480 nodes.
-QUADRATURE_MODES = {"quadrature": {"body": "quadrature"},
-                    "quadrature-480": {"body": "quadrature", "body_samples": 480}}
-
-
-@pytest.mark.parametrize(*tiered("mode,n", [(m, n) for m in QUADRATURE_MODES for n in (24, 60)],
-                                 fast=[("quadrature-480", 24)]))
-def test_plugin_quadrature_matches_reference(mode, n):
-    """The first ``n`` of the 60 points of the kernel-level test (loading a plugin takes
-    ~0.4 s: one per point; the default per-eval rule, a known failure, runs in the slow tier)."""
+@pytest.mark.parametrize(*tiered("n", [24, 60], fast=[24]))
+def test_plugin_quadrature_matches_reference(n):
+    """The plugin's ``body='quadrature'`` at its default node count (the 480-node rule) at
+    the first ``n`` of the 60 points of the kernel-level test (loading a plugin takes ~0.4 s:
+    one per point)."""
     points, bodies = reference_bodies(20, 60)
     sel = np.arange(n)
     points, bodies = _subset(points, sel), bodies[sel]
-    got = plugin_f(points, **QUADRATURE_MODES[mode])
+    got = plugin_f(points, body="quadrature")
     want = reference_f(points, bodies)
     rel = np.abs(got / want - 1)
     assert rel.max() <= TOLERANCE, _worst(points, got, want)

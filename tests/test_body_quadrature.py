@@ -1,8 +1,10 @@
-"""The polar body rule evaluated as one wide array (nodes as lanes, block sums) against
-the same rule with its rings unrolled in the trace: the same nodes, so the same sum to
-rounding, for both precisions, uniform and per-lane parameters, every masking option,
-and the same forward- and reverse-mode derivatives.  Also: the wide form's trace does not
-grow with the node count, and the rule inside a symbolic loop takes the unrolled form."""
+"""The polar body rule evaluated as one wide array (nodes as lanes, block sums) and as a
+symbolic loop over its rings, against the same rule with its rings unrolled in the trace:
+the same nodes, so the same sum to rounding, for both precisions, uniform and per-lane
+parameters, every masking option, and the same forward- and reverse-mode derivatives (the
+loop's attached to its result, also inside an enclosing symbolic loop, as in PRB).  Also:
+neither form's trace grows with the node count as the unrolled one does, and the rule
+inside a symbolic loop takes the looped form."""
 import numpy as np
 import pytest
 
@@ -15,6 +17,7 @@ from ilstd.il._body_quadrature import PolarBodyRule
 
 GAFS = ("smith", "smith_separable", "vcavity")
 NODES = 80          # the unrolled form's kernel stays quick to compile
+FORMS = ("integral_wide", "integral_looped")
 
 
 def _dirs(rng, n, ft):
@@ -36,30 +39,32 @@ def _model(sigma, gamma, ni, gaf="smith"):
                                 validate=False)
 
 
-@pytest.mark.parametrize(*tiered("gaf,per_lane", [(g, p) for g in GAFS for p in (False, True)],
-                                 fast=[("smith", True), ("vcavity", False)]))
-def test_wide_equals_unrolled(ftypes, gaf, per_lane):
+@pytest.mark.parametrize(*tiered("form,gaf,per_lane", [(f, g, p) for f in FORMS for g in GAFS for p in (False, True)],
+                                 fast=[(FORMS[0], "smith", True), (FORMS[0], "vcavity", False),
+                                       (FORMS[1], "smith", False), (FORMS[1], "vcavity", True)]))
+def test_form_equals_unrolled(ftypes, form, gaf, per_lane):
     rng = np.random.default_rng(5)
     n = 400
     wi, wo = _dirs(rng, n, ftypes), _dirs(rng, n, ftypes)
     model = _model(*_params(rng, n, ftypes, per_lane), gaf=gaf)
     rule = PolarBodyRule(NODES)
-    wide = rule.integral_wide(model, wi, wo).numpy()
+    value = getattr(rule, form)(model, wi, wo).numpy()
     unrolled = rule.integral_unrolled(model, wi, wo).numpy()
-    assert np.all(np.isfinite(wide)) and np.all(wide >= 0) and wide.max() > 0
+    assert np.all(np.isfinite(value)) and np.all(value >= 0) and value.max() > 0
     tol = 1e-13 if ftypes.double else 2e-6
-    np.testing.assert_allclose(wide, unrolled, rtol=tol, atol=tol * np.abs(unrolled).max())
+    np.testing.assert_allclose(value, unrolled, rtol=tol, atol=tol * np.abs(unrolled).max())
 
 
+@pytest.mark.parametrize("form", FORMS)
 @pytest.mark.parametrize("name", ["sigma", "gamma", "ni"])
-def test_wide_forward_derivatives_equal_unrolled(f32, name):
+def test_forward_derivatives_equal_unrolled(f32, form, name):
     rng = np.random.default_rng(6)
     wi, wo = _dirs(rng, 300, f32), _dirs(rng, 300, f32)
     grads = []
-    for form in ("integral_wide", "integral_unrolled"):
+    for f in (form, "integral_unrolled"):
         ps = dict(zip(("sigma", "gamma", "ni"), _params(rng, 1, f32, per_lane=False)))
         dr.enable_grad(ps[name])
-        y = getattr(PolarBodyRule(NODES), form)(_model(ps["sigma"], ps["gamma"], ps["ni"]), wi, wo)
+        y = getattr(PolarBodyRule(NODES), f)(_model(ps["sigma"], ps["gamma"], ps["ni"]), wi, wo)
         dr.forward_from(ps[name])
         grads.append(dr.grad(y).numpy())
     scale = np.abs(grads[1]).max()
@@ -67,24 +72,57 @@ def test_wide_forward_derivatives_equal_unrolled(f32, name):
     np.testing.assert_allclose(grads[0], grads[1], rtol=0, atol=2e-5 * scale)
 
 
-def test_wide_reverse_derivatives_per_lane_equal_unrolled(f32):
+@pytest.mark.parametrize("form", FORMS)
+def test_reverse_derivatives_per_lane_equal_unrolled(f32, form):
     rng = np.random.default_rng(7)
     n = 300
     wi, wo = _dirs(rng, n, f32), _dirs(rng, n, f32)
     sigma0 = rng.uniform(0.05, 1.0, n)
     grads = []
-    for form in ("integral_wide", "integral_unrolled"):
+    for f in (form, "integral_unrolled"):
         sigma = f32.Float(sigma0)
         dr.enable_grad(sigma)
-        y = getattr(PolarBodyRule(NODES), form)(_model(sigma, dr.opaque(f32.Float, 3.0), 1.5), wi, wo)
+        y = getattr(PolarBodyRule(NODES), f)(_model(sigma, dr.opaque(f32.Float, 3.0), 1.5), wi, wo)
         dr.backward(dr.sum(y))
         grads.append(dr.grad(sigma).numpy())
     np.testing.assert_allclose(grads[0], grads[1], rtol=2e-4, atol=1e-6 * np.abs(grads[1]).max())
 
 
-def test_wide_trace_does_not_grow_with_nodes(f32):
+@pytest.mark.parametrize("gaf", ["smith", "vcavity"])
+def test_looped_reverse_derivatives_inside_a_loop(f32, gaf):
+    """Reverse mode through the looped form inside an enclosing symbolic loop, as PRB's
+    adjoint pass runs it (``dr.backward_from`` in the loop body): the per-lane gradients in
+    σu, σv, γ (anisotropic, per lane) and the uniform ni equal the wide form's."""
+    rng = np.random.default_rng(10)
+    n = 64
+    wi, wo = _dirs(rng, n, f32), _dirs(rng, n, f32)
+    values = [rng.uniform(0.1, 0.6, n), rng.uniform(0.1, 0.6, n), rng.uniform(1.6, 4.0, n), np.full(1, 1.5)]
+
+    def model_of(ps):
+        return InterfacedLambertian(STD((ps[0], ps[1]), ps[2], validate=False), ps[3], 1.0, gaf=gaf,
+                                    validate=False)
+    rule = PolarBodyRule(NODES)
+    looped = [f32.Float(v) for v in values]
+    dr.enable_grad(*looped)
+
+    def body(i):
+        with dr.resume_grad():
+            dr.backward_from(rule.integral(model_of(looped), wi, wo))
+        return (i + 1,)
+    dr.while_loop((dr.zeros(dr.uint32_array_t(f32.Float), n),), lambda i: i < 1, body, mode="symbolic")
+    wide = [f32.Float(v) for v in values]
+    dr.enable_grad(*wide)
+    dr.backward(rule.integral_wide(model_of(wide), wi, wo))
+    for a, b in zip(looped, wide):
+        got, want = dr.grad(a).numpy(), dr.grad(b).numpy()
+        assert np.all(np.isfinite(got)) and np.abs(want).max() > 0
+        np.testing.assert_allclose(got, want, rtol=1e-4, atol=1e-5 * np.abs(want).max())
+
+
+def test_trace_does_not_grow_with_nodes(f32):
     """The traced kernels of the wide form have the same operation count at 80 and 480
-    nodes; the unrolled form's grows with the nodes."""
+    nodes; the looped form's kernel holds one ring (at 480 nodes it is smaller than the
+    unrolled form's at 80), and the unrolled form's grows with the nodes."""
     rng = np.random.default_rng(8)
     wi, wo = _dirs(rng, 64, f32), _dirs(rng, 64, f32)
     model = _model(*_params(rng, 1, f32, per_lane=False))
@@ -97,11 +135,12 @@ def test_wide_trace_does_not_grow_with_nodes(f32):
         return sum(k.get("operation_count", 0) for k in hist if k["type"] == dr.KernelType.JIT)
 
     assert ops(80, "integral_wide") == ops(480, "integral_wide")
+    assert ops(480, "integral_looped") < ops(80, "integral_unrolled")
     assert ops(180, "integral_unrolled") > 1.5 * ops(80, "integral_unrolled")
 
 
-def test_integral_in_symbolic_loop_is_unrolled(f32):
-    """Inside a symbolic loop (as in a render) ``integral`` takes the unrolled form and
+def test_integral_in_symbolic_loop_is_looped(f32):
+    """Inside a symbolic loop (as in a render) ``integral`` takes the looped form and
     gives the same values as outside it."""
     rng = np.random.default_rng(9)
     n = 100

@@ -46,9 +46,8 @@ DIRS = [(0, 0, 0), (30, 30, 180), (30, 60, 0), (45, 10, 90), (60, 60, 180), (60,
         (70, 20, 90), (80, 70, 180), (85, 85, 180), (85, 40, 45), (20, 85, 135), (85, 85, 0)]
 PHI0 = 17.0
 
-#: Node count at which the 0.5 % body accuracy criterion is tested: the plugin option
-#: documented to meet it (README table; the default, 180, misses it at a few grazing
-#: pairs: max 1.7 %).
+#: Node count at which the 0.5 % body accuracy criterion is tested: the plugin's default
+#: (README table).
 BODY_SAMPLES_ACCURATE = 480
 FB_TOL = 5e-3
 FS_TOL = 1e-4

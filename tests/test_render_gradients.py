@@ -19,6 +19,10 @@ The same measurement for Mitsuba's C++ ``roughplastic`` (GGX, d/dα) is recorded
 but not asserted: its AD drops the α-dependence of its transmittance tables
 (a known trap of Python BSDFs in Mitsuba 3), so it comes out several times too small.
 
+The same comparison runs for an anisotropic σu, σv with ``body='quadrature'``: the per-eval
+rule, a symbolic loop over its rings inside the render, whose derivatives in σu, σv, γ and
+ni are attached to its result (docs/theory/interfaced-lambertian.md#polar-quadrature).
+
 Run as a script for the table: ``python tests/test_render_gradients.py``.
 """
 from __future__ import annotations
@@ -48,6 +52,9 @@ KD = (0.6, 0.45, 0.3)
 
 ILSTD = {"type": "ilstd", "sigma": 0.3, "gamma": 1.8, "ni": 1.5,
          "kd": {"type": "rgb", "value": list(KD)}}
+ANISO_QUADRATURE = {"type": "ilstd", "sigma_u": 0.2, "sigma_v": 0.45, "gamma": 1.8, "ni": 1.5,
+                    "body": "quadrature", "kd": {"type": "rgb", "value": list(KD)}}
+ANISO_KEYS = ("mat.sigma_u", "mat.sigma_v", "mat.gamma", "mat.ni")
 ROUGHPLASTIC = {"type": "roughplastic", "distribution": "ggx", "alpha": 0.3, "int_ior": 1.5,
                 "diffuse_reflectance": {"type": "rgb", "value": list(KD)}}
 
@@ -127,16 +134,31 @@ def ilstd_rows():
     return {r["key"]: r for r in measure(ILSTD, ILSTD_KEYS)}
 
 
-@pytest.mark.slow
-@pytest.mark.parametrize("key", ILSTD_KEYS)
-def test_prb_gradient_matches_fd(ilstd_rows, key, record_property):
-    r = ilstd_rows[key]
-    record_property("row", r)
-    print(f"{key}: AD {r['ad']:.6g} ± {r['ad_err']:.2g}, FD {r['fd']:.6g} ± {r['fd_err']:.2g}, "
+@pytest.fixture(scope="module")
+def aniso_quadrature_rows():
+    return {r["key"]: r for r in measure(ANISO_QUADRATURE, ANISO_KEYS, spp=2 * SPP)}
+
+
+def _check_row(r):
+    print(f"{r['key']}: AD {r['ad']:.6g} ± {r['ad_err']:.2g}, FD {r['fd']:.6g} ± {r['fd_err']:.2g}, "
           f"rel {r['rel']:+.3%}")
     assert r["fd"] != 0 and np.isfinite(r["ad"])
     assert r["fd_err"] < 0.01 * abs(r["fd"]), "finite differences too noisy"
     assert abs(r["rel"]) < 0.03
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("key", ILSTD_KEYS)
+def test_prb_gradient_matches_fd(ilstd_rows, key, record_property):
+    record_property("row", ilstd_rows[key])
+    _check_row(ilstd_rows[key])
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("key", ANISO_KEYS)
+def test_prb_gradient_of_per_eval_quadrature_matches_fd(aniso_quadrature_rows, key, record_property):
+    record_property("row", aniso_quadrature_rows[key])
+    _check_row(aniso_quadrature_rows[key])
 
 
 @pytest.mark.slow
@@ -152,7 +174,7 @@ def test_roughplastic_alpha_gradient_recorded(record_property):
 
 def _main():
     import time
-    for name, bsdf, keys in (("ilstd", ILSTD, ILSTD_KEYS),
+    for name, bsdf, keys in (("ilstd", ILSTD, ILSTD_KEYS), ("ilstd anisotropic quadrature", ANISO_QUADRATURE, ANISO_KEYS),
                              ("roughplastic", ROUGHPLASTIC, ("mat.alpha", "mat.diffuse_reflectance.value"))):
         t0 = time.time()
         rows = measure(bsdf, keys)

@@ -52,7 +52,8 @@ of coefficients stored at a node grid: the σ stack's nodes in ``log s`` times n
   its table (:data:`~ilstd.il._body_stack.STACK_SNAPSHOTS` stored tables, on the σ stack's
   slice).  New values of γ or ni (:meth:`update`; an optimiser step) move the σ stack's
   slices, project each built table onto its node's stored tables and their Jacobian columns
-  (checked at the check entries, else built again), and project every node's coefficients
+  (their corrections to the slice; checked at the check entries to
+  :data:`STACK_TABLE_VALUE_TOL`, else built again), and project every node's coefficients
   again onto the moved tables (docs/theory/interfaced-lambertian.md#anisotropic-stack).
 * Exactly reciprocal (every table is); a σu or σv outside the ranges is clamped to the
   node grid (``s`` to its range, ``|ρ|`` to the largest ``ρ`` of the ranges).
@@ -70,7 +71,7 @@ from .._numerics.interpolation import catmull_rom_derivatives, catmull_rom_weigh
 from .._numerics.reduced_basis import SnapshotProjection, check_settings
 from ._body_aniso import (DEFAULT_ANISO_DELTA, DEFAULT_ANISO_SAMPLES, DEFAULT_ANISO_THETA,
                           _AnisoGrid, aniso_model)
-from ._body_basis import DEFAULT_CHECK_ENTRIES, AnisoTableBasis, check_entries_of, rule_at_entries
+from ._body_basis import DEFAULT_CHECK_ENTRIES, DEFAULT_VALUE_TOL, AnisoTableBasis, check_entries_of, rule_at_entries
 from ._body_quadrature import PolarBodyRule
 from ._body_stack import DEFAULT_LOG_SIGMA_STEP, STACK_JACOBIAN_TOL, STACK_SNAPSHOTS, BodySigmaStack
 from ._body_table import (DEFAULT_BUILD_SAMPLES, DEFAULT_TABLE_PHI, DEFAULT_TABLE_THETA, THETA_MAX_DEG,
@@ -85,6 +86,12 @@ DEFAULT_RHO_STEP = 0.1
 #: 1e-3 the span needs about 21 tables over σu, σv ∈ [0.1, 0.6], at 3e-3 about 15, with the
 #: same accuracy against the brute force (docs/accuracy.md#anisotropic-stack).
 DEFAULT_ANISO_STACK_VALUE_TOL = 3e-3
+#: Acceptance threshold (absolute, in log R, at every check entry) of a node's 4-D table
+#: projected in a step: the table is ``log R_iso + C`` with the σ stack's slice projected to
+#: its own 5e-4, and the correction's own misfit gets as much again (still well below
+#: :data:`DEFAULT_ANISO_STACK_VALUE_TOL`, what a projected node may miss;
+#: docs/theory/interfaced-lambertian.md#anisotropic-stack).
+STACK_TABLE_VALUE_TOL = 2 * DEFAULT_VALUE_TOL
 #: Values per packet gather of the lookup (a multiple of it pads the tables).
 PACKET = 8
 #: ψ nodes of the stack's tables (the uniform table takes 64 above an anisotropy ratio of 4,
@@ -237,7 +244,7 @@ class BodyAnisoStack:
                 self.gaf, self.body_samples, self.iso.grid.n_theta, self.iso.grid.n_phi,
                 grid=dict(n_theta=g.base.n_theta, n_delta=g.base.n_phi, n_psi=g.n_psi),
                 iso_of=lambda params, a=a: self.iso.slices[a], check_entries=self.check_entries,
-                max_snapshots=STACK_SNAPSHOTS, jacobian_tol=STACK_JACOBIAN_TOL)
+                max_snapshots=STACK_SNAPSHOTS, jacobian_tol=STACK_JACOBIAN_TOL, value_tol=STACK_TABLE_VALUE_TOL)
         params = [dr.opaque(t, su), dr.opaque(t, sv), gamma, ni]
         table = basis.table(*params)
         if self._shared_nodes is None:

@@ -23,12 +23,19 @@ tables and of their Jacobian columns ``∂ log R/∂p``.  :class:`BodyTableBasis
 4. otherwise builds the full table at ``p`` and stores it as a new snapshot (the oldest
    is dropped beyond ``max_snapshots``).
 
+Where a part of ``log R`` is known without the rule, it is taken out of both sides (the
+snapshots' vectors and ``r``) and added back to the result: :class:`AnisoTableBasis`
+projects only the correction of a 4-D table to its isotropic table, which depends much
+less on ni than ``log R`` does.
+
 The result is a :class:`~ilstd.il._body_table.BodyTable` either way, attached to the AD
 graph as a built one is, so a step costs ``M`` entries of the rule instead of all of them
 whenever the basis covers it.  Snapshots are taken only in :meth:`table`, which the
 owner calls when its parameters change (never during eval).
 """
 from __future__ import annotations
+
+import math
 
 import drjit as dr
 import numpy as np
@@ -77,6 +84,7 @@ class BodyTableBasis:
         self._check = None            # (entry indices, wi, wo) of the check entries
         self._projection = None       # SnapshotProjection onto the snapshots
         self._misfits = []            # per snapshot: {parameter: misfit of its column at the checks}
+        self._vectors = []            # per snapshot: its vectors of the projection
 
     # ------------------------------------------------------------------ public
     def table(self, *params) -> BodyTable:
@@ -113,8 +121,20 @@ class BodyTableBasis:
         self.built += 1
         self.snapshots = (self.snapshots + [table])[-self.max_snapshots:]
         self._misfits = (self._misfits + [self._column_misfits(table, params)])[-self.max_snapshots:]
+        self._vectors = (self._vectors + [self._snapshot_vectors(table, params)])[-self.max_snapshots:]
         self._set_basis()
         return table
+
+    def _snapshot_vectors(self, table, params):
+        """The vectors a new snapshot adds to the projection: its half table and Jacobian
+        columns."""
+        return [table._base] + list(table._cols.values())
+
+    def _known(self, template, params, diff):
+        """A part of ``log R`` at ``params`` that is known without the rule and is taken out
+        of the projection, as ``(value, {k: ∂/∂p_k})`` at the check entries and at the half
+        table's nodes, or None (here: nothing)."""
+        return None
 
     def _checks(self, table):
         """``(indices, wi, wo)`` of the check entries (chosen once, at random over the half
@@ -136,20 +156,20 @@ class BodyTableBasis:
                                      float(dr.detach(params[k])[0])) for k in diff}
 
     def _set_basis(self):
-        """The projection onto every snapshot's half table and Jacobian columns, checked at
-        the check entries (chosen once, at random over the half table)."""
+        """The projection onto every snapshot's vectors, checked at the check entries
+        (chosen once, at random over the half table)."""
         self._checks(self.snapshots[0])
-        vectors = []
-        for snap in self.snapshots:
-            vectors.append(snap._base)
-            vectors.extend(snap._cols.values())
-        self._projection = SnapshotProjection(vectors, self._check[0])
+        self._projection = SnapshotProjection([v for vs in self._vectors for v in vs], self._check[0])
 
     def _project(self, params):
         """The projected table at ``params``, or None where the check fails."""
         template = self.snapshots[-1]
         diff = [k for k, p in enumerate(params) if dr.grad_enabled(p)]
         r, jac = self._rule_at_checks(template, params, diff)
+        known = self._known(template, params, diff)
+        if known is not None:
+            r = r - np.asarray(known[0][0], np.float64)
+            jac = {k: jac[k] - np.asarray(known[0][1][k], np.float64) for k in diff}
         allowance = {k: max(m.get(k, 0.0) for m in self._misfits) for k in diff}
         found = self._projection.coefficients(r, jac, {k: float(dr.detach(params[k])[0]) for k in diff},
                                               self.value_tol, self.jacobian_tol, allowance)
@@ -157,7 +177,10 @@ class BodyTableBasis:
             return None
         c, dcs = found
         combine = self._projection.combine
-        return self._assemble(template, combine(c), {k: combine(dc) for k, dc in dcs.items()}, params)
+        base, cols = combine(c), {k: combine(dc) for k, dc in dcs.items()}
+        if known is not None:
+            base, cols = base + known[1][0], {k: cols[k] + known[1][1][k] for k in diff}
+        return self._assemble(template, base, cols, params)
 
     def _rule_at_checks(self, template, params, diff):
         """``log R`` of the polar rule at the check entries and its derivatives in the
@@ -205,6 +228,37 @@ class AnisoTableBasis(BodyTableBasis):
 
     def _assemble(self, template, base, cols, params):
         return BodyAnisoTable.assembled(template, base, cols, params, self._iso_table(params))
+
+    def _snapshot_vectors(self, table, params):
+        """The snapshot's correction to its isotropic table, ``log R − log R_iso`` at its half
+        nodes, and that of its Jacobian columns: the projection then reproduces only the
+        correction, whose dependence on γ and ni is much weaker than that of ``log R``
+        (docs/theory/interfaced-lambertian.md#reduced-basis)."""
+        wa, wb = table._nodes[:2]
+        value, cols = _iso_parts(table.iso, params, wa, wb, list(table._cols))
+        return [table._base - value] + [table._cols[k] - cols[k] for k in table._cols]
+
+    def _known(self, template, params, diff):
+        """The isotropic table at ``params`` and its Jacobian columns."""
+        iso = self._iso_table(params)
+        return _iso_parts(iso, params, *self._check[1:], diff), _iso_parts(iso, params, *template._nodes[:2], diff)
+
+
+def _iso_parts(iso, params, wi, wo, diff):
+    """``(log R_iso, {k: ∂ log R_iso/∂p_k})`` of the isotropic table ``iso`` (at √(σu σv), γ,
+    ni) interpolated at ``wi``, ``wo``, for the parameters ``diff`` of ``params`` = [σu, σv,
+    γ, ni] (σu, σv through ∂√(σu σv)/∂σ = √(σu σv)/(2σ); 0 where ``iso`` holds no column)."""
+    t = type(iso._base)
+    value = iso.grid.interp(dr.detach(iso.values), wi, wo)
+    su, sv = (float(dr.detach(p)[0]) for p in params[:2])
+    cols = {}
+    for k in diff:
+        k_iso, scale = (0, 0.5 * math.sqrt((sv / su) if k == 0 else (su / sv))) if k < 2 else (k - 1, 1.0)
+        col = iso._cols.get(k_iso)
+        cols[k] = 0.0 * value if col is None else \
+            scale * iso.grid.interp(dr.gather(t, col, iso._full_idx), wi, wo)
+    dr.eval(value, *cols.values())
+    return value, cols
 
 
 def check_entries_of(grid, t, n_check):

@@ -46,7 +46,7 @@ from typing import Any
 
 import drjit as dr
 
-from .._numerics.arrays import expm1, float_t, is_double, log1p, log1p_sq, tiny
+from .._numerics.arrays import expm1, float_t, is_double, log1p, log1p_sq, tangent, tiny
 from .._numerics.quadrature import gauss_legendre
 from ..fresnel import fresnel_dielectric
 
@@ -119,16 +119,18 @@ class PolarBodyRule:
     def integral(self, model, wi, wo):
         """``B(i, o)``: the sum of the rings of every panel times :meth:`post_factor`.
 
-        Outside a symbolic scope the nodes are evaluated as one wide array (every
-        direction pair times every node, one lane each) and summed per pair by a
-        block reduction, so the traced kernel does not grow with the node count
-        (:meth:`integral_wide`).  Inside a symbolic scope (a render's loop), where the
-        width of an array cannot change, and for more than :data:`WIDE_LANES_MAX` lanes,
-        the rings are unrolled (:meth:`integral_unrolled`).  Both sum the same nodes.
+        The traced kernel does not grow with the node count: outside a symbolic scope the
+        nodes are evaluated as one wide array (every direction pair times every node, one
+        lane each) and summed per pair by a block reduction (:meth:`integral_wide`);
+        inside a symbolic scope (a render's loop), where the width of an array cannot
+        change, and for more than :data:`WIDE_LANES_MAX` lanes, the rings are a symbolic
+        loop (:meth:`integral_looped`).  Arrays that are not JIT arrays (the ``scalar_*``
+        variants) unroll the rings (:meth:`integral_unrolled`).  All sum the same nodes.
         """
-        if not dr.is_jit_v(wi) or dr.flag(dr.JitFlag.SymbolicScope) or \
-                self._width(model, wi, wo) * self.n_nodes > WIDE_LANES_MAX:
+        if not dr.is_jit_v(wi):
             return self.integral_unrolled(model, wi, wo)
+        if dr.flag(dr.JitFlag.SymbolicScope) or self._width(model, wi, wo) * self.n_nodes > WIDE_LANES_MAX:
+            return self.integral_looped(model, wi, wo)
         return self.integral_wide(model, wi, wo)
 
     @property
@@ -148,6 +150,59 @@ class PolarBodyRule:
         for panel in range(self.n_panels):
             for x_k, w_k in self.radial_rule:
                 total = total + self.ring(model, setup, panel, x_k, w_k)
+        return total * self.post_factor(model, wi, wo)
+
+    def integral_looped(self, model, wi, wo):
+        """``B(i, o)`` with the rings as one symbolic loop: the kernel holds the code of one
+        ring (its ``2 n_φ`` angular nodes), whatever the node count.
+
+        The loop runs on detached values, so that reverse mode (PRB) needs no
+        differentiable loop.  Its result carries the first-order derivatives in σu, σv,
+        the tail shape and ni where they carry AD: each iteration also accumulates the
+        ring's forward-mode derivatives in private copies of them, and the sums are
+        attached through the parameters' tangents, ``Σ + Σ_p (∂Σ/∂p)(p − detach(p))``.
+        The directions enter detached."""
+        t = float_t(wi)
+        u_t = dr.uint32_array_t(t)
+        dist = model.distribution
+        params = [dist.sigma_u, dist.sigma_v, dist.tail_shape, model.ni]
+        diff = [k for k, p in enumerate(params) if dr.is_diff_v(p) and dr.grad_enabled(p)]
+        fixed = [dr.detach(p) if dr.is_array_v(p) else p for p in params]
+        wi_d, wo_d = dr.detach(wi), dr.detach(wo)
+        n_t = len(self.radial_rule)
+        x_r, w_r = (t(list(v)) for v in zip(*self.radial_rule))
+
+        def body(k, total, *d_total):
+            ps = list(fixed)
+            for j in diff:
+                ps[j] = t(fixed[j])                   # a private leaf of the parameter
+                dr.enable_grad(ps[j])
+            setup = self._setup(ps[0], ps[1], ps[2], t, wi_d, wo_d)
+            panel, node = k // n_t, k % n_t
+            lo, hi = setup.edges[0], setup.edges[1]
+            for p in range(1, self.n_panels):
+                sel = panel == p
+                lo, hi = dr.select(sel, setup.edges[p], lo), dr.select(sel, setup.edges[p + 1], hi)
+            *pieces, rq, q, weight = self._arcs(setup, lo, hi, dr.gather(t, x_r, node), dr.gather(t, w_r, node))
+            ring = 0.0
+            for start, length in pieces:
+                for x_j, w_j in self.angular_rule:
+                    ring = ring + self._node(model, wi_d, wo_d, ps[0], ps[1], ps[3], rq, q, start + length * x_j,
+                                             w_j * length)
+            ring = t(ring * weight)
+            grads = []
+            for j in diff:
+                dr.forward_from(ps[j], flags=dr.ADFlag.ClearInterior | dr.ADFlag.ClearInput)
+                grads.append(dr.detach(dr.grad(ring)))
+                dr.clear_grad(ring)
+            return (k + 1, total + dr.detach(ring), *(d + g for d, g in zip(d_total, grads)))
+
+        zero = dr.zeros(t, self._width(model, wi, wo))
+        state = dr.while_loop((dr.zeros(u_t, dr.width(zero)), zero) + (zero,) * len(diff),
+                              lambda k, *acc: k < self.n_panels * n_t, body, label="ilstd_body_rings")
+        total = state[1]
+        for j, d in zip(diff, state[2:]):
+            total = total + d * tangent(params[j])
         return total * self.post_factor(model, wi, wo)
 
     def integral_wide(self, model, wi, wo):
