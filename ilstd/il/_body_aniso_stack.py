@@ -259,13 +259,17 @@ class BodyAnisoStack:
         rule = PolarBodyRule(self.body_samples)
         nodes = self._needed_nodes()
         exact = {}
-        for a, j in nodes:
-            su, sv = self._node_sigmas(a, j)
-            ps = [dr.opaque(t, su), dr.opaque(t, sv), gamma, ni]
-            r, _ = rule_at_entries(self.gaf, self.body_samples, rule, cwi, cwo, ps, [],
-                                   model_of=lambda p: aniso_model(self.gaf, self.body_samples, rule, p))
-            iso = self.iso.slices[a]
-            exact[a, j] = r - np.asarray(iso.grid.interp(dr.detach(iso.values), cwi, cwo), np.float64)
+
+        def exact_at(node):        # C of the rule at the check entries (nodes without a table only)
+            if node not in exact:
+                a, j = node
+                su, sv = self._node_sigmas(a, j)
+                ps = [dr.opaque(t, su), dr.opaque(t, sv), gamma, ni]
+                r, _ = rule_at_entries(self.gaf, self.body_samples, rule, cwi, cwo, ps, [],
+                                       model_of=lambda p: aniso_model(self.gaf, self.body_samples, rule, p))
+                iso = self.iso.slices[a]
+                exact[node] = r - np.asarray(iso.grid.interp(dr.detach(iso.values), cwi, cwo), np.float64)
+            return exact[node]
         built, vectors, proj = {}, [], None
         for node in sorted(self._bases):       # a step: the nodes' stored tables first
             built[node] = self._table_at(*node, gamma, ni)
@@ -277,7 +281,7 @@ class BodyAnisoStack:
             for node in nodes:
                 if node in built:
                     continue
-                miss = math.inf if proj is None else self._misfit(proj, exact[node])
+                miss = math.inf if proj is None else self._misfit(proj, exact_at(node))
                 if miss > worst:
                     worst, worst_node = miss, node
             if worst_node is None:
@@ -292,7 +296,7 @@ class BodyAnisoStack:
         for node in nodes:
             a, j = node
             coef[a, j + 1, :len(order)] = np.eye(len(order))[order.index(node)] if node in built else \
-                proj.pinv @ exact[node]
+                proj.pinv @ exact_at(node)
         coef[:, 0] = coef[:, 3] - 3 * coef[:, 2]        # ρ = −h: C₂ − 3C₁ (C₀ = 0)
         coefficients = t(np.asarray(coef.ravel(), np.float32 if dr.type_v(t) == dr.VarType.Float32 else np.float64))
         dr.make_opaque(coefficients)
