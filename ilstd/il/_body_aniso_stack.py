@@ -71,7 +71,8 @@ from .._numerics.interpolation import catmull_rom_derivatives, catmull_rom_weigh
 from .._numerics.reduced_basis import SnapshotProjection, check_settings
 from ._body_aniso import (DEFAULT_ANISO_DELTA, DEFAULT_ANISO_SAMPLES, DEFAULT_ANISO_THETA,
                           _AnisoGrid, aniso_model)
-from ._body_basis import DEFAULT_CHECK_ENTRIES, DEFAULT_VALUE_TOL, AnisoTableBasis, check_entries_of, rule_at_entries
+from ._body_basis import (DEFAULT_CHECK_ENTRIES, DEFAULT_VALUE_TOL, AnisoTableBasis, check_entries_of, iso_column,
+                          rule_at_entries)
 from ._body_quadrature import PolarBodyRule
 from ._body_stack import DEFAULT_LOG_SIGMA_STEP, STACK_JACOBIAN_TOL, STACK_SNAPSHOTS, BodySigmaStack
 from ._body_table import (DEFAULT_BUILD_SAMPLES, DEFAULT_TABLE_PHI, DEFAULT_TABLE_THETA, THETA_MAX_DEG,
@@ -194,7 +195,7 @@ class BodyAnisoStack:
         self.projected = len(self._needed_nodes()) - len(self.tables)
         self.values = self._stack()
         self.tangents = self._tangents(gamma, ni)
-        for tab in self.tables:      # rebuilt by _tangents() where needed
+        for tab in self.tables:      # the stacked values hold them
             tab.values = None
 
     @property
@@ -329,26 +330,22 @@ class BodyAnisoStack:
 
     def _tangents(self, gamma, ni):
         """``[(p, ∂values/∂p)]`` for each of γ and ni that carries AD: the stacked tables'
-        Jacobian column in ``p`` (the built tables' own minus their isotropic slices'),
-        taken by forward-mode AD from a private copy of ``p``; the lookup attaches it to
+        Jacobian columns in ``p`` (:meth:`_correction_column`); the lookup attaches them to
         ``p`` (:meth:`log_correction`)."""
-        t = type(self.coefficients)
-        out = []
-        for k, p in ((2, gamma), (3, ni)):
-            if not dr.grad_enabled(p):
-                continue
-            leaf = t(dr.detach(p))
-            dr.enable_grad(leaf)
-            g, n = (leaf, dr.detach(ni)) if k == 2 else (dr.detach(gamma), leaf)
-            self.iso.rebind(g, n)
-            stacked = self._stack([tab._attach([tab._key[0], tab._key[1], g, n]) for tab in self.tables])
-            dr.forward(leaf)
-            column = dr.grad(stacked)
-            dr.make_opaque(column)
-            out.append((p, column))
-        if out:
-            self.iso.rebind(gamma, ni)
-        return out
+        return [(p, self._stack([self._correction_column(tab, k) for tab in self.tables]))
+                for k, p in ((2, gamma), (3, ni)) if dr.grad_enabled(p)]
+
+    @staticmethod
+    def _correction_column(table, k):
+        """``∂C/∂p_k`` of a 4-D table at its full grid: its Jacobian column minus its
+        isotropic slice's interpolated at its nodes, symmetrised as its values are
+        (:meth:`BodyAnisoTable._attach <ilstd.il._body_aniso.BodyAnisoTable._attach>`)."""
+        t = type(table._base)
+        wa, wb, idx1, idx2 = table._nodes
+        iso = iso_column(table.iso, k - 1, wa, wb)
+        own = table._cols.get(k)
+        col = (0.0 * wa.x if own is None else own) - (0.0 if iso is None else iso)
+        return 0.5 * (dr.gather(t, col, idx1) + dr.gather(t, col, idx2))
 
     @property
     def width(self) -> int:

@@ -45,7 +45,7 @@ from ..fresnel import fresnel_dielectric
 from ._body_aniso import DEFAULT_ANISO_SAMPLES, BodyAnisoTable
 from ._body_table import DEFAULT_BUILD_SAMPLES, DEFAULT_TABLE_PHI, DEFAULT_TABLE_THETA, BodyTable
 
-__all__ = ["BodyTableBasis", "rule_at_entries", "check_entries_of"]
+__all__ = ["BodyTableBasis", "AnisoTableBasis", "rule_at_entries", "check_entries_of", "iso_column"]
 
 #: Check entries of the projection, and its acceptance thresholds
 #: (docs/accuracy.md#reduced-basis).
@@ -248,17 +248,24 @@ def _iso_parts(iso, params, wi, wo, diff):
     """``(log R_iso, {k: ∂ log R_iso/∂p_k})`` of the isotropic table ``iso`` (at √(σu σv), γ,
     ni) interpolated at ``wi``, ``wo``, for the parameters ``diff`` of ``params`` = [σu, σv,
     γ, ni] (σu, σv through ∂√(σu σv)/∂σ = √(σu σv)/(2σ); 0 where ``iso`` holds no column)."""
-    t = type(iso._base)
     value = iso.grid.interp(dr.detach(iso.values), wi, wo)
     su, sv = (float(dr.detach(p)[0]) for p in params[:2])
     cols = {}
     for k in diff:
         k_iso, scale = (0, 0.5 * math.sqrt((sv / su) if k == 0 else (su / sv))) if k < 2 else (k - 1, 1.0)
-        col = iso._cols.get(k_iso)
-        cols[k] = 0.0 * value if col is None else \
-            scale * iso.grid.interp(dr.gather(t, col, iso._full_idx), wi, wo)
+        col = iso_column(iso, k_iso, wi, wo)
+        cols[k] = 0.0 * value if col is None else scale * col
     dr.eval(value, *cols.values())
     return value, cols
+
+
+def iso_column(iso, k, wi, wo):
+    """``∂ log R/∂p_k`` (``k`` of [σ, γ, ni]) of the isotropic table ``iso`` interpolated at
+    ``wi``, ``wo``, or None where it holds no such column."""
+    col = iso._cols.get(k)
+    if col is None:
+        return None
+    return iso.grid.interp(dr.gather(type(iso._base), col, iso._full_idx), wi, wo)
 
 
 def check_entries_of(grid, t, n_check):
