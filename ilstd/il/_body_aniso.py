@@ -38,7 +38,7 @@ from ._body_table import (DEFAULT_BUILD_SAMPLES, DEFAULT_TABLE_PHI, DEFAULT_TABL
                           BodyTable, _Grid, _vector3_t, body_from_ratio, integrate_ratio, ratio_columns)
 
 __all__ = ["BodyAnisoTable", "DEFAULT_ANISO_THETA", "DEFAULT_ANISO_DELTA", "DEFAULT_ANISO_SAMPLES",
-           "default_n_psi", "aniso_model"]
+           "default_n_psi", "aniso_model", "iso_parts"]
 
 #: Default grid of the anisotropic table (docs/accuracy.md#anisotropic-table).
 DEFAULT_ANISO_THETA = 48
@@ -271,15 +271,21 @@ class BodyAnisoTable:
         """The full table of ``C``, attached to the AD graph of the parameters that carry
         AD (the isotropic table's part through its own attachment)."""
         t = type(self._base)
-        wa, wb, idx1, idx2 = self._nodes
+        wa, wb = self._nodes[:2]
         value = self._base
         for k, coef in self._cols.items():
             if dr.grad_enabled(params[k]):
                 value = t(value) + coef * tangent(params[k])
-        value = value - self.iso.grid.interp(self.iso.values, wa, wb)
-        values = 0.5 * (dr.gather(t, value, idx1) + dr.gather(t, value, idx2))
+        values = self.full(value - self.iso.grid.interp(self.iso.values, wa, wb))
         dr.make_opaque(values)
         return values
+
+    def full(self, half):
+        """A half-grid array on the full grid: each full entry the mean of its two half-grid
+        entries (exactly reciprocal)."""
+        t = type(self._base)
+        _, _, idx1, idx2 = self._nodes
+        return 0.5 * (dr.gather(t, half, idx1) + dr.gather(t, half, idx2))
 
     def can_rebind(self, sigma_u, sigma_v, gamma, ni) -> bool:
         """True when the table was built for these values and holds the Jacobian columns
@@ -306,6 +312,18 @@ class BodyAnisoTable:
         self.values = self._attach(params)
         return self
 
+    def correction(self, diff=()):
+        """``(C, {k: ∂C/∂p_k})`` at the half-grid nodes, ``C = log R − log R_iso`` (the
+        stored table minus its isotropic table there), for the parameters ``diff`` (indices
+        of [σu, σv, γ, ni]; detached; a column this table or its isotropic table does not
+        hold counts as 0)."""
+        wa, wb = self._nodes[:2]
+        value, cols = iso_parts(self.iso, self._key[:2], wa, wb, diff)
+        own = {k: self._cols.get(k, 0.0) for k in diff}
+        correction = self._base - value
+        dr.eval(correction)
+        return correction, {k: own[k] - cols[k] for k in diff}
+
     def eval(self, wi, wo):
         """``B(i, o)`` (0 unless both directions are above the surface); ``wi``, ``wo`` in
         the frame of the roughness axes (x along σu)."""
@@ -316,6 +334,24 @@ class BodyAnisoTable:
         """``B(i, o)`` as a body evaluator of ``model`` (:meth:`eval`; the table holds its
         own parameters and masking)."""
         return self.eval(wi, wo)
+
+
+def iso_parts(iso, sigmas, wi, wo, diff):
+    """``(log R_iso, {k: ∂ log R_iso/∂p_k})`` of the isotropic table ``iso`` (at √(σu σv), γ,
+    ni) interpolated at ``wi``, ``wo``, for the parameters ``diff`` (indices of [σu, σv, γ,
+    ni]; ``sigmas`` = (σu, σv) as floats: σu, σv act through ∂√(σu σv)/∂σu = √(σv/σu)/2;
+    0 where ``iso`` holds no column)."""
+    t = type(iso._base)
+    value = iso.grid.interp(dr.detach(iso.values), wi, wo)
+    su, sv = sigmas
+    cols = {}
+    for k in diff:
+        k_iso, scale = (0, 0.5 * math.sqrt((sv / su) if k == 0 else (su / sv))) if k < 2 else (k - 1, 1.0)
+        col = iso._cols.get(k_iso)
+        cols[k] = 0.0 * value if col is None else \
+            scale * iso.grid.interp(dr.gather(t, col, iso._full_idx), wi, wo)
+    dr.eval(value, *cols.values())
+    return value, cols
 
 
 def aniso_model(gaf, body_samples, rule, ps):

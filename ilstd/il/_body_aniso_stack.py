@@ -71,8 +71,7 @@ from .._numerics.interpolation import catmull_rom_derivatives, catmull_rom_weigh
 from .._numerics.reduced_basis import SnapshotProjection, check_settings
 from ._body_aniso import (DEFAULT_ANISO_DELTA, DEFAULT_ANISO_SAMPLES, DEFAULT_ANISO_THETA,
                           _AnisoGrid, aniso_model)
-from ._body_basis import (DEFAULT_CHECK_ENTRIES, DEFAULT_VALUE_TOL, AnisoTableBasis, check_entries_of, iso_column,
-                          rule_at_entries)
+from ._body_basis import DEFAULT_CHECK_ENTRIES, DEFAULT_VALUE_TOL, AnisoTableBasis, check_entries_of, rule_at_entries
 from ._body_quadrature import PolarBodyRule
 from ._body_stack import DEFAULT_LOG_SIGMA_STEP, STACK_JACOBIAN_TOL, STACK_SNAPSHOTS, BodySigmaStack
 from ._body_table import (DEFAULT_BUILD_SAMPLES, DEFAULT_TABLE_PHI, DEFAULT_TABLE_THETA, THETA_MAX_DEG,
@@ -274,7 +273,7 @@ class BodyAnisoStack:
         built, vectors, proj = {}, [], None
         for node in sorted(self._bases):       # a step: the nodes' stored tables first
             built[node] = self._table_at(*node, gamma, ni)
-            vectors.append(self._half_correction(built[node]))
+            vectors.append(built[node].correction()[0])
         if vectors:
             proj = SnapshotProjection(vectors, check[0])
         while True:
@@ -289,7 +288,7 @@ class BodyAnisoStack:
                 break
             table = self._table_at(*worst_node, gamma, ni)
             built[worst_node] = table
-            vectors.append(self._half_correction(table))
+            vectors.append(table.correction()[0])
             proj = SnapshotProjection(vectors, check[0])
         order = list(built)
         k_pad = _packet_width(len(order))
@@ -302,15 +301,6 @@ class BodyAnisoStack:
         coefficients = t(np.asarray(coef.ravel(), np.float32 if dr.type_v(t) == dr.VarType.Float32 else np.float64))
         dr.make_opaque(coefficients)
         return [built[n] for n in order], coefficients
-
-    def _half_correction(self, table):
-        """``C`` of a built table at its half-grid nodes (detached): ``log R`` minus its
-        isotropic slice there."""
-        wa, wb = table._nodes[:2]
-        iso = table.iso
-        value = table._base - iso.grid.interp(dr.detach(iso.values), wa, wb)
-        dr.eval(value)
-        return value
 
     def _misfit(self, proj, r):
         """``max |r − A A⁺ r|`` relative to ``value_tol`` (≤ 1: accepted)."""
@@ -330,22 +320,13 @@ class BodyAnisoStack:
 
     def _tangents(self, gamma, ni):
         """``[(p, ∂values/∂p)]`` for each of γ and ni that carries AD: the stacked tables'
-        Jacobian columns in ``p`` (:meth:`_correction_column`); the lookup attaches them to
-        ``p`` (:meth:`log_correction`)."""
-        return [(p, self._stack([self._correction_column(tab, k) for tab in self.tables]))
-                for k, p in ((2, gamma), (3, ni)) if dr.grad_enabled(p)]
-
-    @staticmethod
-    def _correction_column(table, k):
-        """``∂C/∂p_k`` of a 4-D table at its full grid: its Jacobian column minus its
-        isotropic slice's interpolated at its nodes, symmetrised as its values are
-        (:meth:`BodyAnisoTable._attach <ilstd.il._body_aniso.BodyAnisoTable._attach>`)."""
-        t = type(table._base)
-        wa, wb, idx1, idx2 = table._nodes
-        iso = iso_column(table.iso, k - 1, wa, wb)
-        own = table._cols.get(k)
-        col = (0.0 * wa.x if own is None else own) - (0.0 if iso is None else iso)
-        return 0.5 * (dr.gather(t, col, idx1) + dr.gather(t, col, idx2))
+        Jacobian columns of ``C`` in ``p`` (:meth:`BodyAnisoTable.correction
+        <ilstd.il._body_aniso.BodyAnisoTable.correction>`), symmetrised onto the full grid as the
+        values are; the lookup attaches them to ``p`` (:meth:`log_correction`)."""
+        diff = [k for k, p in ((2, gamma), (3, ni)) if dr.grad_enabled(p)]
+        columns = [tab.correction(diff)[1] for tab in self.tables]
+        return [(p, self._stack([tab.full(cols[k]) for tab, cols in zip(self.tables, columns)]))
+                for k, p in ((2, gamma), (3, ni)) if k in diff]
 
     @property
     def width(self) -> int:

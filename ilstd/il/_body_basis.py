@@ -35,17 +35,15 @@ owner calls when its parameters change (never during eval).
 """
 from __future__ import annotations
 
-import math
-
 import drjit as dr
 import numpy as np
 
 from .._numerics.reduced_basis import SnapshotProjection, check_settings, elasticity_misfit
 from ..fresnel import fresnel_dielectric
-from ._body_aniso import DEFAULT_ANISO_SAMPLES, BodyAnisoTable
+from ._body_aniso import DEFAULT_ANISO_SAMPLES, BodyAnisoTable, iso_parts
 from ._body_table import DEFAULT_BUILD_SAMPLES, DEFAULT_TABLE_PHI, DEFAULT_TABLE_THETA, BodyTable
 
-__all__ = ["BodyTableBasis", "AnisoTableBasis", "rule_at_entries", "check_entries_of", "iso_column"]
+__all__ = ["BodyTableBasis", "AnisoTableBasis", "rule_at_entries", "check_entries_of"]
 
 #: Check entries of the projection, and its acceptance thresholds
 #: (docs/accuracy.md#reduced-basis).
@@ -234,38 +232,13 @@ class AnisoTableBasis(BodyTableBasis):
         nodes, and that of its Jacobian columns: the projection then reproduces only the
         correction, whose dependence on γ and ni is much weaker than that of ``log R``
         (docs/theory/interfaced-lambertian.md#reduced-basis)."""
-        wa, wb = table._nodes[:2]
-        value, cols = _iso_parts(table.iso, params, wa, wb, list(table._cols))
-        return [table._base - value] + [table._cols[k] - cols[k] for k in table._cols]
+        value, cols = table.correction(list(table._cols))
+        return [value] + list(cols.values())
 
     def _known(self, template, params, diff):
         """The isotropic table at ``params`` and its Jacobian columns."""
-        iso = self._iso_table(params)
-        return _iso_parts(iso, params, *self._check[1:], diff), _iso_parts(iso, params, *template._nodes[:2], diff)
-
-
-def _iso_parts(iso, params, wi, wo, diff):
-    """``(log R_iso, {k: ∂ log R_iso/∂p_k})`` of the isotropic table ``iso`` (at √(σu σv), γ,
-    ni) interpolated at ``wi``, ``wo``, for the parameters ``diff`` of ``params`` = [σu, σv,
-    γ, ni] (σu, σv through ∂√(σu σv)/∂σ = √(σu σv)/(2σ); 0 where ``iso`` holds no column)."""
-    value = iso.grid.interp(dr.detach(iso.values), wi, wo)
-    su, sv = (float(dr.detach(p)[0]) for p in params[:2])
-    cols = {}
-    for k in diff:
-        k_iso, scale = (0, 0.5 * math.sqrt((sv / su) if k == 0 else (su / sv))) if k < 2 else (k - 1, 1.0)
-        col = iso_column(iso, k_iso, wi, wo)
-        cols[k] = 0.0 * value if col is None else scale * col
-    dr.eval(value, *cols.values())
-    return value, cols
-
-
-def iso_column(iso, k, wi, wo):
-    """``∂ log R/∂p_k`` (``k`` of [σ, γ, ni]) of the isotropic table ``iso`` interpolated at
-    ``wi``, ``wo``, or None where it holds no such column."""
-    col = iso._cols.get(k)
-    if col is None:
-        return None
-    return iso.grid.interp(dr.gather(type(iso._base), col, iso._full_idx), wi, wo)
+        iso, sigmas = self._iso_table(params), [float(dr.detach(p)[0]) for p in params[:2]]
+        return iso_parts(iso, sigmas, *self._check[1:], diff), iso_parts(iso, sigmas, *template._nodes[:2], diff)
 
 
 def check_entries_of(grid, t, n_check):

@@ -179,17 +179,8 @@ class PolarBodyRule:
                 dr.enable_grad(ps[j])
             setup = self._setup(ps[0], ps[1], ps[2], t, wi_d, wo_d)
             panel, node = k // n_t, k % n_t
-            lo, hi = setup.edges[0], setup.edges[1]
-            for p in range(1, self.n_panels):
-                sel = panel == p
-                lo, hi = dr.select(sel, setup.edges[p], lo), dr.select(sel, setup.edges[p + 1], hi)
-            *pieces, rq, q, weight = self._arcs(setup, lo, hi, dr.gather(t, x_r, node), dr.gather(t, w_r, node))
-            ring = 0.0
-            for start, length in pieces:
-                for x_j, w_j in self.angular_rule:
-                    ring = ring + self._node(model, wi_d, wo_d, ps[0], ps[1], ps[3], rq, q, start + length * x_j,
-                                             w_j * length)
-            ring = t(ring * weight)
+            ring = t(self._ring_sum(model, setup, *self._panel_edges(setup, panel), dr.gather(t, x_r, node),
+                                    dr.gather(t, w_r, node), ps[3]))
             grads = []
             for j in diff:
                 dr.forward_from(ps[j], flags=dr.ADFlag.ClearInterior | dr.ADFlag.ClearInput)
@@ -227,10 +218,7 @@ class PolarBodyRule:
             return _spread(x, pair2, width)
         setup = self._setup(at2(dist.sigma_u), at2(dist.sigma_v), at2(dist.tail_shape), t,
                             at2(wi), at2(wo))
-        lo, hi = setup.edges[0], setup.edges[1]
-        for p in range(1, self.n_panels):
-            sel = panel == p
-            lo, hi = dr.select(sel, setup.edges[p], lo), dr.select(sel, setup.edges[p + 1], hi)
+        lo, hi = self._panel_edges(setup, panel)
         x_r, w_r = (dr.gather(t, t(list(v)), node) for v in zip(*self.radial_rule))
         (start1, len1), (start2, len2), rq, q, weight = self._arcs(setup, lo, hi, x_r, w_r)
         # the ring quantities in one buffer (ring-major): one kernel evaluates them, and one
@@ -298,14 +286,25 @@ class PolarBodyRule:
         """Contribution of the radial node ``x_k`` (weight ``w_k``, on [0, 1]) of panel
         ``panel`` to the ring sum: the circle integral over the allowed arcs times
         ``(2π)⁻¹ dCDF/dt`` and the panel width."""
-        arcs = self._arcs(setup, setup.edges[panel], setup.edges[panel + 1], x_k, w_k)
-        *pieces, rq, q, weight = arcs
+        return self._ring_sum(model, setup, setup.edges[panel], setup.edges[panel + 1], x_k, w_k, model.ni)
+
+    def _ring_sum(self, model, setup: RingSetup, lo, hi, x_k, w_k, ni):
+        """:meth:`ring` of the panel ``[lo, hi]`` (per lane) at the index ``ni``."""
+        *pieces, rq, q, weight = self._arcs(setup, lo, hi, x_k, w_k)
         ring = 0.0
         for start, length in pieces:
             for x_j, w_j in self.angular_rule:
-                ring = ring + self._node(model, setup.wi, setup.wo, setup.su, setup.sv, model.ni,
+                ring = ring + self._node(model, setup.wi, setup.wo, setup.su, setup.sv, ni,
                                          rq, q, start + length * x_j, w_j * length)
         return ring * weight
+
+    def _panel_edges(self, setup: RingSetup, panel):
+        """``(lo, hi)`` of the panel of per-lane index ``panel``."""
+        lo, hi = setup.edges[0], setup.edges[1]
+        for p in range(1, self.n_panels):
+            sel = panel == p
+            lo, hi = dr.select(sel, setup.edges[p], lo), dr.select(sel, setup.edges[p + 1], hi)
+        return lo, hi
 
     @staticmethod
     def _arcs(setup: RingSetup, lo, hi, x_k, w_k):
