@@ -304,12 +304,12 @@ def _define_class():
                                          iso_theta=self.table_theta, iso_phi=self.table_phi)
 
         def _update_stack_2d(self, sigma_range, gamma_range):
-            """The σ × γ stack over ``sigma_range`` × ``gamma_range``, re-attached when it still
-            covers them at the same ni, else rebuilt (its built slices start the new one's
-            projection basis)."""
+            """The σ × γ stack over ``sigma_range`` × ``gamma_range``: while it covers them,
+            moved to the new ni (re-attached, interpolated between its ends or given new
+            ones), else rebuilt (its built slices start the new one's projection basis)."""
             old = self._stack if isinstance(self._stack, BodySigmaGammaStack) else None
-            if old is not None and old.can_rebind(*sigma_range, *gamma_range, self._ni):
-                old.rebind(self._ni)
+            if old is not None and old.covers(*sigma_range, *gamma_range):
+                old.update(self._ni)
                 return
             self._stack = None
             self._stack = BodySigmaGammaStack(*sigma_range, *gamma_range, self._ni, self.gaf, self.body_samples,

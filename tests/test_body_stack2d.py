@@ -126,6 +126,68 @@ def test_sigma_gamma_stack_derivatives_match_reference_differences(stacks):
                                   {name: g[k] for name, g in grads.items()})
 
 
+def _stepped(stack, ni):
+    """``stack`` moved to a new AD variable of ``ni`` (an optimiser step)."""
+    n = dr.opaque(Float, ni)
+    dr.enable_grad(n)
+    return stack.update(n), n
+
+
+@pytest.mark.slow
+def test_sigma_gamma_stack_steps_in_ni_interpolate_between_two_ends():
+    """A step in ni makes a second end 0.1 further on (its slices projected), after which steps
+    between the ends take the cubic Hermite interpolant of the two and evaluate no rule; at
+    ni inside the segment the values per lane are within 0.5 % of the brute force and ∂B/∂ni
+    (forward mode through the Hermite weights) matches its central differences; a step
+    beyond the ends moves the segment on."""
+    gaf, ni, sr, gr = SMALL
+    stack = BodySigmaGammaStack(*sr, *gr, dr.opaque(Float, ni), gaf)
+    nn = dr.opaque(Float, ni)
+    dr.enable_grad(nn)
+    stack.update(nn)                                   # the first pass with gradients: ni columns
+    assert [e.ni for e in stack._ends] == [ni]
+    stack, nn = _stepped(stack, 1.53)
+    assert [round(e.ni, 6) for e in stack._ends] == [1.5, 1.6]
+    ends = list(stack._ends)
+    rule_calls = []
+    exact = stack._exact
+    stack._exact = lambda *a: rule_calls.append(a) or exact(*a)
+    stack, nn = _stepped(stack, 1.565)
+    assert stack._ends == ends and not rule_calls
+    rng = np.random.default_rng(37)
+    n = 10
+    wi, wo = _pairs(rng, n, 85.0)
+    sigma, gamma = _lanes(rng, n, sr, gr)
+    y = _body(stack, wi, wo, Float(sigma), Float(gamma), nn, gaf)
+    dr.forward_from(nn, flags=dr.ADFlag.ClearInterior | dr.ADFlag.ClearInput)
+    got, d_ni = y.numpy(), dr.grad(y).numpy()
+    for k in range(n):
+        ref = _ref_body(wi[k], wo[k], sigma[k], gamma[k], 1.565, gaf)
+        assert abs(got[k] / ref - 1) < 5e-3, (k, got[k], ref)
+        assert_elasticities_match(wi[k], wo[k], gaf, dict(sigma=sigma[k], gamma=gamma[k], ni=1.565),
+                                  {"ni": d_ni[k]})
+    stack, nn = _stepped(stack, 1.61)
+    assert [round(e.ni, 6) for e in stack._ends] == [1.6, 1.7] and rule_calls
+
+
+def test_sigma_gamma_stack_step_falls_back_to_an_end_at_the_new_ni(monkeypatch):
+    """Where the segment's middle check fails at every width, or without AD in ni, or for a
+    step wider than the segment, the step makes a single end at the new ni."""
+    gaf, ni, sr, gr = SMALL
+    nn = dr.opaque(Float, ni)
+    dr.enable_grad(nn)
+    stack = BodySigmaGammaStack(*sr, *gr, nn, gaf, n_theta=16, n_phi=16)
+    tried = []
+    monkeypatch.setattr(stack, "_segment_holds", lambda lo, hi: tried.append(hi.ni - lo.ni) or False)
+    stack, nn = _stepped(stack, 1.51)
+    assert [e.ni for e in stack._ends] == [pytest.approx(1.51)]
+    assert tried == pytest.approx([0.1, 0.05, 0.025, 0.0125])       # halved down to the step
+    stack, nn = _stepped(stack, 1.8)                                  # wider than the segment
+    assert [e.ni for e in stack._ends] == [pytest.approx(1.8)] and len(tried) == 4
+    stack.update(dr.opaque(Float, 1.81))                              # no AD in ni
+    assert [e.ni for e in stack._ends] == [pytest.approx(1.81)] and stack._ends[0].column is None
+
+
 #: A coarse stack over a wide γ range: 10 γ nodes (rows padded to 12; the first γ node of a
 #: lane at every offset 0–3 within its packet of 4), on a 16³ table grid (cheap to build).
 PACKED = ("smith", 1.5, (0.28, 0.32), (1.6, 3.0))
@@ -138,7 +200,9 @@ def _slice_interpolant(stack, wi, wo, sigma, gamma):
     fs, ws = stack.sigma_nodes.weights(sigma)
     fg, wg = stack.gamma_nodes.weights(gamma)
     n_g = stack.gamma_nodes.n
-    per_slice = [stack.grid.interp(dr.gather(Float, sl._base, sl._full_idx), wi, wo) for sl in stack.slices]
+    full_idx = stack.grid.nodes(Float)[2]
+    per_slice = [stack.grid.interp(dr.gather(Float, stack.slice_half(k), full_idx), wi, wo)
+                 for k in range(stack.n_slices)]
     log_r = 0
     for a, ca in enumerate(ws):
         for b, cb in enumerate(wg):
