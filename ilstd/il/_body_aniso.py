@@ -218,17 +218,19 @@ class BodyAnisoTable:
         self.values = self._attach(params)
 
     @classmethod
-    def assembled(cls, template, base, cols, params, iso):
-        """A table of ``template``'s grids, rule and masking from a given half table ``base``
-        of ``log R`` and its Jacobian columns ``cols`` ({parameter index: column}) at
-        ``params`` = [σu, σv, γ, ni], with the isotropic table ``iso`` at √(σu σv), γ, ni,
-        attached to their AD graph as a built one is (used by
-        :class:`~ilstd.il._body_basis.AnisoTableBasis`)."""
+    def assembled(cls, template, correction, cols, params, iso):
+        """A table of ``template``'s grids, rule and masking from a given half table
+        ``correction`` of ``C = log R − log R_iso`` and its Jacobian columns ``cols``
+        ({parameter index: ∂C/∂p}) at ``params`` = [σu, σv, γ, ni], with the isotropic table
+        ``iso`` at √(σu σv), γ, ni, attached to their AD graph as a built one is (used by
+        :class:`~ilstd.il._body_basis.AnisoTableBasis`, which projects ``C``).  It holds ``C``
+        itself (no ``log R``): :meth:`correction` returns it as it is."""
         table = object.__new__(cls)
         table.__dict__.update({k: getattr(template, k) for k in
                                ("grid", "jac_grid", "gaf", "body_samples", "rule")})
         table.ni, table.iso = params[3], iso
-        table._nodes, table._base, table._cols = template._nodes, base, cols
+        table._nodes, table._base, table._cols = template._nodes, None, cols
+        table._correction = correction
         table._key = cls._params_key(params)
         table.values = table._attach(params)
         return table
@@ -257,33 +259,40 @@ class BodyAnisoTable:
         same = self.jac_grid == self.grid
         nodes, base, cols = self._log_ratio(params, diff if same else [], self.grid)
         if diff and not same:
-            # the columns on the coarse grid, symmetrised and interpolated at this grid's nodes
-            (_, _, cidx1, cidx2), _, ccols = self._log_ratio(params, diff, self.jac_grid)
+            # the columns on the coarse grid, symmetrised and interpolated at this grid's nodes:
+            # those of the correction C (the isotropic table's columns taken out at the coarse
+            # nodes and put back at these), which vary much less across the directions
+            (cwa, cwb, cidx1, cidx2), _, ccols = self._log_ratio(params, diff, self.jac_grid)
             wa, wb = nodes[0], nodes[1]
+            sigmas = self._params_key(params)[:2]
+            iso_coarse, iso_fine = (iso_parts(self.iso, sigmas, a, b, diff)[1] for a, b in ((cwa, cwb), (wa, wb)))
             for k, c in ccols.items():
+                c = c - iso_coarse[k]
                 full = 0.5 * (dr.gather(t, c, cidx1) + dr.gather(t, c, cidx2))
-                cols[k] = self.jac_grid.interp(full, wa, wb)
+                cols[k] = self.jac_grid.interp(full, wa, wb) + iso_fine[k]
                 dr.eval(cols[k])
         self._nodes, self._base, self._cols = nodes, base, cols
         self._key = self._params_key(params)
 
     def _attach(self, params):
         """The full table of ``C``, attached to the AD graph of the parameters that carry
-        AD (the isotropic table's part through its own attachment)."""
-        t = type(self._base)
+        AD (for a built table, the isotropic table's part through its own attachment)."""
         wa, wb = self._nodes[:2]
-        value = self._base
+        value = self._correction if self._base is None else self._base
+        t = type(value)
         for k, coef in self._cols.items():
             if dr.grad_enabled(params[k]):
                 value = t(value) + coef * tangent(params[k])
-        values = self.full(value - self.iso.grid.interp(self.iso.values, wa, wb))
+        if self._base is not None:
+            value = value - self.iso.grid.interp(self.iso.values, wa, wb)
+        values = self.full(value)
         dr.make_opaque(values)
         return values
 
     def full(self, half):
         """A half-grid array on the full grid: each full entry the mean of its two half-grid
         entries (exactly reciprocal)."""
-        t = type(self._base)
+        t = type(half)
         _, _, idx1, idx2 = self._nodes
         return 0.5 * (dr.gather(t, half, idx1) + dr.gather(t, half, idx2))
 
@@ -317,6 +326,9 @@ class BodyAnisoTable:
         stored table minus its isotropic table there), for the parameters ``diff`` (indices
         of [σu, σv, γ, ni]; detached; a column this table or its isotropic table does not
         hold counts as 0)."""
+        if self._base is None:                 # assembled from a projected correction
+            zero = 0.0 * self._correction
+            return self._correction, {k: self._cols.get(k, zero) for k in diff}
         wa, wb = self._nodes[:2]
         value, cols = iso_parts(self.iso, self._key[:2], wa, wb, diff)
         own = {k: self._cols.get(k, 0.0) for k in diff}

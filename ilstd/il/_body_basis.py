@@ -24,9 +24,9 @@ tables and of their Jacobian columns ``∂ log R/∂p``.  :class:`BodyTableBasis
    is dropped beyond ``max_snapshots``).
 
 Where a part of ``log R`` is known without the rule, it is taken out of both sides (the
-snapshots' vectors and ``r``) and added back to the result: :class:`AnisoTableBasis`
-projects only the correction of a 4-D table to its isotropic table, which depends much
-less on ni than ``log R`` does.
+snapshots' vectors and ``r``), and the result is assembled from what was projected:
+:class:`AnisoTableBasis` projects only the correction of a 4-D table to its isotropic table,
+which depends much less on ni than ``log R`` does, and its tables hold that correction.
 
 The result is a :class:`~ilstd.il._body_table.BodyTable` either way, attached to the AD
 graph as a built one is, so a step costs ``M`` entries of the rule instead of all of them
@@ -51,6 +51,9 @@ DEFAULT_CHECK_ENTRIES = 1024
 DEFAULT_VALUE_TOL = 5e-4
 DEFAULT_JACOBIAN_TOL = 1e-2
 DEFAULT_MAX_SNAPSHOTS = 4
+#: The largest θ of the accuracy domain: the check entries are those its lookups read
+#: (:func:`check_entries_of`; docs/theory/interfaced-lambertian.md#reduced-basis).
+CHECK_THETA_MAX_DEG = 87.0
 
 
 class BodyTableBasis:
@@ -111,7 +114,8 @@ class BodyTableBasis:
         return BodyTable(*params, self.gaf, self.body_samples, self.n_theta, self.n_phi)
 
     def _assemble(self, template, base, cols, params):
-        """The table at ``params`` from a projected half table and its Jacobian columns."""
+        """The table at ``params`` from a projected half table and its Jacobian columns (in
+        the space of :meth:`_snapshot_vectors`)."""
         return BodyTable.assembled(template, base, cols, params)
 
     def _snapshot(self, params):
@@ -128,10 +132,10 @@ class BodyTableBasis:
         columns."""
         return [table._base] + list(table._cols.values())
 
-    def _known(self, template, params, diff):
+    def _known(self, params, diff):
         """A part of ``log R`` at ``params`` that is known without the rule and is taken out
-        of the projection, as ``(value, {k: ∂/∂p_k})`` at the check entries and at the half
-        table's nodes, or None (here: nothing)."""
+        of the projection, as ``(value, {k: ∂/∂p_k})`` at the check entries, or None (here:
+        nothing)."""
         return None
 
     def _checks(self, table):
@@ -164,10 +168,10 @@ class BodyTableBasis:
         template = self.snapshots[-1]
         diff = [k for k, p in enumerate(params) if dr.grad_enabled(p)]
         r, jac = self._rule_at_checks(template, params, diff)
-        known = self._known(template, params, diff)
+        known = self._known(params, diff)
         if known is not None:
-            r = r - np.asarray(known[0][0], np.float64)
-            jac = {k: jac[k] - np.asarray(known[0][1][k], np.float64) for k in diff}
+            r = r - np.asarray(known[0], np.float64)
+            jac = {k: jac[k] - np.asarray(known[1][k], np.float64) for k in diff}
         allowance = {k: max(m.get(k, 0.0) for m in self._misfits) for k in diff}
         found = self._projection.coefficients(r, jac, {k: float(dr.detach(params[k])[0]) for k in diff},
                                               self.value_tol, self.jacobian_tol, allowance)
@@ -175,10 +179,7 @@ class BodyTableBasis:
             return None
         c, dcs = found
         combine = self._projection.combine
-        base, cols = combine(c), {k: combine(dc) for k, dc in dcs.items()}
-        if known is not None:
-            base, cols = base + known[1][0], {k: cols[k] + known[1][1][k] for k in diff}
-        return self._assemble(template, base, cols, params)
+        return self._assemble(template, combine(c), {k: combine(dc) for k, dc in dcs.items()}, params)
 
     def _rule_at_checks(self, template, params, diff):
         """``log R`` of the polar rule at the check entries and its derivatives in the
@@ -225,6 +226,7 @@ class AnisoTableBasis(BodyTableBasis):
                               iso_phi=self.n_phi, iso=self._iso_table(params), **self.grid)
 
     def _assemble(self, template, base, cols, params):
+        """The table from its projected correction and the correction's columns."""
         return BodyAnisoTable.assembled(template, base, cols, params, self._iso_table(params))
 
     def _snapshot_vectors(self, table, params):
@@ -235,19 +237,26 @@ class AnisoTableBasis(BodyTableBasis):
         value, cols = table.correction(list(table._cols))
         return [value] + list(cols.values())
 
-    def _known(self, template, params, diff):
+    def _known(self, params, diff):
         """The isotropic table at ``params`` and its Jacobian columns."""
         iso, sigmas = self._iso_table(params), [float(dr.detach(p)[0]) for p in params[:2]]
-        return iso_parts(iso, sigmas, *self._check[1:], diff), iso_parts(iso, sigmas, *template._nodes[:2], diff)
+        return iso_parts(iso, sigmas, *self._check[1:], diff)
 
 
 def check_entries_of(grid, t, n_check):
     """``(indices, wi, wo)`` of ``n_check`` entries of the half table of ``grid`` (array type
-    ``t``), drawn once at random with a fixed seed."""
+    ``t``), drawn once at random with a fixed seed among the entries that a lookup with both
+    θ ≤ :data:`CHECK_THETA_MAX_DEG` reads: both θ at most the first θ node at or beyond it
+    (the lookups are linear in θ between nodes; the nodes beyond it, dense near grazing,
+    serve only θ above that node)."""
     wi, wo = grid.nodes(t)[:2]
-    n_half = dr.width(wi.z)
-    m = min(n_check, n_half)
-    idx = np.sort(np.random.default_rng(0x1757D).choice(n_half, m, replace=False))
+    theta = np.degrees(np.arccos(np.clip(np.minimum(np.asarray(wi.z, np.float64), np.asarray(wo.z, np.float64)),
+                                         -1, 1)))
+    nodes = np.unique(np.round(theta, 4))
+    cover = nodes[nodes >= CHECK_THETA_MAX_DEG - 1e-3]
+    inside = np.flatnonzero(theta <= (cover[0] if cover.size else nodes[-1]) + 1e-3)
+    m = min(n_check, inside.size)
+    idx = np.sort(np.random.default_rng(0x1757D).choice(inside, m, replace=False))
     ui = dr.uint32_array_t(t)(np.asarray(idx, np.uint32))
     return ui, dr.gather(type(wi), wi, ui), dr.gather(type(wo), wo, ui)
 
