@@ -105,6 +105,29 @@ def test_projection_matches_a_built_table(bases, gaf, sigma, gamma, ni):
             assert err < 0.02 * scale, f"step in {k}: Jacobian column {j}: rms error {err:.3g}"
 
 
+def test_curvature_vectors_reach_a_larger_step():
+    """A slice of a stack (σ fixed, AD in γ and ni; the stacks' threshold 5e-3): a step of
+    +5 % in γ and +6.7 % in ni together is projected when the snapshot also holds the change
+    of its columns over 1 % steps (``curvature``), and the projection matches a table built
+    there (log R within 1e-3 up to 87°, elasticity columns within 2 %); without them the same
+    step builds a table."""
+    start, step = (0.21, 2.0, 1.5), (0.21, 2.1, 1.6)
+    counts = {}
+    for curvature in (False, True):
+        basis = BodyTableBasis("smith", max_snapshots=2, jacobian_tol=5e-3, curvature=curvature)
+        basis.table(*_params(start, grad=(1, 2)))
+        table = basis.table(*_params(step, grad=(1, 2)))
+        counts[curvature] = (basis.built, basis.projected)
+    assert counts == {False: (2, 0), True: (1, 1)}, counts
+    built = BodyTable(*_params(step, grad=(1, 2)), "smith")
+    keep = _theta_of_entries(built) <= 87.0
+    err = np.abs(np.asarray(dr.detach(table._base)) - np.asarray(built._base))
+    assert err[keep].max() < 1e-3, err[keep].max()
+    for j, col in built._cols.items():
+        a, b = step[j] * np.asarray(table._cols[j]), step[j] * np.asarray(col)
+        assert np.sqrt(np.mean((a - b) ** 2)) < 0.02 * max(np.sqrt(np.mean(b ** 2)), 1.0), j
+
+
 @pytest.mark.parametrize(*tiered("gaf,sigma,gamma,ni", CONFIGS, fast=FAST))
 def test_projected_table_matches_bruteforce(bases, gaf, sigma, gamma, ni):
     """The projected table's B(i, o) within 0.5 % of the brute force, and its

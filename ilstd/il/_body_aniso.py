@@ -34,8 +34,8 @@ import drjit as dr
 from .._numerics.arrays import tangent
 from .._numerics.interpolation import catmull_rom_weights
 from ._body_quadrature import PolarBodyRule
-from ._body_table import (DEFAULT_BUILD_SAMPLES, DEFAULT_TABLE_PHI, DEFAULT_TABLE_THETA, THETA_MAX_DEG,
-                          BodyTable, _Grid, _vector3_t, body_from_ratio, integrate_ratio, ratio_columns)
+from ._body_table import (CURVATURE_STEP, DEFAULT_BUILD_SAMPLES, DEFAULT_TABLE_PHI, DEFAULT_TABLE_THETA,
+                          THETA_MAX_DEG, BodyTable, _Grid, _vector3_t, body_from_ratio, integrate_ratio, ratio_columns)
 
 __all__ = ["BodyAnisoTable", "DEFAULT_ANISO_THETA", "DEFAULT_ANISO_DELTA", "DEFAULT_ANISO_SAMPLES",
            "default_n_psi", "aniso_model", "iso_parts"]
@@ -182,19 +182,23 @@ class BodyAnisoTable:
     direction and Δ nodes on [0, π]; ``n_psi``: ψ nodes on [0, π) (default
     :func:`default_n_psi` of the anisotropy ratio); ``iso_theta``, ``iso_phi``: the grid of
     the isotropic table; ``iso``: that table, when the caller has it (built at √(σu σv), γ,
-    ni with the same masking).
+    ni with the same masking); ``curvature``: indices of parameters (of [σu, σv, γ, ni]) whose
+    1 % step changes the Jacobian columns of ``C`` into further vectors of a reduced basis
+    (:class:`~ilstd.il._body_basis.AnisoTableBasis`; only on a coarser Jacobian grid, for γ
+    and ni, with an isotropic table that holds its own such changes).
 
     **Derivatives.**  As for the isotropic table: the rule's exact forward-mode Jacobian
-    columns ``∂ log R/∂p`` (computed on a grid of half the θ and Δ nodes and interpolated
-    onto the table's nodes; on the table's grid for V-cavity masking), attached as ``log R + Σ_p ∂ log R/∂p (p − detach p)``; the
-    isotropic table carries its own.  :meth:`rebind` re-attaches a stored table to new AD
-    variables of the same values.
+    columns ``∂ log R/∂p``, computed on a grid of half the θ and Δ nodes (the table's grid
+    for V-cavity masking) and attached as ``log R + Σ_p ∂ log R/∂p (p − detach p)``; the
+    isotropic table carries its own.  What is interpolated onto the table's nodes is the
+    column of ``C``, which varies less across the directions than that of ``log R``.
+    :meth:`rebind` re-attaches a stored table to new AD variables of the same values.
     """
 
     def __init__(self, sigma_u, sigma_v, gamma, ni, gaf="smith", body_samples=DEFAULT_ANISO_SAMPLES,
                  n_theta=DEFAULT_ANISO_THETA, n_delta=DEFAULT_ANISO_DELTA, n_psi=None,
                  iso_theta=DEFAULT_TABLE_THETA, iso_phi=DEFAULT_TABLE_PHI, iso_samples=DEFAULT_BUILD_SAMPLES,
-                 theta_max=THETA_MAX_DEG, warp=1.0, phi_warp=0.5, iso=None):
+                 theta_max=THETA_MAX_DEG, warp=1.0, phi_warp=0.5, iso=None, curvature=()):
         params = [sigma_u, sigma_v, gamma, ni]
         t = type(sigma_u)
         if not dr.is_jit_v(t):
@@ -212,6 +216,7 @@ class BodyAnisoTable:
         self.gaf, self.body_samples = gaf, body_samples
         self.rule = PolarBodyRule(body_samples)
         self.ni = ni
+        self.curvature = tuple(curvature)
         self.iso = iso if iso is not None else \
             BodyTable(self.mean_sigma(params), gamma, ni, gaf, iso_samples, iso_theta, iso_phi)
         self._build(params)
@@ -230,7 +235,7 @@ class BodyAnisoTable:
                                ("grid", "jac_grid", "gaf", "body_samples", "rule")})
         table.ni, table.iso = params[3], iso
         table._nodes, table._base, table._cols = template._nodes, None, cols
-        table._correction = correction
+        table._correction, table._curvature = correction, []
         table._key = cls._params_key(params)
         table.values = table._attach(params)
         return table
@@ -266,13 +271,42 @@ class BodyAnisoTable:
             wa, wb = nodes[0], nodes[1]
             sigmas = self._params_key(params)[:2]
             iso_coarse, iso_fine = (iso_parts(self.iso, sigmas, a, b, diff)[1] for a, b in ((cwa, cwb), (wa, wb)))
-            for k, c in ccols.items():
-                c = c - iso_coarse[k]
+
+            def fine(c):     # a coarse half-grid column of C, symmetrised, at this grid's nodes
                 full = 0.5 * (dr.gather(t, c, cidx1) + dr.gather(t, c, cidx2))
-                cols[k] = self.jac_grid.interp(full, wa, wb) + iso_fine[k]
+                out = self.jac_grid.interp(full, wa, wb)
+                dr.eval(out)
+                return out
+            for k, c in ccols.items():
+                cols[k] = fine(c - iso_coarse[k]) + iso_fine[k]
                 dr.eval(cols[k])
+            self._curvature = self._curvature_vectors(params, diff, ccols, (cwa, cwb), fine)
+        else:
+            self._curvature = []
         self._nodes, self._base, self._cols = nodes, base, cols
         self._key = self._params_key(params)
+
+    def _curvature_vectors(self, params, diff, ccols, coarse_nodes, fine):
+        """For each parameter ``j`` of :attr:`curvature` with AD, the change of the columns of
+        ``C`` in every parameter with AD over a step of :data:`CURVATURE_STEP` in ``p_j``:
+        ``log R``'s coarse columns at the shifted parameters minus those here, minus the
+        isotropic table's own changes (its curvature vectors) at the coarse nodes,
+        interpolated to this grid (the directions of ``∂²C/∂p_j ∂p_k`` for a reduced basis)."""
+        iso, t = self.iso, type(params[0])
+        iso_diff = list(iso._cols)
+        if not set(diff) <= {2, 3} or not getattr(iso, "_curvature", None) or \
+                any(k - 1 not in iso_diff for k in diff):
+            return []
+        out = []
+        for j in (j for j in self.curvature if j in diff):
+            shifted = list(params)
+            shifted[j] = dr.opaque(t, float(dr.detach(params[j])[0]) * (1 + CURVATURE_STEP))
+            moved = self._log_ratio(shifted, diff, self.jac_grid)[2]
+            for k in diff:
+                vec = iso._curvature[iso_diff.index(j - 1) * len(iso_diff) + iso_diff.index(k - 1)]
+                d_iso = iso.grid.interp(dr.gather(t, vec, iso._full_idx), *coarse_nodes)
+                out.append(fine(moved[k] - ccols[k] - d_iso))
+        return out
 
     def _attach(self, params):
         """The full table of ``C``, attached to the AD graph of the parameters that carry

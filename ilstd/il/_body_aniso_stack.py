@@ -244,7 +244,8 @@ class BodyAnisoStack:
                 self.gaf, self.body_samples, self.iso.grid.n_theta, self.iso.grid.n_phi,
                 grid=dict(n_theta=g.base.n_theta, n_delta=g.base.n_phi, n_psi=g.n_psi),
                 iso_of=lambda params, a=a: self.iso.slices[a], check_entries=self.check_entries,
-                max_snapshots=STACK_SNAPSHOTS, jacobian_tol=STACK_JACOBIAN_TOL, value_tol=STACK_TABLE_VALUE_TOL)
+                max_snapshots=STACK_SNAPSHOTS, jacobian_tol=STACK_JACOBIAN_TOL, value_tol=STACK_TABLE_VALUE_TOL,
+                curvature=True)
         params = [dr.opaque(t, su), dr.opaque(t, sv), gamma, ni]
         table = basis.table(*params)
         if self._shared_nodes is None:

@@ -64,13 +64,16 @@ class BodyTableBasis:
     **Arguments:** ``gaf``, ``body_samples``, ``n_theta``, ``n_phi``: as for
     :class:`~ilstd.il._body_table.BodyTable`; ``check_entries``: ``M``;
     ``value_tol`` (absolute, in ``log R``), ``jacobian_tol`` (of the elasticities, root
-    mean square over the check entries): the acceptance thresholds; ``max_snapshots``: tables kept.
+    mean square over the check entries): the acceptance thresholds; ``max_snapshots``: tables
+    kept; ``curvature``: the snapshots also hold the change of their Jacobian columns over a
+    1 % step in each parameter with AD (:class:`~ilstd.il._body_table.BodyTable`), so that
+    the basis spans the second derivatives and reaches further steps.
     """
 
     def __init__(self, gaf="smith", body_samples=DEFAULT_BUILD_SAMPLES, n_theta=DEFAULT_TABLE_THETA,
                  n_phi=DEFAULT_TABLE_PHI, *, check_entries=DEFAULT_CHECK_ENTRIES,
                  value_tol=DEFAULT_VALUE_TOL, jacobian_tol=DEFAULT_JACOBIAN_TOL,
-                 max_snapshots=DEFAULT_MAX_SNAPSHOTS):
+                 max_snapshots=DEFAULT_MAX_SNAPSHOTS, curvature=False):
         check_settings("BodyTableBasis", "check_entries", check_entries, value_tol, jacobian_tol,
                        max_snapshots)
         self.gaf, self.body_samples = gaf, body_samples
@@ -78,6 +81,7 @@ class BodyTableBasis:
         self.check_entries = int(check_entries)
         self.value_tol, self.jacobian_tol = float(value_tol), float(jacobian_tol)
         self.max_snapshots = int(max_snapshots)
+        self.curvature = bool(curvature)
         self.snapshots: list[BodyTable] = []
         self.projected = 0            #: tables returned by projection
         self.built = 0                #: tables built in full
@@ -111,7 +115,8 @@ class BodyTableBasis:
 
     def _build(self, params):
         """A new table at ``params``, built in full."""
-        return BodyTable(*params, self.gaf, self.body_samples, self.n_theta, self.n_phi)
+        return BodyTable(*params, self.gaf, self.body_samples, self.n_theta, self.n_phi,
+                         curvature=self.curvature)
 
     def _assemble(self, template, base, cols, params):
         """The table at ``params`` from a projected half table and its Jacobian columns (in
@@ -128,9 +133,9 @@ class BodyTableBasis:
         return table
 
     def _snapshot_vectors(self, table, params):
-        """The vectors a new snapshot adds to the projection: its half table and Jacobian
-        columns."""
-        return [table._base] + list(table._cols.values())
+        """The vectors a new snapshot adds to the projection: its half table, its Jacobian
+        columns and their changes (``curvature``)."""
+        return [table._base] + list(table._cols.values()) + list(table._curvature)
 
     def _known(self, params, diff):
         """A part of ``log R`` at ``params`` that is known without the rule and is taken out
@@ -200,7 +205,9 @@ class AnisoTableBasis(BodyTableBasis):
     isotropic table's grid; ``grid``: other keyword arguments of the 4-D tables (``n_theta``,
     ``n_delta``, ``n_psi``); ``iso_samples``: the isotropic tables' rule; ``iso_of``: where
     the caller owns the isotropic tables, a function of ``params`` that returns the one to
-    use (the basis then keeps none of its own); the others as for :class:`BodyTableBasis`.
+    use (the basis then keeps none of its own); the others as for :class:`BodyTableBasis`
+    (``curvature``: the 4-D tables' columns are changed by a 1 % step in γ, where their
+    isotropic tables hold their own such changes).
     """
 
     def __init__(self, gaf="smith", body_samples=None, iso_theta=DEFAULT_TABLE_THETA,
@@ -223,7 +230,8 @@ class AnisoTableBasis(BodyTableBasis):
 
     def _build(self, params):
         return BodyAnisoTable(*params, gaf=self.gaf, body_samples=self.body_samples, iso_theta=self.n_theta,
-                              iso_phi=self.n_phi, iso=self._iso_table(params), **self.grid)
+                              iso_phi=self.n_phi, iso=self._iso_table(params),
+                              curvature=(2,) if self.curvature else (), **self.grid)
 
     def _assemble(self, template, base, cols, params):
         """The table from its projected correction and the correction's columns."""
@@ -235,7 +243,7 @@ class AnisoTableBasis(BodyTableBasis):
         correction, whose dependence on γ and ni is much weaker than that of ``log R``
         (docs/theory/interfaced-lambertian.md#reduced-basis)."""
         value, cols = table.correction(list(table._cols))
-        return [value] + list(cols.values())
+        return [value] + list(cols.values()) + list(table._curvature)
 
     def _known(self, params, diff):
         """The isotropic table at ``params`` and its Jacobian columns."""

@@ -64,7 +64,7 @@ class _BodyStack:
             raise ValueError(f"{type(self).__name__}: {e}") from None
         self.range = (float(lo), float(hi))
         self._bases = [BodyTableBasis(gaf, body_samples, n_theta, n_phi, max_snapshots=STACK_SNAPSHOTS,
-                                      jacobian_tol=STACK_JACOBIAN_TOL)
+                                      jacobian_tol=STACK_JACOBIAN_TOL, curvature=True)
                        for _ in range(self.nodes.n)]
         self.update(other, ni)
         self.grid = self.slices[0].grid

@@ -64,6 +64,9 @@ DEFAULT_TABLE_PHI = 96
 #: coarser grid keeps their accuracy and makes a rebuild with gradients cheaper.
 DEFAULT_JAC_THETA = 48
 DEFAULT_JAC_PHI = 48
+#: Relative step of the parameters over which ``curvature=True`` takes the change of the
+#: Jacobian columns.
+CURVATURE_STEP = 1e-2
 #: Quadrature nodes per table entry (the polar rule meets 0.5 % at 480).
 DEFAULT_BUILD_SAMPLES = 480
 #: Last θ node (degrees).
@@ -103,7 +106,8 @@ class BodyTable:
 
     def __init__(self, sigma, gamma, ni, gaf="smith", body_samples=DEFAULT_BUILD_SAMPLES,
                  n_theta=DEFAULT_TABLE_THETA, n_phi=DEFAULT_TABLE_PHI, theta_max=THETA_MAX_DEG,
-                 warp=1.0, log=True, phi_warp=0.5, jac_theta=DEFAULT_JAC_THETA, jac_phi=DEFAULT_JAC_PHI):
+                 warp=1.0, log=True, phi_warp=0.5, jac_theta=DEFAULT_JAC_THETA, jac_phi=DEFAULT_JAC_PHI,
+                 curvature=False):
         if n_theta < 2 or n_phi < 2:
             raise ValueError("BodyTable: n_theta and n_phi must be >= 2")
         self.grid = _Grid(int(n_theta), int(n_phi), math.radians(theta_max), float(warp),
@@ -118,6 +122,7 @@ class BodyTable:
         self.gaf, self.body_samples = gaf, body_samples
         self.rule = PolarBodyRule(body_samples)
         self.ni = ni
+        self.curvature = bool(curvature)
         self.values = self._build(sigma, gamma, ni)
 
     @property
@@ -151,18 +156,26 @@ class BodyTable:
         ratio = s_val * q_val
         value = dr.log(dr.maximum(ratio, 1e-30)) if self.log else ratio
         dr.eval(value)
-        if coarse:
-            # the columns on the coarse grid, interpolated (like eval) at this table's nodes
-            jg = self.jac_grid
-            cwi, cwo, cidx = jg.nodes(t)
-            cs, cq, csj, cqj = self._integrate(params, diff, cwi, cwo)
-            ccols = self._columns(diff, cs, cq, csj, cqj)
-            cols = {}
-            for k, c in ccols.items():
-                cols[k] = jg.interp(dr.gather(t, c, cidx), wi, wo)
-                dr.eval(cols[k])
-        else:
-            cols = self._columns(diff, s_val, q_val, s_jac, q_jac)
+        jg = self.jac_grid
+        cwi, cwo, cidx = jg.nodes(t)
+
+        def columns_at(ps):     # the columns at ps on the Jacobian grid, at this table's nodes
+            cs, cq, csj, cqj = self._integrate(ps, diff, cwi, cwo)
+            out = {}
+            for k, c in self._columns(diff, cs, cq, csj, cqj).items():
+                out[k] = jg.interp(dr.gather(t, c, cidx), wi, wo)
+                dr.eval(out[k])
+            return out
+        cols = columns_at(params) if coarse else self._columns(diff, s_val, q_val, s_jac, q_jac)
+        # the change of the columns over a small step in each parameter: directions of the
+        # second derivatives, for a reduced basis (docs/theory/interfaced-lambertian.md#reduced-basis)
+        self._curvature = []
+        if self.curvature:
+            for j in diff:
+                shifted = list(params)
+                shifted[j] = dr.opaque(t, float(dr.detach(params[j])[0]) * (1 + CURVATURE_STEP))
+                moved = columns_at(shifted)
+                self._curvature += [moved[k] - cols[k] for k in diff]
         # kept for rebind(): the detached half table, its Jacobian columns, the index map
         self._base, self._cols, self._full_idx = value, cols, full_idx
         self._key = self._params_key(params)
@@ -197,6 +210,7 @@ class BodyTable:
                                ("grid", "jac_grid", "log", "gaf", "body_samples", "rule")})
         table.ni = params[2]
         table._base, table._cols, table._full_idx = base, cols, template._full_idx
+        table.curvature, table._curvature = False, []
         table._key = cls._params_key(params)
         table.values = table._attach(params) if full else None
         return table
