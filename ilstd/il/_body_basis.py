@@ -43,7 +43,7 @@ from ..fresnel import fresnel_dielectric
 from ._body_aniso import DEFAULT_ANISO_SAMPLES, BodyAnisoTable, iso_parts
 from ._body_table import DEFAULT_BUILD_SAMPLES, DEFAULT_TABLE_PHI, DEFAULT_TABLE_THETA, BodyTable
 
-__all__ = ["BodyTableBasis", "AnisoTableBasis", "rule_at_entries", "check_entries_of"]
+__all__ = ["BodyTableBasis", "AnisoTableBasis", "rule_at_entries", "rules_at_checks", "check_entries_of"]
 
 #: Check entries of the projection, and its acceptance thresholds
 #: (docs/accuracy.md#reduced-basis).
@@ -92,15 +92,16 @@ class BodyTableBasis:
         self._vectors = []            # per snapshot: its vectors of the projection
 
     # ------------------------------------------------------------------ public
-    def table(self, *params) -> BodyTable:
+    def table(self, *params, exact=None) -> BodyTable:
         """The body table at ``params`` = ``(sigma, gamma, ni)`` (single opaque values; any
         may carry AD): a stored snapshot re-attached, a projection onto the snapshots, or a
-        new snapshot."""
-        for stored in [self._last] + self.snapshots[::-1]:
-            if stored is not None and stored.can_rebind(*params):
-                self._last = self._rebind(stored, params)
-                return self._last
-        projected = self._project(list(params)) if self.snapshots else None
+        new snapshot.  ``exact``: the rule's ``(r, {k: ∂r/∂p_k})`` at the check entries,
+        where the caller evaluated it (:func:`rules_at_checks`)."""
+        stored = self._stored(params)
+        if stored is not None:
+            self._last = self._rebind(stored, params)
+            return self._last
+        projected = self._project(list(params), exact) if self.snapshots else None
         if projected is not None:
             self.projected += 1
             self._last = projected
@@ -108,7 +109,17 @@ class BodyTableBasis:
             self._last = self._snapshot(list(params))
         return self._last
 
+    def projects(self, *params) -> bool:
+        """True when :meth:`table` would evaluate the rule at the check entries for
+        ``params`` (it has snapshots and none to re-attach)."""
+        return bool(self.snapshots) and self._stored(params) is None
+
     # ------------------------------------------------------------------ internals
+    def _stored(self, params):
+        """The stored table that can be re-attached to ``params``, or None."""
+        return next((t for t in [self._last] + self.snapshots[::-1] if t is not None and t.can_rebind(*params)),
+                    None)
+
     def _rebind(self, stored, params):
         """``stored`` re-attached to (new AD variables of) the same ``params``."""
         return stored.rebind(*params)
@@ -168,11 +179,11 @@ class BodyTableBasis:
         self._checks(self.snapshots[0])
         self._projection = SnapshotProjection([v for vs in self._vectors for v in vs], self._check[0])
 
-    def _project(self, params):
+    def _project(self, params, exact=None):
         """The projected table at ``params``, or None where the check fails."""
         template = self.snapshots[-1]
         diff = [k for k, p in enumerate(params) if dr.grad_enabled(p)]
-        r, jac = self._rule_at_checks(template, params, diff)
+        r, jac = self._rule_at_checks(template, params, diff) if exact is None else exact
         known = self._known(params, diff)
         if known is not None:
             r = r - np.asarray(known[0], np.float64)
@@ -249,6 +260,28 @@ class AnisoTableBasis(BodyTableBasis):
         """The isotropic table at ``params`` and its Jacobian columns."""
         iso, sigmas = self._iso_table(params), [float(dr.detach(p)[0]) for p in params[:2]]
         return iso_parts(iso, sigmas, *self._check[1:], diff)
+
+
+def rules_at_checks(bases, params):
+    """The rule at the check entries of each isotropic basis in ``bases`` (one grid, rule and
+    masking) at its ``params`` = [σ, γ, ni], as ``(r, {k: ∂r/∂p_k})`` for
+    :meth:`BodyTableBasis.table`'s ``exact``: one wide evaluation, the parameters that differ
+    between the bases per lane (a stack's slices)."""
+    if not bases:
+        return []
+    first = bases[0]
+    _, wi, wo = first._check
+    t = type(wi.z)
+    m = dr.width(wi.z)
+    diff = [k for k, p in enumerate(params[0]) if dr.grad_enabled(p)]
+    lanes = []
+    for k in range(3):
+        values = [float(dr.detach(ps[k])[0]) for ps in params]
+        lanes.append(params[0][k] if len(set(values)) == 1 else t(np.repeat(np.asarray(values), m)))
+    idx = dr.arange(dr.uint32_array_t(t), m * len(bases)) % m
+    r, jac = rule_at_entries(first.gaf, first.body_samples, first.snapshots[-1].rule, dr.gather(type(wi), wi, idx),
+                             dr.gather(type(wo), wo, idx), lanes, diff)
+    return [(r[i * m:(i + 1) * m], {k: jac[k][i * m:(i + 1) * m] for k in diff}) for i in range(len(bases))]
 
 
 def check_entries_of(grid, t, n_check):

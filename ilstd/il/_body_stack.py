@@ -33,7 +33,7 @@ from __future__ import annotations
 import drjit as dr
 
 from .._numerics.interpolation import LogNodes
-from ._body_basis import BodyTableBasis
+from ._body_basis import BodyTableBasis, rules_at_checks
 from ._body_table import DEFAULT_BUILD_SAMPLES, DEFAULT_TABLE_PHI, DEFAULT_TABLE_THETA, BodyTable, body_from_ratio
 
 __all__ = ["BodySigmaStack", "BodyGammaStack", "DEFAULT_LOG_SIGMA_STEP", "DEFAULT_LOG_GAMMA_STEP"]
@@ -120,8 +120,11 @@ class _BodyStack:
         may carry AD): each re-attached, projected or built by its
         :class:`~ilstd.il._body_basis.BodyTableBasis` (module docstring)."""
         t = type(other)
-        self.slices = [basis.table(*self._slice_params(x, other), ni)
-                       for basis, x in zip(self._bases, self._opaque_nodes(t))]
+        params = [list(self._slice_params(x, other)) + [ni] for x in self._opaque_nodes(t)]
+        # the slices that project evaluate the rule at their check entries together
+        moving = [i for i, (basis, ps) in enumerate(zip(self._bases, params)) if basis.projects(*ps)]
+        exact = dict(zip(moving, rules_at_checks([self._bases[i] for i in moving], [params[i] for i in moving])))
+        self.slices = [basis.table(*ps, exact=exact.get(i)) for i, (basis, ps) in enumerate(zip(self._bases, params))]
         self.ni = ni
         self.values = self._stack()
         return self
