@@ -71,7 +71,8 @@ from .._numerics.interpolation import catmull_rom_derivatives, catmull_rom_weigh
 from .._numerics.reduced_basis import SnapshotProjection, check_settings
 from ._body_aniso import (DEFAULT_ANISO_DELTA, DEFAULT_ANISO_SAMPLES, DEFAULT_ANISO_THETA,
                           _AnisoGrid, aniso_model)
-from ._body_basis import DEFAULT_CHECK_ENTRIES, DEFAULT_VALUE_TOL, AnisoTableBasis, check_entries_of, rule_at_entries
+from ._body_basis import (DEFAULT_CHECK_ENTRIES, DEFAULT_VALUE_TOL, AnisoTableBasis, check_entries_of, rules_at,
+                          rules_at_checks)
 from ._body_quadrature import PolarBodyRule
 from ._body_stack import DEFAULT_LOG_SIGMA_STEP, STACK_JACOBIAN_TOL, STACK_SNAPSHOTS, BodySigmaStack
 from ._body_table import (DEFAULT_BUILD_SAMPLES, DEFAULT_TABLE_PHI, DEFAULT_TABLE_THETA, THETA_MAX_DEG,
@@ -230,13 +231,18 @@ class BodyAnisoStack:
         return sorted(needed)
 
     # ------------------------------------------------------------------ build
-    def _table_at(self, a, j, gamma, ni):
+    def _node_params(self, a, j, gamma, ni):
+        """``[σu, σv, γ, ni]`` of node ``(a, j)``."""
+        t = type(ni)
+        su, sv = self._node_sigmas(a, j)
+        return [dr.opaque(t, su), dr.opaque(t, sv), gamma, ni]
+
+    def _table_at(self, a, j, gamma, ni, exact=None):
         """The 4-D table of node ``(a, j)`` at γ, ni from the node's basis
         (:class:`~ilstd.il._body_basis.AnisoTableBasis`: its stored table re-attached,
         projected onto that table and its Jacobian columns, or built), on the σ stack's
-        current slice ``a``."""
-        t = type(ni)
-        su, sv = self._node_sigmas(a, j)
+        current slice ``a`` (``exact``: the rule at the basis's check entries, as for
+        :meth:`~ilstd.il._body_basis.BodyTableBasis.table`)."""
         basis = self._bases.get((a, j))
         if basis is None:
             g = self.grid
@@ -246,8 +252,7 @@ class BodyAnisoStack:
                 iso_of=lambda params, a=a: self.iso.slices[a], check_entries=self.check_entries,
                 max_snapshots=STACK_SNAPSHOTS, jacobian_tol=STACK_JACOBIAN_TOL, value_tol=STACK_TABLE_VALUE_TOL,
                 curvature=True)
-        params = [dr.opaque(t, su), dr.opaque(t, sv), gamma, ni]
-        table = basis.table(*params)
+        table = basis.table(*self._node_params(a, j, gamma, ni), exact=exact)
         if self._shared_nodes is None:
             self._shared_nodes = table._nodes
         table._nodes = self._shared_nodes             # every table has the same nodes: keep one copy
@@ -260,20 +265,24 @@ class BodyAnisoStack:
         rule = PolarBodyRule(self.body_samples)
         nodes = self._needed_nodes()
         exact = {}
+        model_of = lambda p: aniso_model(self.gaf, self.body_samples, rule, p)   # noqa: E731
 
         def exact_at(node):        # C of the rule at the check entries (nodes without a table only)
             if node not in exact:
-                a, j = node
-                su, sv = self._node_sigmas(a, j)
-                ps = [dr.opaque(t, su), dr.opaque(t, sv), gamma, ni]
-                r, _ = rule_at_entries(self.gaf, self.body_samples, rule, cwi, cwo, ps, [],
-                                       model_of=lambda p: aniso_model(self.gaf, self.body_samples, rule, p))
-                iso = self.iso.slices[a]
-                exact[node] = r - np.asarray(iso.grid.interp(dr.detach(iso.values), cwi, cwo), np.float64)
+                pending = [n for n in nodes if n not in built and n not in exact]
+                ps = [[dr.detach(p) for p in self._node_params(*n, gamma, ni)] for n in pending]
+                for n, (r, _) in zip(pending, rules_at(self.gaf, self.body_samples, rule, cwi, cwo, ps, model_of)):
+                    iso = self.iso.slices[n[0]]
+                    exact[n] = r - np.asarray(iso.grid.interp(dr.detach(iso.values), cwi, cwo), np.float64)
             return exact[node]
         built, vectors, proj = {}, [], None
-        for node in sorted(self._bases):       # a step: the nodes' stored tables first
-            built[node] = self._table_at(*node, gamma, ni)
+        # a step: the nodes' stored tables first, those that project evaluating the rule together
+        stored = sorted(self._bases)
+        params = {n: self._node_params(*n, gamma, ni) for n in stored}
+        moving = [n for n in stored if self._bases[n].projects(*params[n])]
+        rules = dict(zip(moving, rules_at_checks([self._bases[n] for n in moving], [params[n] for n in moving])))
+        for node in stored:
+            built[node] = self._table_at(*node, gamma, ni, exact=rules.get(node))
             vectors.append(built[node].correction()[0])
         if vectors:
             proj = SnapshotProjection(vectors, check[0])

@@ -43,7 +43,7 @@ from ..fresnel import fresnel_dielectric
 from ._body_aniso import DEFAULT_ANISO_SAMPLES, BodyAnisoTable, iso_parts
 from ._body_table import DEFAULT_BUILD_SAMPLES, DEFAULT_TABLE_PHI, DEFAULT_TABLE_THETA, BodyTable
 
-__all__ = ["BodyTableBasis", "AnisoTableBasis", "rule_at_entries", "rules_at_checks", "check_entries_of"]
+__all__ = ["BodyTableBasis", "AnisoTableBasis", "rule_at_entries", "rules_at_checks", "rules_at", "check_entries_of"]
 
 #: Check entries of the projection, and its acceptance thresholds
 #: (docs/accuracy.md#reduced-basis).
@@ -263,25 +263,33 @@ class AnisoTableBasis(BodyTableBasis):
 
 
 def rules_at_checks(bases, params):
-    """The rule at the check entries of each isotropic basis in ``bases`` (one grid, rule and
-    masking) at its ``params`` = [σ, γ, ni], as ``(r, {k: ∂r/∂p_k})`` for
-    :meth:`BodyTableBasis.table`'s ``exact``: one wide evaluation, the parameters that differ
-    between the bases per lane (a stack's slices)."""
+    """The rule at the check entries of each basis in ``bases`` (one kind, grid, rule and
+    masking) at its ``params`` ([σ, γ, ni], or [σu, σv, γ, ni]), as ``(r, {k: ∂r/∂p_k})``
+    for :meth:`BodyTableBasis.table`'s ``exact``: one wide evaluation, the parameters that
+    differ between the bases per lane (a stack's slices or nodes)."""
     if not bases:
         return []
     first = bases[0]
     _, wi, wo = first._check
+    template = first.snapshots[-1]
+    return rules_at(first.gaf, first.body_samples, template.rule, wi, wo, params, template._model_of)
+
+
+def rules_at(gaf, body_samples, rule, wi, wo, params, model_of):
+    """:func:`rule_at_entries` at the entries ``(wi, wo)`` for each parameter list in
+    ``params`` (the derivatives in those of the first that carry AD), as one wide evaluation
+    with the parameters that differ per lane: ``[(r, {k: ∂r/∂p_k})]``."""
     t = type(wi.z)
     m = dr.width(wi.z)
     diff = [k for k, p in enumerate(params[0]) if dr.grad_enabled(p)]
     lanes = []
-    for k in range(3):
+    for k in range(len(params[0])):
         values = [float(dr.detach(ps[k])[0]) for ps in params]
         lanes.append(params[0][k] if len(set(values)) == 1 else t(np.repeat(np.asarray(values), m)))
-    idx = dr.arange(dr.uint32_array_t(t), m * len(bases)) % m
-    r, jac = rule_at_entries(first.gaf, first.body_samples, first.snapshots[-1].rule, dr.gather(type(wi), wi, idx),
-                             dr.gather(type(wo), wo, idx), lanes, diff)
-    return [(r[i * m:(i + 1) * m], {k: jac[k][i * m:(i + 1) * m] for k in diff}) for i in range(len(bases))]
+    idx = dr.arange(dr.uint32_array_t(t), m * len(params)) % m
+    r, jac = rule_at_entries(gaf, body_samples, rule, dr.gather(type(wi), wi, idx), dr.gather(type(wo), wo, idx),
+                             lanes, diff, model_of=model_of)
+    return [(r[i * m:(i + 1) * m], {k: jac[k][i * m:(i + 1) * m] for k in diff}) for i in range(len(params))]
 
 
 def check_entries_of(grid, t, n_check):
