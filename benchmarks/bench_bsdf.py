@@ -40,7 +40,8 @@ process, one after the other:
   ``--prb-textured-aniso`` the same for ``ilstd_aniso_textured_narrow`` (σu, σv textured over
   0.2–0.25 and 0.3–0.36: the anisotropic stack's tables projected, or built); with
   ``--prb-textured-both`` for ``ilstd_textured_both`` (σ and γ textured: the σ × γ stack),
-  with an ni step only (its one uniform parameter).
+  with an ni step only (its one uniform parameter); with ``--prb-textured-gamma`` for
+  ``ilstd_textured_gamma`` (γ textured: the γ stack), with a σ or ni step.
 
 Method: every case is loaded and warmed up by one untimed render (it
 compiles the kernels), then the cases are timed round-robin, ``--reps`` rounds, with
@@ -336,6 +337,9 @@ def main(argv=None):
     ap.add_argument("--prb-textured-both", action="store_true",
                     help="prb passes of a textured σ and γ (ilstd_textured_both: d/dni, Kd), without and with "
                          "an ni step, instead of the uniform ones")
+    ap.add_argument("--prb-textured-gamma", action="store_true",
+                    help="prb passes of a textured γ (ilstd_textured_gamma: d/dσ, ni, Kd), without and with "
+                         "a σ or ni step, instead of the uniform ones")
     ap.add_argument("--no-prb", action="store_true", help="no prb forward+backward passes")
     ap.add_argument("--quick", action="store_true", help="64x64, 8 spp, 2^18 eval queries, 2 reps")
     ap.add_argument("--threads", type=int, default=0, help="Dr.Jit worker threads (0: its default)")
@@ -408,6 +412,12 @@ def main(argv=None):
             rows += [("ilstd_textured_both", "ilstd_textured_both", both_keys, None),
                      (f"ilstd_textured_both, ni {step} before each pass", "ilstd_textured_both", both_keys,
                       "mat.ni")]
+        elif args.prb_textured_gamma:
+            gamma_keys = ("mat.sigma", "mat.ni", "mat.kd.value")
+            tex = "ilstd_textured_gamma"
+            rows += [(tex, tex, gamma_keys, None),
+                     (f"{tex}, σ {step} before each pass", tex, gamma_keys, "mat.sigma"),
+                     (f"{tex}, ni {step} before each pass", tex, gamma_keys, "mat.ni")]
         elif args.prb_textured or args.prb_textured_aniso:
             tex_keys = ("mat.gamma", "mat.ni", "mat.kd.value")
             tex = "ilstd_textured_std" if args.prb_textured else "ilstd_aniso_textured_narrow"

@@ -203,13 +203,14 @@ class BodySigmaGammaStack:
             built.append(table)
         self.built, self.projected = len(new), self.n_slices - len(new)
         self.built_slices = built[-self.n_slices:]
-        # each slice's half table and ni column as combinations of the vectors
+        # each slice's half table and ni column as combinations of the vectors (the loop ends
+        # with the projection onto every built slice)
+        assert proj is not None
         first = {}
         for b in built:
             first[id(b)] = sum(len(self._vectors_of(c)) for c in built[:built.index(b)])
         width = self.sigma_nodes.n * self.row
-        coef = np.zeros((len(vectors), width))
-        d_coef = np.zeros((len(vectors), width)) if diff else None
+        coef, d_coef = np.zeros((len(vectors), width)), np.zeros((len(vectors), width))
         for k in range(self.n_slices):
             col = self._position(k)
             if k in new:
@@ -223,9 +224,9 @@ class BodySigmaGammaStack:
                 if diff:
                     d_coef[:, col] = dcs[2]
         slices = [self._position(k) for k in range(self.n_slices)]
-        return _End(ni_value, self._stacked(vectors, coef), None if d_coef is None else self._stacked(vectors, d_coef),
-                    (proj.rows @ coef[:, slices]).T,
-                    None if d_coef is None else (proj.rows @ d_coef[:, slices]).T,
+        rows = proj.rows
+        return _End(ni_value, self._stacked(vectors, coef), self._stacked(vectors, d_coef) if diff else None,
+                    (rows @ coef[:, slices]).T, (rows @ d_coef[:, slices]).T if diff else None,
                     vectors, coef[:, slices])
 
     @staticmethod
