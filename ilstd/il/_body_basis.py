@@ -278,7 +278,8 @@ def rules_at_checks(bases, params):
 def rules_at(gaf, body_samples, rule, wi, wo, params, model_of):
     """:func:`rule_at_entries` at the entries ``(wi, wo)`` for each parameter list in
     ``params`` (the derivatives in those of the first that carry AD), as one wide evaluation
-    with the parameters that differ per lane: ``[(r, {k: ∂r/∂p_k})]``."""
+    with the parameters that differ per lane: ``[(r, {k: ∂r/∂p_k})]`` (``model_of``: as for
+    :func:`rule_at_entries`)."""
     t = type(wi.z)
     m = dr.width(wi.z)
     diff = [k for k, p in enumerate(params[0]) if dr.grad_enabled(p)]

@@ -65,7 +65,7 @@ import numpy as np
 from .._numerics.arrays import tangent
 from .._numerics.interpolation import LogNodes
 from .._numerics.reduced_basis import SnapshotProjection, check_settings, elasticities_close
-from ._body_basis import DEFAULT_CHECK_ENTRIES, DEFAULT_JACOBIAN_TOL, check_entries_of, rule_at_entries
+from ._body_basis import DEFAULT_CHECK_ENTRIES, DEFAULT_JACOBIAN_TOL, check_entries_of, rules_at
 from ._body_quadrature import PolarBodyRule
 from ._body_stack import DEFAULT_LOG_GAMMA_STEP, DEFAULT_LOG_SIGMA_STEP
 from ._body_table import (DEFAULT_BUILD_SAMPLES, DEFAULT_TABLE_PHI, DEFAULT_TABLE_THETA,
@@ -81,8 +81,6 @@ DEFAULT_STACK2D_VALUE_TOL = 1e-3
 DEFAULT_NI_SEGMENT = 0.1
 #: Halvings of the segment before a step falls back to a single end at its ni.
 SEGMENT_HALVINGS = 3
-#: Check entries of the rule per call (lanes of one wide evaluation: slices × entries).
-RULE_BATCH_ENTRIES = 1 << 18
 
 
 @dataclasses.dataclass
@@ -206,9 +204,9 @@ class BodySigmaGammaStack:
         # each slice's half table and ni column as combinations of the vectors (the loop ends
         # with the projection onto every built slice)
         assert proj is not None
-        first = {}
+        first, offset = {}, 0          # each built slice's first vector
         for b in built:
-            first[id(b)] = sum(len(self._vectors_of(c)) for c in built[:built.index(b)])
+            first[id(b)], offset = offset, offset + len(self._vectors_of(b))
         width = self.sigma_nodes.n * self.row
         coef, d_coef = np.zeros((len(vectors), width)), np.zeros((len(vectors), width))
         for k in range(self.n_slices):
@@ -236,25 +234,16 @@ class BodySigmaGammaStack:
 
     def _exact(self, ni_value, diff):
         """``log R`` of the rule at the check entries of every slice, ``(S, M)``, and its ni
-        derivative (or None): the slices' σ and γ per lane, a few wide evaluations."""
+        derivative (or None): one wide evaluation, the slices' σ and γ per lane
+        (:func:`~ilstd.il._body_basis.rules_at`)."""
         t = self._type
-        u_t = dr.uint32_array_t(t)
+        ni = dr.opaque(t, ni_value)
+        if diff:
+            dr.enable_grad(ni)
+        params = [[dr.opaque(t, s), dr.opaque(t, g), ni] for s, g in self.node_params()]
         _, wi, wo = self._check
-        m = dr.width(wi.z)
-        params = np.asarray(self.node_params(), np.float64)
-        rule = PolarBodyRule(self.body_samples)
-        per_call = max(1, RULE_BATCH_ENTRIES // m)
-        values, columns = [], []
-        for lo in range(0, self.n_slices, per_call):
-            part = params[lo:lo + per_call]
-            idx = dr.arange(u_t, m * len(part)) % m
-            ps = [t(np.repeat(part[:, 0], m)), t(np.repeat(part[:, 1], m)), dr.opaque(t, ni_value)]
-            value, jac = rule_at_entries(self.gaf, self.body_samples, rule, dr.gather(type(wi), wi, idx),
-                                         dr.gather(type(wo), wo, idx), ps, [2] if diff else [])
-            values.append(value.reshape(len(part), m))
-            if diff:
-                columns.append(jac[2].reshape(len(part), m))
-        return np.concatenate(values), np.concatenate(columns) if diff else None
+        out = rules_at(self.gaf, self.body_samples, PolarBodyRule(self.body_samples), wi, wo, params, None)
+        return np.stack([r for r, _ in out]), np.stack([jac[2] for _, jac in out]) if diff else None
 
     def _stacked(self, vectors, coef):
         """``values[(e · n_σ + a) · row + b] = Σ_j coef[j, a · row + b] U_j[e]`` (the slices

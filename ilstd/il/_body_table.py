@@ -157,9 +157,10 @@ class BodyTable:
         value = dr.log(dr.maximum(ratio, 1e-30)) if self.log else ratio
         dr.eval(value)
         jg = self.jac_grid
-        cwi, cwo, cidx = jg.nodes(t)
+        jac_nodes = jg.nodes(t) if coarse or (self.curvature and diff) else None
 
         def columns_at(ps):     # the columns at ps on the Jacobian grid, at this table's nodes
+            cwi, cwo, cidx = jac_nodes
             cs, cq, csj, cqj = self._integrate(ps, diff, cwi, cwo)
             out = {}
             for k, c in self._columns(diff, cs, cq, csj, cqj).items():
