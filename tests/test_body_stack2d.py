@@ -251,6 +251,8 @@ def test_sigma_gamma_stack_rejects_bad_ranges():
         BodySigmaGammaStack(0.1, 0.5, 1.4, 3.0, dr.opaque(Float, 1.5))
     with pytest.raises(ValueError, match="BodySigmaGammaStack: need 0 < min"):
         BodySigmaGammaStack(0.5, 0.1, 2.0, 3.0, dr.opaque(Float, 1.5))
+    with pytest.raises(ValueError, match="BodySigmaGammaStack: ni_segment must be > 0"):
+        BodySigmaGammaStack(0.1, 0.5, 2.0, 3.0, dr.opaque(Float, 1.5), ni_segment=0.0)
 
 
 # ------------------------------------------------------------------ the plugin
