@@ -23,8 +23,10 @@ plane (docs/theory/interfaced-lambertian.md#macro-brdf):
   the integrand tends to a finite constant as ``t → 1`` for every γ > 3/2;
 * the masks are exact: ``i·m > 0 ⇔ r |ĩ| cos(φ − φ_ĩ) < cos θi`` (ĩ the stretched
   tangential part of ``i``), so each circle carries the (up to two) arcs of the
-  intersection of the allowed arcs of ``i`` and ``o`` (:func:`allowed_arc`), each with
-  a Gauss–Legendre rule; the integrand vanishes linearly at their ends;
+  intersection of the allowed arcs of ``i`` and ``o`` (``_body_arcs.py``), each with
+  a Gauss–Legendre rule; the integrand vanishes linearly at their ends.  Under V-cavity
+  masking the arcs are also split where its ``min`` switches, into
+  :data:`~ilstd.il._body_arcs.VCAVITY_PIECES` pieces with a rule of their own;
 * the ``t`` range is split into :attr:`PolarBodyRule.n_panels` Gauss–Legendre panels at
   the tail probabilities 1/2 and 1/16 and at the radii ``cos θ/|ṽ|`` where the
   forbidden arcs of ``i`` and ``o`` appear (the circle integral is not smooth there);
@@ -49,8 +51,9 @@ import drjit as dr
 from .._numerics.arrays import expm1, float_t, is_double, log1p, log1p_sq, tangent, tiny
 from .._numerics.quadrature import gauss_legendre
 from ..fresnel import fresnel_dielectric
+from ._body_arcs import VCAVITY_PIECES, allowed_arc, allowed_pieces, sort_network, vcavity_pieces
 
-__all__ = ["PolarBodyRule", "RingSetup", "RadialMap", "body_rule", "allowed_arc"]
+__all__ = ["PolarBodyRule", "RingSetup", "RadialMap", "body_rule"]
 
 #: Most lanes (direction pairs × nodes) of one wide evaluation; wider inputs are
 #: evaluated with the rings unrolled (the same sum, without the wide arrays' memory).
@@ -67,6 +70,8 @@ def body_rule(n: int) -> tuple[int, int]:
     The rule evaluates ``5 n_t`` radii (five panels) times ``2 n_φ`` angles (two
     arc pieces), i.e. ``10 n_t n_φ ≤ max(n, 10)`` nodes.  The angular count
     matters most at grazing angles, so ``n_t`` stays small (docs/accuracy.md#body-quadrature).
+    Under V-cavity masking the ``2 n_φ`` angles of a circle are spread over its
+    :data:`~ilstd.il._body_arcs.VCAVITY_PIECES` pieces (:attr:`PolarBodyRule.vcavity_rule`).
     """
     n = max(int(n), 10)
     n_t = 1 if n < 60 else 2 if n < 120 else 3 if n < 480 else 4
@@ -79,7 +84,8 @@ class RingSetup:
 
     ``phi_v, s_v, c_v`` (v = i, o): polar angle and length of the stretched tangential
     part ``(σu v_x, σv v_y)`` and ``max(v_z, 0)``; ``edges``: the sorted panel edges
-    in ``t`` (``0``, the breakpoints, ``1``).
+    in ``t`` (``0``, the breakpoints, ``1``); ``vcavity``: whether the circles are also
+    split where the V-cavity masking switches.
     """
 
     wi: Any
@@ -95,6 +101,7 @@ class RingSetup:
     s_o: Any
     c_o: Any
     edges: list
+    vcavity: bool = False
 
 
 class PolarBodyRule:
@@ -112,9 +119,16 @@ class PolarBodyRule:
     def __init__(self, body_samples: int):
         n_t, n_phi = body_rule(body_samples)
         self.body_samples = body_samples
-        #: Gauss–Legendre ``(x, w)`` pairs on [0, 1] per radial panel and per arc.
+        #: Gauss–Legendre ``(x, w)`` pairs on [0, 1] per radial panel and per arc (of the
+        #: two of a circle; of its :data:`VCAVITY_PIECES` under V-cavity masking).
         self.radial_rule = list(zip(*gauss_legendre(n_t)))
         self.angular_rule = list(zip(*gauss_legendre(n_phi)))
+        self.vcavity_rule = list(zip(*gauss_legendre(max(1, round(2 * n_phi / VCAVITY_PIECES)))))
+
+    def piece_rule(self, vcavity: bool) -> list:
+        """The angular rule of each piece of a circle (:attr:`angular_rule`, or
+        :attr:`vcavity_rule` under V-cavity masking)."""
+        return self.vcavity_rule if vcavity else self.angular_rule
 
     def integral(self, model, wi, wo):
         """``B(i, o)``: the sum of the rings of every panel times :meth:`post_factor`.
@@ -129,14 +143,15 @@ class PolarBodyRule:
         """
         if not dr.is_jit_v(wi):
             return self.integral_unrolled(model, wi, wo)
-        if dr.flag(dr.JitFlag.SymbolicScope) or self._width(model, wi, wo) * self.n_nodes > WIDE_LANES_MAX:
+        if dr.flag(dr.JitFlag.SymbolicScope) or \
+                self._width(model, wi, wo) * self.nodes_per_pair(model.gaf == "vcavity") > WIDE_LANES_MAX:
             return self.integral_looped(model, wi, wo)
         return self.integral_wide(model, wi, wo)
 
-    @property
-    def n_nodes(self) -> int:
-        """Nodes per direction pair: panels × radial nodes × two arcs × angular nodes."""
-        return self.n_panels * len(self.radial_rule) * 2 * len(self.angular_rule)
+    def nodes_per_pair(self, vcavity: bool) -> int:
+        """Nodes per direction pair: panels × radial nodes × pieces × angular nodes."""
+        pieces = VCAVITY_PIECES if vcavity else 2
+        return self.n_panels * len(self.radial_rule) * pieces * len(self.piece_rule(vcavity))
 
     @staticmethod
     def _width(model, wi, wo) -> int:
@@ -177,7 +192,7 @@ class PolarBodyRule:
             for j in diff:
                 ps[j] = t(fixed[j])                   # a private leaf of the parameter
                 dr.enable_grad(ps[j])
-            setup = self._setup(ps[0], ps[1], ps[2], t, wi_d, wo_d)
+            setup = self._setup(ps[0], ps[1], ps[2], t, wi_d, wo_d, model.gaf == "vcavity")
             panel, node = k // n_t, k % n_t
             ring = t(self._ring_sum(model, setup, *self._panel_edges(setup, panel), dr.gather(t, x_r, node),
                                     dr.gather(t, w_r, node), ps[3]))
@@ -204,8 +219,9 @@ class PolarBodyRule:
         t = float_t(wi)
         u_t = dr.uint32_array_t(t)
         dist = model.distribution
-        n_t, n_phi = len(self.radial_rule), len(self.angular_rule)
-        n_rings, n_nodes = self.n_panels * n_t, 2 * n_phi
+        vcavity = model.gaf == "vcavity"
+        n_t, rule = len(self.radial_rule), self.piece_rule(vcavity)
+        n_rings, n_nodes = self.n_panels * n_t, self.nodes_per_pair(vcavity) // (self.n_panels * n_t)
         width = self._width(model, wi, wo)
         # rings: lane = pair × ring
         ring_idx = dr.arange(u_t, width * n_rings)
@@ -217,25 +233,25 @@ class PolarBodyRule:
         def at2(x):
             return _spread(x, pair2, width)
         setup = self._setup(at2(dist.sigma_u), at2(dist.sigma_v), at2(dist.tail_shape), t,
-                            at2(wi), at2(wo))
+                            at2(wi), at2(wo), vcavity)
         lo, hi = self._panel_edges(setup, panel)
         x_r, w_r = (dr.gather(t, t(list(v)), node) for v in zip(*self.radial_rule))
-        (start1, len1), (start2, len2), rq, q, weight = self._arcs(setup, lo, hi, x_r, w_r)
+        pieces, rq, q, weight = self._arcs(setup, lo, hi, x_r, w_r)
         # the ring quantities in one buffer (ring-major): one kernel evaluates them, and one
         # their derivatives in a forward-mode pass
-        fields = (start1, len1, start2, len2, rq, q, weight)
+        fields = (*(x for piece in pieces for x in piece), rq, q, weight)
         n_f = len(fields)
         dr.eval(*fields)
         rings = dr.zeros(t, width * n_rings * n_f)
         for k, x in enumerate(fields):
             dr.scatter(rings, x, ring_idx * n_f + k)
         dr.eval(rings)
-        # nodes: lane = pair × ring × (arc, angular node)
+        # nodes: lane = pair × ring × (piece, angular node)
         node_idx = dr.arange(u_t, width * n_rings * n_nodes)
         ring3 = node_idx // n_nodes
         j3 = node_idx - ring3 * n_nodes
-        arc = j3 // n_phi
-        jj = j3 - arc * n_phi
+        arc = j3 // len(rule)
+        jj = j3 - arc * len(rule)
         pair3 = ring3 // n_rings
 
         def at3(x):
@@ -243,14 +259,13 @@ class PolarBodyRule:
 
         def ring_at3(k):
             return dr.gather(t, rings, ring3 * n_f + k)
-        first = arc == 0
-        start = dr.select(first, ring_at3(0), ring_at3(2))
-        length = dr.select(first, ring_at3(1), ring_at3(3))
-        x_a, w_a = (dr.gather(t, t(list(v)), jj) for v in zip(*self.angular_rule))
+        start, length = ring_at3(2 * arc), ring_at3(2 * arc + 1)
+        x_a, w_a = (dr.gather(t, t(list(v)), jj) for v in zip(*rule))
+        k_rq = 2 * len(pieces)
         val = self._node(model, at3(wi), at3(wo), at3(dist.sigma_u), at3(dist.sigma_v),
-                         at3(model.ni), ring_at3(4), ring_at3(5), start + length * x_a,
+                         at3(model.ni), ring_at3(k_rq), ring_at3(k_rq + 1), start + length * x_a,
                          w_a * length)
-        total = dr.block_sum(val * ring_at3(6), n_rings * n_nodes)
+        total = dr.block_sum(val * ring_at3(k_rq + 2), n_rings * n_nodes)
         return total * self.post_factor(model, wi, wo)
 
     @staticmethod
@@ -258,10 +273,10 @@ class PolarBodyRule:
         """The per-direction quantities of the rule (:class:`RingSetup`)."""
         dist = model.distribution
         return PolarBodyRule._setup(dist.sigma_u, dist.sigma_v, dist.tail_shape, float_t(wi),
-                                    wi, wo)
+                                    wi, wo, model.gaf == "vcavity")
 
     @staticmethod
-    def _setup(su, sv, tail_shape, t, wi, wo) -> RingSetup:
+    def _setup(su, sv, tail_shape, t, wi, wo, vcavity: bool = False) -> RingSetup:
         eps = tiny(t)
         radial = RadialMap(tail_shape, t)
 
@@ -276,11 +291,11 @@ class PolarBodyRule:
             r0 = c_v / dr.maximum(s_v, eps)
             return dr.select(s_v > 0, radial.t_of_r(r0), 1.0)
 
-        breaks = _sort([radial.t_quantile(q) for q in _RADIAL_QUANTILES] +
+        breaks = sort_network([radial.t_quantile(q) for q in _RADIAL_QUANTILES] +
                        [t_break(s_i, c_i), t_break(s_o, c_o)])
         return RingSetup(wi=wi, wo=wo, su=su, sv=sv, sig_max=dr.maximum(su, sv), radial=radial,
                          phi_i=phi_i, s_i=s_i, c_i=c_i, phi_o=phi_o, s_o=s_o, c_o=c_o,
-                         edges=[0.0] + breaks + [1.0])
+                         edges=[0.0] + breaks + [1.0], vcavity=vcavity)
 
     def ring(self, model, setup: RingSetup, panel: int, x_k, w_k):
         """Contribution of the radial node ``x_k`` (weight ``w_k``, on [0, 1]) of panel
@@ -290,10 +305,10 @@ class PolarBodyRule:
 
     def _ring_sum(self, model, setup: RingSetup, lo, hi, x_k, w_k, ni):
         """:meth:`ring` of the panel ``[lo, hi]`` (per lane) at the index ``ni``."""
-        *pieces, rq, q, weight = self._arcs(setup, lo, hi, x_k, w_k)
+        pieces, rq, q, weight = self._arcs(setup, lo, hi, x_k, w_k)
         ring = 0.0
         for start, length in pieces:
-            for x_j, w_j in self.angular_rule:
+            for x_j, w_j in self.piece_rule(setup.vcavity):
                 ring = ring + self._node(model, setup.wi, setup.wo, setup.su, setup.sv, ni,
                                          rq, q, start + length * x_j, w_j * length)
         return ring * weight
@@ -308,23 +323,22 @@ class PolarBodyRule:
 
     @staticmethod
     def _arcs(setup: RingSetup, lo, hi, x_k, w_k):
-        """The circle of the radial node ``lo + (hi − lo) x_k``: its two allowed arc
-        pieces ``(start, length)``, ``r/q`` and ``q = max(r σ_max, 1)`` (the scaled
-        normal, no overflow), and the ring weight ``(2π)⁻¹ dCDF/dt · q · (hi − lo) w_k``
-        (the ``1/m_z = q |v|`` factor, ``|v|`` taken per node)."""
+        """The circle of the radial node ``lo + (hi − lo) x_k``: its pieces
+        ``[(start, length), …]`` (the two allowed arc pieces, or the
+        :data:`VCAVITY_PIECES` ones under V-cavity masking), ``r/q`` and
+        ``q = max(r σ_max, 1)`` (the scaled normal, no overflow), and the ring weight
+        ``(2π)⁻¹ dCDF/dt · q · (hi − lo) w_k`` (the ``1/m_z = q |v|`` factor, ``|v|`` taken
+        per node)."""
         width = hi - lo
         r, log_w = setup.radial.r_and_log_weight(lo + width * x_k)
-        a0, la = allowed_arc(setup.phi_i, setup.s_i * r, setup.c_i)
-        b0, lb = allowed_arc(setup.phi_o, setup.s_o * r, setup.c_o)
-        # a full circle starts where the other arc does (i ↔ o symmetric pieces)
-        a0 = dr.select(la >= 2 * math.pi, b0, a0)
-        b0 = dr.select(lb >= 2 * math.pi, a0, b0)
-        d = _wrap(b0 - a0)
-        len1 = dr.maximum(dr.minimum(la, d + lb) - d, 0)
-        len2 = dr.maximum(dr.minimum(la, d + lb - 2 * math.pi), 0)
+        arc_i = allowed_arc(setup.phi_i, setup.s_i * r, setup.c_i)
+        arc_o = allowed_arc(setup.phi_o, setup.s_o * r, setup.c_o)
+        pieces = allowed_pieces(arc_i, arc_o)
+        if setup.vcavity:
+            pieces = vcavity_pieces(pieces, arc_i, arc_o, setup.su, setup.sv, setup.wi, setup.wo)
         q = dr.maximum(r * setup.sig_max, 1)
         weight = dr.exp(log_w + dr.log(q)) * (width * w_k / (2 * math.pi))
-        return (a0 + d, len1), (a0, len2), r / q, q, weight
+        return pieces, r / q, q, weight
 
     @staticmethod
     def _node(model, wi, wo, su, sv, ni, rq, q, phi, w_phi):
@@ -364,43 +378,10 @@ def _spread(x, index, width):
     return dr.gather(type(x), x, index)
 
 
-def _wrap(x):
-    """Reduce an angle to [0, 2π)."""
-    two_pi = 2 * math.pi
-    return x - two_pi * dr.floor(x / two_pi)
-
-
 def _sqrt0(x):
     """``sqrt(max(x, 0))`` with a finite derivative at 0 (there it is 0)."""
     t = float_t(x)
     return dr.select(x > 0, dr.sqrt(dr.maximum(x, tiny(t))), 0)
-
-
-def _sort(values):
-    """Sort a short list of arrays per lane (odd–even transposition network of
-    compare-exchanges: differentiable, no branches)."""
-    v = list(values)
-    n = len(v)
-    for r in range(n):
-        for j in range(r % 2, n - 1, 2):
-            v[j], v[j + 1] = dr.minimum(v[j], v[j + 1]), dr.maximum(v[j], v[j + 1])
-    return v
-
-
-def allowed_arc(phi_v, k, c):
-    """Arc of φ where ``k cos(φ − φ_v) < c`` (k, c ≥ 0), as (start, length).
-
-    Full circle when ``k ≤ c``; else the complement of the arc of half-width
-    ``acos(c/k)`` centred on ``φ_v``.
-    """
-    t = float_t(k)
-    ratio = c / dr.maximum(k, tiny(t))
-    # acos' is infinite at 1: clamp just below it (full circles use the select below)
-    half = dr.acos(dr.clip(ratio, -1, 1 - (1e-15 if is_double(t) else 1e-7)))
-    full = ratio >= 1
-    start = dr.select(full, 0.0, _wrap(phi_v + half))
-    length = dr.select(full, 2 * math.pi, 2 * math.pi - 2 * half)
-    return start, length
 
 
 class RadialMap:
