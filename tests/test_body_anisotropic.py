@@ -250,12 +250,10 @@ def test_table_matches_reference(config):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("config", [1])
+@pytest.mark.parametrize("config", [1, 2])
 def test_table_derivatives_match_reference_differences(config):
     """Forward-mode derivatives of the table (its Jacobian columns and the isotropic table's)
-    at 8 of the configuration's direction pairs (Smith separable masking).  With V-cavity
-    masking the table inherits the 960-node rule's own derivative error at grazing pairs
-    (docs/accuracy.md#anisotropic-table), which the rule-level test records."""
+    at 8 of the configuration's direction pairs (1: Smith separable, 2: V-cavity masking)."""
     p = _subset(_CONFIGS[config], np.arange(8))
     p["ni"] = np.maximum(p["ni"], 1.002)
     params = _config_params(p, grad=True)

@@ -154,3 +154,81 @@ def test_integral_in_symbolic_loop_is_looped(f32):
                            mode="symbolic")
     inside = acc.numpy()
     np.testing.assert_allclose(inside, outside, rtol=2e-6, atol=1e-7)
+
+
+@pytest.mark.parametrize("form", FORMS)
+def test_vcavity_gradients_are_finite_where_the_ratios_coincide(f32, form):
+    """Under V-cavity masking the circles are split where the two ratios are equal; for
+    ``i ∥ o`` (retro-reflection, and the normal) they are equal everywhere, and that split is
+    dropped.  Reverse-mode gradients in σu, σv, γ and ni there are finite and equal the
+    forward-mode ones."""
+    th, ph = np.radians([30.0, 60.0, 85.0, 0.0]), np.radians([10.0, 200.0, 90.0, 0.0])
+    w = f32.Array3f(f32.Float(np.sin(th) * np.cos(ph)), f32.Float(np.sin(th) * np.sin(ph)), f32.Float(np.cos(th)))
+    rule = PolarBodyRule(NODES)
+
+    def body(ps):
+        model = InterfacedLambertian(STD((ps[0], ps[1]), ps[2], validate=False), ps[3], 1.0, gaf="vcavity",
+                                     validate=False)
+        return getattr(rule, form)(model, w, w)
+    values = (0.3, 0.5, 2.0, 1.5)
+    ps = [f32.Float(v) for v in values]
+    dr.enable_grad(*ps)
+    y = body(ps)
+    dr.backward(dr.sum(y))
+    reverse = np.array([dr.grad(p).numpy()[0] for p in ps])
+    forward = []
+    for k in range(4):
+        qs = [f32.Float(v) for v in values]
+        dr.enable_grad(qs[k])
+        y = body(qs)
+        dr.forward_from(qs[k])
+        forward.append(dr.grad(y).numpy().sum())
+    assert np.all(np.isfinite(reverse)) and np.all(np.isfinite(y.numpy()))
+    np.testing.assert_allclose(reverse, forward, rtol=1e-4, atol=1e-6)
+
+
+def test_vcavity_pieces_split_at_the_switches():
+    """The six pieces of a circle under V-cavity masking tile the allowed arcs exactly,
+    and the masking ``min(1, ratio_i, ratio_o)`` has no kink inside any piece: at 25 points
+    of each piece it is one smooth branch (1, ratio_i or ratio_o) throughout.  The two
+    allowed pieces alone have kinks on many of the same circles."""
+    from drjit.llvm.ad import Array3f64, Float64
+    from ilstd.il._body_arcs import VCAVITY_PIECES, allowed_arc, allowed_pieces, vcavity_pieces
+
+    rng = np.random.default_rng(11)
+    n = 2000
+    th = np.radians(rng.uniform(40, 89, (n, 2)))
+    ph = rng.uniform(0, 2 * np.pi, (n, 2))
+    su, sv = rng.uniform(0.1, 1.5, n), rng.uniform(0.1, 1.5, n)
+    r = np.exp(rng.uniform(np.log(0.05), np.log(50), n))
+    d = np.stack([np.sin(th) * np.cos(ph), np.sin(th) * np.sin(ph), np.cos(th)], -1)
+    wi, wo = (Array3f64(*[Float64(d[:, j, c]) for c in range(3)]) for j in (0, 1))
+    SU, SV, Rr = Float64(su), Float64(sv), Float64(r)
+    arcs = []
+    for v in (wi, wo):
+        x, y = SU * v.x, SV * v.y
+        arcs.append(allowed_arc(dr.atan2(y, x), dr.sqrt(x * x + y * y) * Rr, v.z))
+    two = allowed_pieces(*arcs)
+    six = vcavity_pieces(two, *arcs, SU, SV, wi, wo)
+    assert len(six) == VCAVITY_PIECES
+    np.testing.assert_allclose(sum(p[1].numpy() for p in six), sum(p[1].numpy() for p in two), atol=1e-9)
+    x = np.linspace(0.02, 0.98, 25)
+
+    def circles_with_kinks(pieces):
+        bad = np.zeros(n, bool)
+        for start, length in pieces:
+            s0, ln = start.numpy(), length.numpy()
+            phi = s0[:, None] + ln[:, None] * x[None]
+            dots = []
+            for j in (0, 1):   # v·m for m ∝ (−σu r cos φ, −σv r sin φ, 1)
+                v = d[:, j]
+                dots.append(v[:, 2, None] - r[:, None] * (su[:, None] * v[:, 0, None] * np.cos(phi) +
+                                                          sv[:, None] * v[:, 1, None] * np.sin(phi)))
+            used = ln > 1e-6
+            assert np.all(dots[0][used] > -1e-9) and np.all(dots[1][used] > -1e-9)   # allowed
+            ratios = [2 * d[:, j, 2, None] / np.maximum(dots[j], 1e-300) for j in (0, 1)]
+            branch = np.argmin(np.stack([np.ones_like(ratios[0])] + ratios), 0)
+            bad |= used & np.any(branch != branch[:, :1], axis=1)
+        return bad.sum()
+    assert circles_with_kinks(six) == 0
+    assert circles_with_kinks(two) > n // 10

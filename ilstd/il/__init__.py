@@ -11,7 +11,8 @@ The model and the evaluation of its body integral are kept apart:
   - ``_body_quadrature.py``: ``PolarBodyRule``, the deterministic polar product rule
     (the reference, the default, and what the tests compare against); it also
     exposes its rings (``setup``, ``ring``, ``post_factor``, ``radial_rule``,
-    ``n_panels``) for the table;
+    ``n_panels``) for the table; ``_body_arcs.py`` holds the geometry of its circles
+    (the arcs the masks allow, split where the V-cavity masking switches);
   - ``_body_table.py``: ``BodyTable``, ``B`` tabulated over ``(θi, θo, φ)`` for
     uniform, isotropic parameters, built with AD from ``PolarBodyRule``'s rings (the
     Mitsuba plugin's default);

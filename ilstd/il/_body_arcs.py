@@ -116,9 +116,11 @@ def vcavity_pieces(pieces, arc_i, arc_o, su, sv, wi, wo):
               (ao, eo & ~(ei & inside(ao, ai, wi_len))),
               (wrap(ao + wo_len), eo & ~(ei & inside(ao + wo_len, ai, wi_len)))]
     ci, co = dr.maximum(wi.z, 0), dr.maximum(wo.z, 0)
-    line = dr.atan2(-su * (ci * wo.x - co * wi.x), sv * (ci * wo.y - co * wi.y))
+    lx, ly = -su * (ci * wo.x - co * wi.x), sv * (ci * wo.y - co * wi.y)
+    has_line = lx * lx + ly * ly > tiny(float_t(lx))     # i ∥ o: the ratios are equal everywhere
+    line = dr.atan2(dr.select(has_line, lx, 0), dr.select(has_line, ly, 1))
     for e in (line, line + math.pi):
-        points.append((wrap(e), ei & eo & inside(e, ai, wi_len) & inside(e, ao, wo_len)))
+        points.append((wrap(e), has_line & ei & eo & inside(e, ai, wi_len) & inside(e, ao, wo_len)))
     total = l1 + l2
     cuts = [l1 + 0 * total]
     for p, ok in points:
