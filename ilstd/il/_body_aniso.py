@@ -138,22 +138,41 @@ class _AnisoGrid:
         k = dr.select(k >= n, k - n, k)
         return k, catmull_rom_weights(u - fl)
 
+    def delta_taps(self, wi, wo):
+        """The (θa, θb) triangle of ``(wi, wo)`` and its Δ nodes: the three corners' indices
+        at the lower Δ node ``k`` of the interval and their weights, and the offsets (in
+        entries, modulo 2³²) and Catmull-Rom weights of the Δ nodes ``k − 1 … k + 2``.  At
+        the ends of [0, π] the missing node is the end node (its weight folded onto it)."""
+        b, n = self.base, self.n_psi
+        corners, weights, _ = b._cell(wi, wo)
+        kc, fc = b.phi_cell(wi, wo)
+        u_t = type(kc)
+        w = list(catmull_rom_weights(fc))
+        first, last = kc == 0, kc == b.n_phi - 2
+        w[1] = w[1] + dr.select(first, w[0], 0)
+        w[0] = dr.select(first, 0, w[0])
+        w[2] = w[2] + dr.select(last, w[3], 0)
+        w[3] = dr.select(last, 0, w[3])
+        zero = u_t(0)
+        offsets = [dr.select(first, zero, zero - n), zero, zero + n, dr.select(last, zero + n, zero + 2 * n)]
+        return corners, weights, offsets, w
+
     def taps(self, wi, wo, psi_shift=None):
-        """The 24 ``(entry index, weight)`` pairs of the interpolation at ``(wi, wo)``: the 4
-        ψ nodes × 2 Δ nodes × 3 (θa, θb) triangle corners.  ``psi_shift``: lanes (a mask)
-        whose ψ nodes move by ``n_psi/2``, i.e. ψ by π/2: the lookup of the directions
-        rotated by 90° about the normal (σu and σv swapped)."""
+        """The 48 ``(entry index, weight)`` pairs of the interpolation at ``(wi, wo)``: the 4
+        ψ nodes × 4 Δ nodes × 3 (θa, θb) triangle corners (:meth:`delta_taps`).
+        ``psi_shift``: lanes (a mask) whose ψ nodes move by ``n_psi/2``, i.e. ψ by π/2: the
+        lookup of the directions rotated by 90° about the normal (σu and σv swapped)."""
         n = self.n_psi
-        corners, weights, d_weights = self.base._cell(wi, wo)
+        corners, weights, d_offsets, d_weights = self.delta_taps(wi, wo)
         k, psi_w = self.psi_weights(wi, wo)
         if psi_shift is not None:
             k = dr.select(psi_shift, (k + n // 2) % n, k)
         out = []
         for j, wj in enumerate(psi_w):
             kj = (k + (j + n - 1)) % n           # nodes k − 1 … k + 2, periodic
-            for off, wd in zip((0, n), d_weights):
+            for off, wd in zip(d_offsets, d_weights):
                 for idx, wc in zip(corners, weights):
-                    out.append((idx * n + (kj + off), wj * (wd * wc)))
+                    out.append((idx * n + kj + off, wj * (wd * wc)))
         return out
 
     def interp(self, values, wi, wo):

@@ -454,24 +454,24 @@ class BodyAnisoStack:
 
     def _table_values(self, wi, wo, swap, columns):
         """The ``K`` tables (and the ``K`` values of each Jacobian column in ``columns``)
-        interpolated at ``(wi, wo)``: the 24 taps of the 4-D lookup
+        interpolated at ``(wi, wo)``: the 48 taps of the 4-D lookup
         (:meth:`_AnisoGrid.taps <ilstd.il._body_aniso._AnisoGrid.taps>`) as a symbolic loop
-        over the 4 ψ × 2 Δ nodes, each taking the 3 corners of the (θa, θb) triangle; a tap
+        over the 4 ψ × 4 Δ nodes, each taking the 3 corners of the (θa, θb) triangle; a tap
         gathers ``K`` adjacent values in packets."""
         t = type(wi.z)
         xf = float_array_t(t)
         width = self.width
         chunk = min(width, PACKET)
         n = self.grid.n_psi
-        corners, weights, d_weights = self.grid.base._cell(wi, wo)
+        corners, weights, d_offsets, d_weights = self.grid.delta_taps(wi, wo)
         k, psi_w = self.grid.psi_weights(wi, wo)
         k = dr.select(swap, (k + n // 2) % n, k)
         arrays = [self.values] + list(columns)
 
         def body(i, *acc):
-            j, off = i >> 1, i & 1             # ψ node j and Δ node off; the 3 corners unrolled
-            node = (k + (j + n - 1)) % n + off * n
-            w_node = pick(j, psi_w) * pick(off, d_weights)
+            j, d = i >> 2, i & 3               # ψ node j and Δ node d; the 3 corners unrolled
+            node = (k + (j + n - 1)) % n + pick(d, d_offsets)
+            w_node = pick(j, psi_w) * pick(d, d_weights)
             acc = list(acc)
             for corner, w_corner in zip(corners, weights):
                 idx, w = corner * n + node, w_node * w_corner
@@ -482,7 +482,7 @@ class BodyAnisoStack:
                             e = m * width + part * chunk + q
                             acc[e] = dr.fma(w, packet[q], acc[e])
             return (i + 1, *acc)
-        state = _loop(t, dr.width(k), 8, len(arrays) * width, body, "ilstd_aniso_taps")
+        state = _loop(t, dr.width(k), 16, len(arrays) * width, body, "ilstd_aniso_taps")
         return state[:width], [state[(m + 1) * width:(m + 2) * width] for m in range(len(columns))]
 
     def eval(self, wi, wo, sigma_u, sigma_v):

@@ -450,22 +450,11 @@ class _Grid:
         u_t = dr.uint32_array_t(t)
         nt, nph = self.n_theta, self.n_phi
         ui, uo = self._axis(wi), self._axis(wo)
-        cross = dr.abs(wi.x * wo.y - wi.y * wo.x)
-        dot = dr.fma(wi.x, wo.x, wi.y * wo.y)
-        phi = dr.atan2(cross, dot)
-        rn = dr.rsqrt(dr.maximum(dr.fma(cross, cross, dot * dot), 1e-30))
-        phi = phi + self.phi_warp * (cross * rn) * (dot * rn)
         u0 = dr.clip(dr.minimum(ui, uo), 0, nt - 1)
         u1 = dr.clip(dr.maximum(ui, uo), 0, nt - 1)
-        u2 = dr.clip(phi * ((nph - 1) / math.pi), 0, nph - 1)
-
-        def split(u, n):
-            k = dr.minimum(u_t(dr.floor(u)), n - 2)
-            return k, u - t(k)
-
-        ka, fa = split(u0, nt)
-        kb, fb = split(u1, nt)
-        kc, fc = split(u2, nph)
+        ka, fa = _split(u0, nt)
+        kb, fb = _split(u1, nt)
+        kc, fc = self.phi_cell(wi, wo)
         # (θi, θo): the two triangles of each cell split along the diagonal θi = θo, on
         # which B has a cusp at φ = 0 (the retro-reflection peak of i = o); φ: linear
         upper = fa <= fb
@@ -474,6 +463,16 @@ class _Grid:
                    (ka * nt + kb) * nph + kc + (nt + 1) * nph)
         weights = (1 - dr.maximum(fa, fb), dr.abs(fb - fa), dr.minimum(fa, fb))
         return corners, weights, (1 - fc, fc)
+
+    def phi_cell(self, wi, wo):
+        """The φ interval ``[k, k + 1]`` of the nodes of ``(wi, wo)`` (``k ≤ n_phi − 2``) and the
+        fraction within it, in the warped coordinate ``φ + phi_warp sin φ cos φ``."""
+        cross = dr.abs(wi.x * wo.y - wi.y * wo.x)
+        dot = dr.fma(wi.x, wo.x, wi.y * wo.y)
+        phi = dr.atan2(cross, dot)
+        rn = dr.rsqrt(dr.maximum(dr.fma(cross, cross, dot * dot), 1e-30))
+        phi = phi + self.phi_warp * (cross * rn) * (dot * rn)
+        return _split(dr.clip(phi * ((self.n_phi - 1) / math.pi), 0, self.n_phi - 1), self.n_phi)
 
     @staticmethod
     def _gather(values, corners, weights, phi_weights, offset):
@@ -500,6 +499,14 @@ class _Grid:
         for j, sw in enumerate(slice_weights):
             res = res + sw * self._gather(values, corners, weights, phi_weights, offset + j * size)
         return res
+
+
+def _split(u, n):
+    """The node interval ``[k, k + 1]`` of the coordinate ``u ∈ [0, n − 1]`` (``k ≤ n − 2``) and
+    the fraction ``u − k``."""
+    t = type(u)
+    k = dr.minimum(dr.uint32_array_t(t)(dr.floor(u)), n - 2)
+    return k, u - t(k)
 
 
 def _jit_module(t):
