@@ -164,7 +164,8 @@ def test_vcavity_gradients_are_finite_where_the_ratios_coincide(f32, form):
     forward-mode ones."""
     th, ph = np.radians([30.0, 60.0, 85.0, 0.0]), np.radians([10.0, 200.0, 90.0, 0.0])
     w = f32.Array3f(f32.Float(np.sin(th) * np.cos(ph)), f32.Float(np.sin(th) * np.sin(ph)), f32.Float(np.cos(th)))
-    rule = PolarBodyRule(NODES)
+    rule = PolarBodyRule(480)
+    assert rule.vcavity_rule is not None
 
     def body(ps):
         model = InterfacedLambertian(STD((ps[0], ps[1]), ps[2], validate=False), ps[3], 1.0, gaf="vcavity",
@@ -185,6 +186,23 @@ def test_vcavity_gradients_are_finite_where_the_ratios_coincide(f32, form):
         forward.append(dr.grad(y).numpy().sum())
     assert np.all(np.isfinite(reverse)) and np.all(np.isfinite(y.numpy()))
     np.testing.assert_allclose(reverse, forward, rtol=1e-4, atol=1e-6)
+
+
+@pytest.mark.parametrize("per_lane", [False, True])
+def test_vcavity_split_forms_agree(f32, per_lane):
+    """With the circles split at the V-cavity switches (from 330 nodes on; 80 nodes do not
+    split), the wide and the looped forms sum the same nodes, and fewer nodes than that fall
+    back to the two allowed arcs."""
+    rng = np.random.default_rng(12)
+    n = 200
+    wi, wo = _dirs(rng, n, f32), _dirs(rng, n, f32)
+    model = _model(*_params(rng, n, f32, per_lane), gaf="vcavity")
+    rule = PolarBodyRule(480)
+    assert rule.splits(model) and not PolarBodyRule(320).splits(model)
+    assert rule.nodes_per_pair(True) == rule.nodes_per_pair(False) == 480
+    wide, looped = rule.integral_wide(model, wi, wo).numpy(), rule.integral_looped(model, wi, wo).numpy()
+    assert np.all(np.isfinite(wide)) and wide.max() > 0
+    np.testing.assert_allclose(looped, wide, rtol=2e-6, atol=2e-6 * wide.max())
 
 
 def test_vcavity_pieces_split_at_the_switches():

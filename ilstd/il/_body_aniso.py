@@ -12,10 +12,11 @@ their difference.  Write them as the difference ``Δ = φo − φi`` and the mea
 with ``a`` the direction nearer the normal: the lookup swaps ``i`` and ``o`` when
 ``θi > θo`` (``Δ → −Δ``) and mirrors ``y → −y`` when ``Δ < 0`` (``ψ → −ψ``)
 (docs/theory/interfaced-lambertian.md#anisotropic-table).  :class:`BodyAnisoTable`
-tabulates ``log R = log(B/(T_i T_o))`` on that 4-D grid: the ``(θa, θb, Δ)`` axes and
-their interpolation are those of the isotropic table
-(:class:`~ilstd.il._body_table._Grid`: triangles split along θa = θb, linear in Δ),
-and ``ψ`` has ``n_psi`` uniform nodes interpolated by the periodic Catmull-Rom cubic.
+tabulates ``log R = log(B/(T_i T_o))`` on that 4-D grid: the ``(θa, θb, Δ)`` axes are
+those of the isotropic table (:class:`~ilstd.il._body_table._Grid`: warped nodes, triangles
+split along θa = θb), but ``Δ`` is interpolated by the Catmull-Rom cubic over four nodes
+(the end node repeated at 0 and π; :meth:`_AnisoGrid.delta_taps`), and ``ψ`` has
+``n_psi`` uniform nodes interpolated by the periodic Catmull-Rom cubic.
 
 * ``2ψ`` is taken as the angle of the complex product of the tangential parts of ``i``
   and ``o``, which is symmetric in ``i ↔ o``; the entries on the diagonal θa = θb are

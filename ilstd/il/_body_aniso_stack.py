@@ -36,8 +36,8 @@ of coefficients stored at a node grid: the σ stack's nodes in ``log s`` times n
   ``K`` padded with zero tables to a multiple of :data:`PACKET`), so that a tap of the 4-D
   lookup reads ``K`` adjacent values in packets; the coefficients likewise (``K`` per node).
 * **Lookup.**  Two symbolic loops, so that the kernel holds the code of one node and three
-  taps, not of 16 and 24 (its compile time grows faster than its size): one over the 16
-  coefficient nodes (the ``K`` coefficients of the lane), one over the 24 taps in 8 steps
+  taps, not of 16 and 48 (its compile time grows faster than its size): one over the 16
+  coefficient nodes (the ``K`` coefficients of the lane), one over the 48 taps in 16 steps
   of 3 (the ``K`` tables interpolated at its directions); then ``C = Σ_k c_k D_k``.  The σ
   stack adds its 24 gathers, unrolled.
 * **Derivatives.**  The loops run on detached values, and the result carries its first-order

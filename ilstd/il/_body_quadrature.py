@@ -26,7 +26,8 @@ plane (docs/theory/interfaced-lambertian.md#macro-brdf):
   intersection of the allowed arcs of ``i`` and ``o`` (``_body_arcs.py``), each with
   a Gauss–Legendre rule; the integrand vanishes linearly at their ends.  Under V-cavity
   masking the arcs are also split where its ``min`` switches, into
-  :data:`~ilstd.il._body_arcs.VCAVITY_PIECES` pieces with a rule of their own;
+  :data:`~ilstd.il._body_arcs.VCAVITY_PIECES` pieces with a rule of their own (from 330
+  nodes on: :func:`body_rule`);
 * the ``t`` range is split into :attr:`PolarBodyRule.n_panels` Gauss–Legendre panels at
   the tail probabilities 1/2 and 1/16 and at the radii ``cos θ/|ṽ|`` where the
   forbidden arcs of ``i`` and ``o`` appear (the circle integral is not smooth there);
@@ -59,6 +60,9 @@ __all__ = ["PolarBodyRule", "RingSetup", "RadialMap", "body_rule"]
 #: evaluated with the rings unrolled (the same sum, without the wide arrays' memory).
 WIDE_LANES_MAX = 1 << 25
 
+#: Fewest angular nodes per piece with which the circles are split at the V-cavity switches.
+VCAVITY_MIN_NODES = 4
+
 #: Tail probabilities at which the radial range is split into panels (besides the
 #: radii where the masks start to cut the circles).
 _RADIAL_QUANTILES = (0.5, 1 / 16)
@@ -70,8 +74,10 @@ def body_rule(n: int) -> tuple[int, int]:
     The rule evaluates ``5 n_t`` radii (five panels) times ``2 n_φ`` angles (two
     arc pieces), i.e. ``10 n_t n_φ ≤ max(n, 10)`` nodes.  The angular count
     matters most at grazing angles, so ``n_t`` stays small (docs/accuracy.md#body-quadrature).
-    Under V-cavity masking the ``2 n_φ`` angles of a circle are spread over its
-    :data:`~ilstd.il._body_arcs.VCAVITY_PIECES` pieces (:attr:`PolarBodyRule.vcavity_rule`).
+    Under V-cavity masking, from ``n_φ = 11`` on (``n ≥ 330``), the ``2 n_φ`` angles of a
+    circle are spread over its :data:`~ilstd.il._body_arcs.VCAVITY_PIECES` pieces
+    (:attr:`PolarBodyRule.vcavity_rule`, at least :data:`VCAVITY_MIN_NODES` per piece); with
+    fewer, pieces of 1–3 nodes would do worse than the two allowed arcs.
     """
     n = max(int(n), 10)
     n_t = 1 if n < 60 else 2 if n < 120 else 3 if n < 480 else 4
@@ -84,7 +90,7 @@ class RingSetup:
 
     ``phi_v, s_v, c_v`` (v = i, o): polar angle and length of the stretched tangential
     part ``(σu v_x, σv v_y)`` and ``max(v_z, 0)``; ``edges``: the sorted panel edges
-    in ``t`` (``0``, the breakpoints, ``1``); ``vcavity``: whether the circles are also
+    in ``t`` (``0``, the breakpoints, ``1``); ``split``: whether the circles are also
     split where the V-cavity masking switches.
     """
 
@@ -101,7 +107,7 @@ class RingSetup:
     s_o: Any
     c_o: Any
     edges: list
-    vcavity: bool = False
+    split: bool = False
 
 
 class PolarBodyRule:
@@ -123,12 +129,18 @@ class PolarBodyRule:
         #: two of a circle; of its :data:`VCAVITY_PIECES` under V-cavity masking).
         self.radial_rule = list(zip(*gauss_legendre(n_t)))
         self.angular_rule = list(zip(*gauss_legendre(n_phi)))
-        self.vcavity_rule = list(zip(*gauss_legendre(max(1, round(2 * n_phi / VCAVITY_PIECES)))))
+        n_split = round(2 * n_phi / VCAVITY_PIECES)
+        self.vcavity_rule = list(zip(*gauss_legendre(n_split))) if n_split >= VCAVITY_MIN_NODES else None
 
-    def piece_rule(self, vcavity: bool) -> list:
+    def splits(self, model) -> bool:
+        """Whether the circles of ``model`` are split at the V-cavity switches (its masking
+        is the V-cavity and this rule has :attr:`vcavity_rule`)."""
+        return model.gaf == "vcavity" and self.vcavity_rule is not None
+
+    def piece_rule(self, split: bool) -> list:
         """The angular rule of each piece of a circle (:attr:`angular_rule`, or
-        :attr:`vcavity_rule` under V-cavity masking)."""
-        return self.vcavity_rule if vcavity else self.angular_rule
+        :attr:`vcavity_rule` when the circles are split at the V-cavity switches)."""
+        return self.vcavity_rule if split else self.angular_rule
 
     def integral(self, model, wi, wo):
         """``B(i, o)``: the sum of the rings of every panel times :meth:`post_factor`.
@@ -144,14 +156,14 @@ class PolarBodyRule:
         if not dr.is_jit_v(wi):
             return self.integral_unrolled(model, wi, wo)
         if dr.flag(dr.JitFlag.SymbolicScope) or \
-                self._width(model, wi, wo) * self.nodes_per_pair(model.gaf == "vcavity") > WIDE_LANES_MAX:
+                self._width(model, wi, wo) * self.nodes_per_pair(self.splits(model)) > WIDE_LANES_MAX:
             return self.integral_looped(model, wi, wo)
         return self.integral_wide(model, wi, wo)
 
-    def nodes_per_pair(self, vcavity: bool) -> int:
+    def nodes_per_pair(self, split: bool) -> int:
         """Nodes per direction pair: panels × radial nodes × pieces × angular nodes."""
-        pieces = VCAVITY_PIECES if vcavity else 2
-        return self.n_panels * len(self.radial_rule) * pieces * len(self.piece_rule(vcavity))
+        pieces = VCAVITY_PIECES if split else 2
+        return self.n_panels * len(self.radial_rule) * pieces * len(self.piece_rule(split))
 
     @staticmethod
     def _width(model, wi, wo) -> int:
@@ -192,7 +204,7 @@ class PolarBodyRule:
             for j in diff:
                 ps[j] = t(fixed[j])                   # a private leaf of the parameter
                 dr.enable_grad(ps[j])
-            setup = self._setup(ps[0], ps[1], ps[2], t, wi_d, wo_d, model.gaf == "vcavity")
+            setup = self._setup(ps[0], ps[1], ps[2], t, wi_d, wo_d, self.splits(model))
             panel, node = k // n_t, k % n_t
             ring = t(self._ring_sum(model, setup, *self._panel_edges(setup, panel), dr.gather(t, x_r, node),
                                     dr.gather(t, w_r, node), ps[3]))
@@ -219,9 +231,9 @@ class PolarBodyRule:
         t = float_t(wi)
         u_t = dr.uint32_array_t(t)
         dist = model.distribution
-        vcavity = model.gaf == "vcavity"
-        n_t, rule = len(self.radial_rule), self.piece_rule(vcavity)
-        n_rings, n_nodes = self.n_panels * n_t, self.nodes_per_pair(vcavity) // (self.n_panels * n_t)
+        split = self.splits(model)
+        n_t, rule = len(self.radial_rule), self.piece_rule(split)
+        n_rings, n_nodes = self.n_panels * n_t, self.nodes_per_pair(split) // (self.n_panels * n_t)
         width = self._width(model, wi, wo)
         # rings: lane = pair × ring
         ring_idx = dr.arange(u_t, width * n_rings)
@@ -233,7 +245,7 @@ class PolarBodyRule:
         def at2(x):
             return _spread(x, pair2, width)
         setup = self._setup(at2(dist.sigma_u), at2(dist.sigma_v), at2(dist.tail_shape), t,
-                            at2(wi), at2(wo), vcavity)
+                            at2(wi), at2(wo), split)
         lo, hi = self._panel_edges(setup, panel)
         x_r, w_r = (dr.gather(t, t(list(v)), node) for v in zip(*self.radial_rule))
         pieces, rq, q, weight = self._arcs(setup, lo, hi, x_r, w_r)
@@ -268,15 +280,14 @@ class PolarBodyRule:
         total = dr.block_sum(val * ring_at3(k_rq + 2), n_rings * n_nodes)
         return total * self.post_factor(model, wi, wo)
 
-    @staticmethod
-    def setup(model, wi, wo) -> RingSetup:
+    def setup(self, model, wi, wo) -> RingSetup:
         """The per-direction quantities of the rule (:class:`RingSetup`)."""
         dist = model.distribution
         return PolarBodyRule._setup(dist.sigma_u, dist.sigma_v, dist.tail_shape, float_t(wi),
-                                    wi, wo, model.gaf == "vcavity")
+                                    wi, wo, self.splits(model))
 
     @staticmethod
-    def _setup(su, sv, tail_shape, t, wi, wo, vcavity: bool = False) -> RingSetup:
+    def _setup(su, sv, tail_shape, t, wi, wo, split: bool = False) -> RingSetup:
         eps = tiny(t)
         radial = RadialMap(tail_shape, t)
 
@@ -295,7 +306,7 @@ class PolarBodyRule:
                        [t_break(s_i, c_i), t_break(s_o, c_o)])
         return RingSetup(wi=wi, wo=wo, su=su, sv=sv, sig_max=dr.maximum(su, sv), radial=radial,
                          phi_i=phi_i, s_i=s_i, c_i=c_i, phi_o=phi_o, s_o=s_o, c_o=c_o,
-                         edges=[0.0] + breaks + [1.0], vcavity=vcavity)
+                         edges=[0.0] + breaks + [1.0], split=split)
 
     def ring(self, model, setup: RingSetup, panel: int, x_k, w_k):
         """Contribution of the radial node ``x_k`` (weight ``w_k``, on [0, 1]) of panel
@@ -308,7 +319,7 @@ class PolarBodyRule:
         pieces, rq, q, weight = self._arcs(setup, lo, hi, x_k, w_k)
         ring = 0.0
         for start, length in pieces:
-            for x_j, w_j in self.piece_rule(setup.vcavity):
+            for x_j, w_j in self.piece_rule(setup.split):
                 ring = ring + self._node(model, setup.wi, setup.wo, setup.su, setup.sv, ni,
                                          rq, q, start + length * x_j, w_j * length)
         return ring * weight
@@ -325,7 +336,7 @@ class PolarBodyRule:
     def _arcs(setup: RingSetup, lo, hi, x_k, w_k):
         """The circle of the radial node ``lo + (hi − lo) x_k``: its pieces
         ``[(start, length), …]`` (the two allowed arc pieces, or the
-        :data:`VCAVITY_PIECES` ones under V-cavity masking), ``r/q`` and
+        :data:`VCAVITY_PIECES` ones when split at the V-cavity switches), ``r/q`` and
         ``q = max(r σ_max, 1)`` (the scaled normal, no overflow), and the ring weight
         ``(2π)⁻¹ dCDF/dt · q · (hi − lo) w_k`` (the ``1/m_z = q |v|`` factor, ``|v|`` taken
         per node)."""
@@ -334,7 +345,7 @@ class PolarBodyRule:
         arc_i = allowed_arc(setup.phi_i, setup.s_i * r, setup.c_i)
         arc_o = allowed_arc(setup.phi_o, setup.s_o * r, setup.c_o)
         pieces = allowed_pieces(arc_i, arc_o)
-        if setup.vcavity:
+        if setup.split:
             pieces = vcavity_pieces(pieces, arc_i, arc_o, setup.su, setup.sv, setup.wi, setup.wo)
         q = dr.maximum(r * setup.sig_max, 1)
         weight = dr.exp(log_w + dr.log(q)) * (width * w_k / (2 * math.pi))
