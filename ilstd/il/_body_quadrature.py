@@ -140,7 +140,9 @@ class PolarBodyRule:
     def piece_rule(self, split: bool) -> list:
         """The angular rule of each piece of a circle (:attr:`angular_rule`, or
         :attr:`vcavity_rule` when the circles are split at the V-cavity switches)."""
-        return self.vcavity_rule if split else self.angular_rule
+        if split and self.vcavity_rule is not None:
+            return self.vcavity_rule
+        return self.angular_rule
 
     def integral(self, model, wi, wo):
         """``B(i, o)``: the sum of the rings of every panel times :meth:`post_factor`.
@@ -162,7 +164,7 @@ class PolarBodyRule:
 
     def nodes_per_pair(self, split: bool) -> int:
         """Nodes per direction pair: panels × radial nodes × pieces × angular nodes."""
-        pieces = VCAVITY_PIECES if split else 2
+        pieces = VCAVITY_PIECES if split and self.vcavity_rule is not None else 2
         return self.n_panels * len(self.radial_rule) * pieces * len(self.piece_rule(split))
 
     @staticmethod
