@@ -20,10 +20,10 @@ from ilstd.il._body_table import BodyTable
 #: (gaf, σ, γ, ni) of the stored table; each test steps from there
 CONFIGS = [("smith", 0.3, 3.0, 1.5), ("vcavity", 0.15, 1.8, 2.2), ("smith_separable", 0.6, 12.0, 1.2)]
 FAST = [("smith", 0.3, 3.0, 1.5)]
-#: Derivative tolerance (elasticities: relative, or absolute below 1).  The V-cavity table
-#: itself, built at the same values, misses ∂B/∂γ by up to 0.015 at θ ≈ 80° (its
-#: interpolated derivative at grazing; docs/limitations.md), so it gets 0.02.
-ELASTICITY_TOL = {"smith": 0.01, "smith_separable": 0.01, "vcavity": 0.02}
+#: Derivative tolerance (elasticities: relative, or absolute below 1), for every masking.  A
+#: V-cavity rule that integrated across its switches missed ∂B/∂γ by 0.015 at θ ≈ 80°
+#: (docs/accuracy.md#reduced-basis).
+ELASTICITY_TOL = {"smith": 0.01, "smith_separable": 0.01, "vcavity": 0.01}
 #: a step that the first stored table (value and Jacobian) spans to the tolerances
 SMALL_STEP = 2e-3
 
