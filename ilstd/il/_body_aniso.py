@@ -145,8 +145,7 @@ class _AnisoGrid:
         entries, modulo 2³²) and Catmull-Rom weights of the Δ nodes ``k − 1 … k + 2``.  At
         the ends of [0, π] the missing node is the end node (its weight folded onto it)."""
         b, n = self.base, self.n_psi
-        corners, weights, _ = b._cell(wi, wo)
-        kc, fc = b.phi_cell(wi, wo)
+        corners, weights, kc, fc = b.cell_and_phi_node(wi, wo)
         u_t = type(kc)
         w = list(catmull_rom_weights(fc))
         first, last = kc == 0, kc == b.n_phi - 2

@@ -446,6 +446,12 @@ class _Grid:
         """Indices and weights of the interpolation at ``(wi, wo)``: the three corners of
         the (θi, θo) triangle (``base``, ``mid``, ``base + diag``) with their weights, and
         the φ weights of the corner and its neighbour in φ."""
+        corners, weights, _, fc = self.cell_and_phi_node(wi, wo)
+        return corners, weights, (1 - fc, fc)
+
+    def cell_and_phi_node(self, wi, wo):
+        """:meth:`_cell`'s corners and triangle weights, with the lower φ node ``k`` of the
+        interval (in the corners' indices) and the φ fraction ``f`` (weights ``1 − f``, ``f``)."""
         t = type(wi.z)
         u_t = dr.uint32_array_t(t)
         nt, nph = self.n_theta, self.n_phi
@@ -462,7 +468,7 @@ class _Grid:
                    (ka * nt + kb) * nph + kc + dr.select(upper, u_t(nph), u_t(nt * nph)),
                    (ka * nt + kb) * nph + kc + (nt + 1) * nph)
         weights = (1 - dr.maximum(fa, fb), dr.abs(fb - fa), dr.minimum(fa, fb))
-        return corners, weights, (1 - fc, fc)
+        return corners, weights, kc, fc
 
     def phi_cell(self, wi, wo):
         """The φ interval ``[k, k + 1]`` of the nodes of ``(wi, wo)`` (``k ≤ n_phi − 2``) and the
