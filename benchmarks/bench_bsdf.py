@@ -25,7 +25,8 @@ process, one after the other:
   rings); ``ilstd_aniso_textured_gamma``: σu = 0.2, σv = 0.45 with γ from a bitmap of values
   in 1.6–4 (the same per-eval quadrature: no table covers it); ``ilstd_aniso_textured``: σu
   and σv from two bitmaps of values in 0.1–0.6 (other patterns) at γ = 2 + 1 ulp (the
-  anisotropic stack);
+  anisotropic stack); ``ilstd_vcavity_std`` / ``ilstd_aniso_vcavity_std``:
+  ``ilstd_default_std`` / ``ilstd_aniso_std`` with V-cavity masking;
 * ``ilstd_table48``: a 48³ table; ``ilstd_quad180`` / ``ilstd_bs80`` / ``ilstd_bs320`` /
   ``ilstd_bs480``: ``body='quadrature'`` with 180 / 80 / 320 / 480 nodes per eval
   (480, the default, meets the 0.5 % body accuracy);
@@ -111,6 +112,10 @@ def materials():
         # per-eval quadrature; γ = 2 and γ = 2 + 1 ulp
         "ilstd_aniso": {**aniso, "kd": {"type": "rgb", "value": KD}},
         "ilstd_aniso_std": {**aniso, "gamma": GAMMA_STD, "kd": {"type": "rgb", "value": KD}},
+        # V-cavity masking, isotropic and anisotropic (its 4-D table has 64 θ nodes)
+        "ilstd_vcavity_std": {**base, "gamma": GAMMA_STD, "gaf": "vcavity", "kd": {"type": "rgb", "value": KD}},
+        "ilstd_aniso_vcavity_std": {**aniso, "gamma": GAMMA_STD, "gaf": "vcavity",
+                                    "kd": {"type": "rgb", "value": KD}},
         # σu, σv textured over 0.1–0.6 (the anisotropic stack), γ = 2 + 1 ulp
         "ilstd_aniso_textured": {**aniso, "sigma_u": sigma_texture(seed=5), "sigma_v": sigma_texture(seed=6),
                                  "gamma": GAMMA_STD, "kd": {"type": "rgb", "value": KD}},
@@ -254,7 +259,6 @@ def bench_prb(bsdf, keys, res, spp, reps, max_depth=6, step_key=None, step=1e-3)
 
 def body_accuracy(body_samples_list, gaf="smith"):
     """Relative error of f_b vs tests/bsdf_reference.py (float64 brute force) on a small grid."""
-    import drjit as dr
     import mitsuba as mi
     sys.path.insert(0, os.path.join(HERE, "..", "tests"))
     import bsdf_reference as ref

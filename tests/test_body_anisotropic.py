@@ -234,9 +234,26 @@ def _config(sigma_u, sigma_v, gamma, ni, gaf, seed, n_dirs=40):
     return p
 
 
-#: Six random parameter sets (anisotropy ratios 1.2–4.4) and the strongest anisotropy of the
-#: domain, ratio 8 at γ near 3/2.
-_CONFIGS = anisotropic_configs(30, 6) + [_config(0.05, 0.4, 1.6, 1.5, "smith", 2000)]
+def _near_retro_config(sigma_u, sigma_v, gamma, ni, gaf, seed, n_dirs=40):
+    """One parameter set with ``n_dirs`` grazing pairs near the retro-reflection: θi in
+    80–84°, θo within 1° of it, azimuths 3–15° apart.  With V-cavity masking ``B`` has a
+    rounded crease there (where the two directions' masking ratios swap for most microfacets),
+    which the table's θ nodes must resolve (docs/accuracy.md#anisotropic-table)."""
+    rng = np.random.default_rng(seed)
+    ti = np.radians(rng.uniform(80.0, 84.0, n_dirs))
+    to = ti + np.radians(rng.uniform(-1.0, 1.0, n_dirs))
+    pi = rng.uniform(0, 2 * np.pi, n_dirs)
+    po = pi + np.radians(rng.uniform(3.0, 15.0, n_dirs)) * rng.choice([-1.0, 1.0], n_dirs)
+    p = _config(sigma_u, sigma_v, gamma, ni, gaf, seed, n_dirs)
+    for key, th, ph in (("wi", ti, pi), ("wo", to, po)):
+        p[key] = np.stack([np.sin(th) * np.cos(ph), np.sin(th) * np.sin(ph), np.cos(th)], -1)
+    return p
+
+
+#: Six random parameter sets (anisotropy ratios 1.2–4.4), the strongest anisotropy of the
+#: domain, ratio 8 at γ near 3/2, and V-cavity masking at ratio 6 near the retro-reflection.
+_CONFIGS = anisotropic_configs(30, 6) + [_config(0.05, 0.4, 1.6, 1.5, "smith", 2000),
+                                         _near_retro_config(0.1, 0.6, 2.0, 1.5, "vcavity", 2001)]
 
 
 @pytest.mark.parametrize(*tiered("config", list(range(len(_CONFIGS))), fast=[0]))

@@ -145,7 +145,6 @@ def test_sample_gradients(sigma, gamma, visible, which):
 
 
 # ------------------------------------------------------------ float32 Λ fit (std/_lambda_fit.py)
-from conftest import F32  # noqa: E402
 
 N32 = 200
 _rng32 = np.random.default_rng(3)

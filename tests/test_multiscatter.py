@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from conftest import F32  # noqa: F401  (selects the llvm_ad_rgb variant)
-from drjit.llvm.ad import Array3f, Float, UInt32
+from drjit.llvm.ad import Array3f, Float
 
 from ilstd.multiscatter._rng import CounterRNG, hash_floats
 from ilstd.distributions import STD

@@ -41,9 +41,19 @@ from ._body_table import (CURVATURE_STEP, DEFAULT_BUILD_SAMPLES, DEFAULT_TABLE_P
 __all__ = ["BodyAnisoTable", "DEFAULT_ANISO_THETA", "DEFAULT_ANISO_DELTA", "DEFAULT_ANISO_SAMPLES",
            "default_n_psi", "aniso_model", "iso_parts"]
 
-#: Default grid of the anisotropic table (docs/accuracy.md#anisotropic-table).
-DEFAULT_ANISO_THETA = 48
+#: Default θ nodes of the anisotropic table and their warp β (of ``s(θ) = θ − β log cos θ``),
+#: by masking: with V-cavity masking 48 nodes at β = 1 missed grazing pairs near the
+#: retro-reflection by up to 0.9 %, 64 at β = 1.5 by 0.44 %; with Smith masking they gain
+#: less (0.45 → 0.38 % at ratio 8) and cost about 15–25 % of an anisotropic render
+#: (docs/accuracy.md#anisotropic-table).
+DEFAULT_ANISO_THETA = {"smith": (48, 1.0), "vcavity": (64, 1.5)}
+#: Default Δ nodes of the anisotropic table.
 DEFAULT_ANISO_DELTA = 48
+#: Most θ and Δ nodes of the grid on which the Jacobian columns are computed and then
+#: interpolated onto the table's nodes: half the table's nodes with Smith masking (the
+#: columns of ``C`` vary less across the directions than its values), all of them with
+#: V-cavity masking, whose derivatives are less smooth (as for the isotropic table).
+JACOBIAN_MAX_NODES = {"smith": 24, "vcavity": 48}
 #: Rule nodes per entry: for anisotropic roughness the 480-node rule is 1–2 % off at grazing
 #: angles, the 960-node one within 0.3 % (docs/accuracy.md#anisotropic-table).
 DEFAULT_ANISO_SAMPLES = 960
@@ -197,8 +207,9 @@ class BodyAnisoTable:
     **Arguments:** ``sigma_u``, ``sigma_v``, ``gamma``, ``ni``: single (opaque) values,
     any of them may carry AD; ``gaf``, ``body_samples``: masking option and node count of
     the polar body rule that builds the 4-D table (``iso_samples``: the isotropic one's, whose
-    rule error cancels in ``C`` at the nodes); ``n_theta``, ``n_delta``: θ nodes per
-    direction and Δ nodes on [0, π]; ``n_psi``: ψ nodes on [0, π) (default
+    rule error cancels in ``C`` at the nodes); ``n_theta``, ``warp``, ``n_delta``: θ nodes
+    per direction and their warp (default :data:`DEFAULT_ANISO_THETA` of the masking) and Δ
+    nodes on [0, π]; ``n_psi``: ψ nodes on [0, π) (default
     :func:`default_n_psi` of the anisotropy ratio); ``iso_theta``, ``iso_phi``: the grid of
     the isotropic table; ``iso``: that table, when the caller has it (built at √(σu σv), γ,
     ni with the same masking); ``curvature``: indices of parameters (of [σu, σv, γ, ni]) whose
@@ -208,30 +219,34 @@ class BodyAnisoTable:
 
     **Derivatives.**  As for the isotropic table: the rule's exact forward-mode Jacobian
     columns ``∂ log R/∂p``, computed on a grid of half the θ and Δ nodes (the table's grid
-    for V-cavity masking) and attached as ``log R + Σ_p ∂ log R/∂p (p − detach p)``; the
-    isotropic table carries its own.  What is interpolated onto the table's nodes is the
+    for V-cavity masking), at most :data:`JACOBIAN_MAX_NODES` of each, and attached as
+    ``log R + Σ_p ∂ log R/∂p (p − detach p)``; the isotropic table carries its own.  What is interpolated onto the table's nodes is the
     column of ``C``, which varies less across the directions than that of ``log R``.
     :meth:`rebind` re-attaches a stored table to new AD variables of the same values.
     """
 
     def __init__(self, sigma_u, sigma_v, gamma, ni, gaf="smith", body_samples=DEFAULT_ANISO_SAMPLES,
-                 n_theta=DEFAULT_ANISO_THETA, n_delta=DEFAULT_ANISO_DELTA, n_psi=None,
+                 n_theta=None, n_delta=DEFAULT_ANISO_DELTA, n_psi=None,
                  iso_theta=DEFAULT_TABLE_THETA, iso_phi=DEFAULT_TABLE_PHI, iso_samples=DEFAULT_BUILD_SAMPLES,
-                 theta_max=THETA_MAX_DEG, warp=1.0, phi_warp=0.5, iso=None, curvature=()):
+                 theta_max=THETA_MAX_DEG, warp=None, phi_warp=0.5, iso=None, curvature=()):
         params = [sigma_u, sigma_v, gamma, ni]
         t = type(sigma_u)
         if not dr.is_jit_v(t):
             raise TypeError("BodyAnisoTable needs Dr.Jit array parameters (JIT variants)")
         if n_psi is None:
             n_psi = default_n_psi(*self._params_key(params)[:2])
+        masking = "vcavity" if gaf == "vcavity" else "smith"
+        theta_default, warp_default = DEFAULT_ANISO_THETA[masking]
+        n_theta = theta_default if n_theta is None else n_theta
+        warp = warp_default if warp is None else warp
         if n_theta < 2 or n_delta < 2 or n_psi < 4:
             raise ValueError("BodyAnisoTable: n_theta and n_delta must be >= 2 and n_psi >= 4")
         base = _Grid(int(n_theta), int(n_delta), math.radians(theta_max), float(warp), float(phi_warp))
         self.grid = _AnisoGrid(base, int(n_psi))
-        # the Jacobian's grid: half the θ and Δ nodes; the table's own for V-cavity masking,
-        # whose derivatives are less smooth (as for the isotropic table)
-        self.jac_grid = self.grid if gaf == "vcavity" else \
-            _AnisoGrid(base.resized(max(2, base.n_theta // 2), max(2, base.n_phi // 2)), int(n_psi))
+        share = 1 if masking == "vcavity" else 2
+        jac_theta, jac_delta = (max(2, min(n // share, JACOBIAN_MAX_NODES[masking])) for n in (base.n_theta, base.n_phi))
+        self.jac_grid = self.grid if (jac_theta, jac_delta) == (base.n_theta, base.n_phi) else \
+            _AnisoGrid(base.resized(jac_theta, jac_delta), int(n_psi))
         self.gaf, self.body_samples = gaf, body_samples
         self.rule = PolarBodyRule(body_samples)
         self.ni = ni

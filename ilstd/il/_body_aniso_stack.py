@@ -69,8 +69,7 @@ import numpy as np
 from .._numerics.arrays import interleaved, pick, tangent
 from .._numerics.interpolation import catmull_rom_derivatives, catmull_rom_weights
 from .._numerics.reduced_basis import SnapshotProjection, check_settings
-from ._body_aniso import (DEFAULT_ANISO_DELTA, DEFAULT_ANISO_SAMPLES, DEFAULT_ANISO_THETA,
-                          _AnisoGrid, aniso_model)
+from ._body_aniso import DEFAULT_ANISO_DELTA, DEFAULT_ANISO_SAMPLES, _AnisoGrid, aniso_model
 from ._body_basis import (DEFAULT_CHECK_ENTRIES, DEFAULT_VALUE_TOL, AnisoTableBasis, check_entries_of, rules_at,
                           rules_at_checks)
 from ._body_quadrature import PolarBodyRule
@@ -79,7 +78,7 @@ from ._body_table import (DEFAULT_BUILD_SAMPLES, DEFAULT_TABLE_PHI, DEFAULT_TABL
                           BodyTable, _Grid, body_from_ratio, float_array_t)
 
 __all__ = ["BodyAnisoStack", "RhoNodes", "DEFAULT_RHO_STEP", "DEFAULT_ANISO_STACK_VALUE_TOL",
-           "DEFAULT_ANISO_STACK_PSI"]
+           "DEFAULT_ANISO_STACK_PSI", "DEFAULT_ANISO_STACK_THETA", "DEFAULT_ANISO_STACK_WARP"]
 
 #: Spacing of the coefficient nodes in ρ = ½ log(σu/σv) (docs/accuracy.md#anisotropic-stack).
 DEFAULT_RHO_STEP = 0.1
@@ -98,6 +97,10 @@ PACKET = 8
 #: ψ nodes of the stack's tables (the uniform table takes 64 above an anisotropy ratio of 4,
 #: which doubles every build; docs/accuracy.md#anisotropic-stack).
 DEFAULT_ANISO_STACK_PSI = 32
+#: θ nodes (warp β = 1) of the stack's tables: the uniform table's 64 (β = 1.5) would make
+#: each of the 15–23 builds 1.8 times as long (docs/accuracy.md#anisotropic-stack).
+DEFAULT_ANISO_STACK_THETA = 48
+DEFAULT_ANISO_STACK_WARP = 1.0
 
 
 @dataclasses.dataclass(frozen=True)
@@ -159,7 +162,7 @@ class BodyAnisoStack:
     """
 
     def __init__(self, sigma_u_range, sigma_v_range, gamma, ni, gaf="smith", body_samples=DEFAULT_ANISO_SAMPLES,
-                 n_theta=DEFAULT_ANISO_THETA, n_delta=DEFAULT_ANISO_DELTA, n_psi=DEFAULT_ANISO_STACK_PSI,
+                 n_theta=DEFAULT_ANISO_STACK_THETA, n_delta=DEFAULT_ANISO_DELTA, n_psi=DEFAULT_ANISO_STACK_PSI,
                  iso_samples=DEFAULT_BUILD_SAMPLES, iso_theta=DEFAULT_TABLE_THETA, iso_phi=DEFAULT_TABLE_PHI,
                  sigma_step=DEFAULT_LOG_SIGMA_STEP, rho_step=DEFAULT_RHO_STEP, *,
                  check_entries=DEFAULT_CHECK_ENTRIES, value_tol=DEFAULT_ANISO_STACK_VALUE_TOL):
@@ -179,8 +182,8 @@ class BodyAnisoStack:
             raise ValueError(f"{name}: n_theta and n_delta must be >= 2 and n_psi even and >= 4")
         self.iso = BodySigmaStack(math.sqrt(u_lo * v_lo), math.sqrt(u_hi * v_hi), gamma, ni, gaf, iso_samples,
                                   iso_theta, iso_phi, sigma_step)
-        self.grid = _AnisoGrid(_Grid(int(n_theta), int(n_delta), math.radians(THETA_MAX_DEG), 1.0, 0.5),
-                               int(n_psi))
+        self.grid = _AnisoGrid(_Grid(int(n_theta), int(n_delta), math.radians(THETA_MAX_DEG),
+                                     DEFAULT_ANISO_STACK_WARP, 0.5), int(n_psi))
         self.gaf, self.body_samples = gaf, body_samples
         self.check_entries, self.value_tol = int(check_entries), float(value_tol)
         self._bases = {}             # node -> AnisoTableBasis of its 4-D table
@@ -248,7 +251,7 @@ class BodyAnisoStack:
             g = self.grid
             basis = self._bases[a, j] = AnisoTableBasis(
                 self.gaf, self.body_samples, self.iso.grid.n_theta, self.iso.grid.n_phi,
-                grid=dict(n_theta=g.base.n_theta, n_delta=g.base.n_phi, n_psi=g.n_psi),
+                grid=dict(n_theta=g.base.n_theta, n_delta=g.base.n_phi, n_psi=g.n_psi, warp=g.base.warp),
                 iso_of=lambda params, a=a: self.iso.slices[a], check_entries=self.check_entries,
                 max_snapshots=STACK_SNAPSHOTS, jacobian_tol=STACK_JACOBIAN_TOL, value_tol=STACK_TABLE_VALUE_TOL,
                 curvature=True)

@@ -34,7 +34,7 @@ import drjit as dr
 
 from .._numerics.interpolation import LogNodes
 from ._body_basis import BodyTableBasis, rules_at_checks
-from ._body_table import DEFAULT_BUILD_SAMPLES, DEFAULT_TABLE_PHI, DEFAULT_TABLE_THETA, BodyTable, body_from_ratio
+from ._body_table import DEFAULT_BUILD_SAMPLES, DEFAULT_TABLE_PHI, DEFAULT_TABLE_THETA, body_from_ratio
 
 __all__ = ["BodySigmaStack", "BodyGammaStack", "DEFAULT_LOG_SIGMA_STEP", "DEFAULT_LOG_GAMMA_STEP"]
 

@@ -13,7 +13,7 @@ import math
 
 import drjit as dr
 
-from ..._numerics.arrays import as_type, expm1, float_t, is_double, log1p, log1p_sq, tiny
+from ..._numerics.arrays import as_type, expm1, float_t, log1p, log1p_sq, tiny
 from ..._numerics.special import betacf, betainc
 from ..base import _residual_from_cdf, _slope_max
 
