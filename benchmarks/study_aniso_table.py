@@ -3,7 +3,8 @@
 For one uniform (σu, σv, γ, ni) and masking: builds the 4-D table with the given grid
 options (timed) and compares its ``B`` with the polar rule at ``--rule-nodes`` nodes
 (converged: docs/accuracy.md#anisotropic-table) at ``--pairs`` random direction pairs up to
-87°, half of them with both θ in 80–87° (uniform azimuths).  Prints the maximum and p95
+87°, half of them with both θ in 80–87° (uniform azimuths), or with ``--near-retro`` at pairs
+near the grazing retro-reflection.  Prints the maximum and p95
 relative error, the maximum over the pairs with both θ above 83°, and the worst pair.
 
 Usage::
@@ -36,6 +37,9 @@ def main(argv=None):
     ap.add_argument("--pairs", type=int, default=3000)
     ap.add_argument("--rule-nodes", type=int, default=3840)
     ap.add_argument("--seed", type=int, default=7)
+    ap.add_argument("--near-retro", action="store_true",
+                    help="pairs near the grazing retro-reflection instead: θi in 80–84°, θo within 1° "
+                         "of it, azimuths 3–15° apart (the V-cavity cone)")
     ap.add_argument("--grid", action="append", default=None,
                     help="JSON dict of BodyAnisoTable options (n_theta, n_delta, n_psi, phi_warp, "
                          "iso_theta, iso_phi, body_samples); repeat for several tables")
@@ -51,9 +55,15 @@ def main(argv=None):
 
     rng = np.random.default_rng(args.seed)
     n = args.pairs
-    lo = np.where(np.arange(n) % 2 == 0, 80.0, 0.0)
-    th = np.radians(rng.uniform(lo[:, None], 87.0, (n, 2)))
-    ph = rng.uniform(0, 2 * np.pi, (n, 2))
+    if args.near_retro:
+        ti = rng.uniform(80.0, 84.0, n)
+        th = np.radians(np.stack([ti, ti + rng.uniform(-1.0, 1.0, n)], 1))
+        pi = rng.uniform(0, 2 * np.pi, n)
+        ph = np.stack([pi, pi + np.radians(rng.uniform(3.0, 15.0, n)) * rng.choice([-1.0, 1.0], n)], 1)
+    else:
+        lo = np.where(np.arange(n) % 2 == 0, 80.0, 0.0)
+        th = np.radians(rng.uniform(lo[:, None], 87.0, (n, 2)))
+        ph = rng.uniform(0, 2 * np.pi, (n, 2))
     d = np.stack([np.sin(th) * np.cos(ph), np.sin(th) * np.sin(ph), np.cos(th)], -1)
 
     def vec(a):
