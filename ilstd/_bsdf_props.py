@@ -43,7 +43,8 @@ class PluginProperties:
     over σ × γ (both textured, isotropic); ``use_aniso_table``: a 4-D table of
     a uniform anisotropic STD (``body='table'``, σu, σv and γ uniform, a JIT variant);
     ``use_aniso_stack``: 4-D tables combined per lane for a textured σu and/or σv (``body='table'``,
-    γ uniform, a JIT variant);
+    γ uniform, a JIT variant); ``use_aniso_gamma_stack``: 4-D tables at γ nodes for a
+    uniform σu, σv with a textured γ (``body='table'``, a JIT variant);
     ``multiscatter``: ``None`` for single scattering.
     """
 
@@ -63,6 +64,7 @@ class PluginProperties:
     use_sigma_gamma_stack: bool
     use_aniso_table: bool
     use_aniso_stack: bool
+    use_aniso_gamma_stack: bool
     body_samples: int
     table_theta: int
     table_phi: int
@@ -135,8 +137,12 @@ def read_properties(props) -> PluginProperties:
     use_aniso_table = body == "table" and anisotropic and not textured and dr.is_jit_v(mi.Float)
     use_aniso_stack = body == "table" and anisotropic and textured and not isinstance(gamma, mi.Texture) and \
         dr.is_jit_v(mi.Float)
-    body_samples = _read_int(props, "body_samples", DEFAULT_ANISO_SAMPLES if use_aniso_table or use_aniso_stack
-                             else DEFAULT_BUILD_SAMPLES, 1, 4096)
+    use_aniso_gamma_stack = body == "table" and anisotropic and isinstance(gamma, mi.Texture) and \
+        not any(isinstance(v, mi.Texture) for v in roughness) and dr.is_jit_v(mi.Float)
+    # anisotropic roughness needs the 960-node rule, in tables and per eval alike: at grazing
+    # pairs of ratio 8 the 480-node rule is 1–3 % off (docs/accuracy.md#anisotropic-body)
+    body_samples = _read_int(props, "body_samples", DEFAULT_ANISO_SAMPLES if anisotropic else DEFAULT_BUILD_SAMPLES,
+                             1, 4096)
     table_theta = _read_int(props, "table_theta", DEFAULT_TABLE_THETA, 2, 512)
     table_phi = _read_int(props, "table_phi", DEFAULT_TABLE_PHI, 2, 512)
     multiscatter = plugin_options(props, gaf=gaf, textured=anisotropic and textured)
@@ -145,7 +151,7 @@ def read_properties(props) -> PluginProperties:
                             use_table=use_table, use_stack=use_stack,
                             use_gamma_stack=use_gamma_stack,
                             use_sigma_gamma_stack=use_sigma_gamma_stack, use_aniso_table=use_aniso_table,
-                            use_aniso_stack=use_aniso_stack,
+                            use_aniso_stack=use_aniso_stack, use_aniso_gamma_stack=use_aniso_gamma_stack,
                             body_samples=body_samples,
                             table_theta=table_theta, table_phi=table_phi,
                             multiscatter=multiscatter)

@@ -40,15 +40,17 @@
        log(γ − 3/2)), σ and γ both textured a stack over both ranges (bicubic), and a
        uniform ``sigma_u``/``sigma_v`` a 4-D table over (θi, θo, Δφ, mean azimuth)
        (``BodyAnisoTable``), a textured ``sigma_u`` and/or ``sigma_v`` with a uniform γ
-       such tables combined per lane over the textures' ranges (``BodyAnisoStack``).
-       They need a JIT variant; an anisotropic σ with a textured γ and ``scalar_*``
-       variants fall back to the quadrature.  ``quadrature``
+       such tables combined per lane over the textures' ranges (``BodyAnisoStack``), a
+       uniform ``sigma_u``/``sigma_v`` with a textured γ such tables at γ nodes, cubic in
+       log(γ − 3/2) (``BodyAnisoGammaStack``).  They need a JIT variant; textured
+       ``sigma_u``/``sigma_v`` with a textured γ and ``scalar_*`` variants fall back to the
+       quadrature.  ``quadrature``
        evaluates the polar product rule at every eval (the reference).
    * - ``body_samples``
      - integer
      - Quadrature nodes of the body rule, per table entry when the table is built
-       and per eval otherwise: default 480, the 0.5 % rule (960 for the anisotropic
-       tables).  See docs/accuracy.md and docs/performance.md for the accuracy and speed
+       and per eval otherwise: default 480, the 0.5 % rule (960 for anisotropic
+       roughness, tables and per eval).  See docs/accuracy.md and docs/performance.md for the accuracy and speed
        trade-off.
    * - ``table_theta``, ``table_phi``
      - integer
@@ -86,6 +88,7 @@ from .distributions import GGX, STD, SamplingTables, STDShape
 from .fresnel import diffuse_reflectance_internal
 from ._numerics.interpolation import LogNodes
 from .il._body_aniso import BodyAnisoTable
+from .il._body_aniso_gamma import BodyAnisoGammaStack
 from .il._body_aniso_stack import BodyAnisoStack
 from .il._body_stack import DEFAULT_LOG_GAMMA_STEP, DEFAULT_LOG_SIGMA_STEP, BodyGammaStack, BodySigmaStack
 from .il._body_stack2d import BodySigmaGammaStack
@@ -139,6 +142,7 @@ def _define_class():
             self._use_sigma_gamma_stack = p.use_sigma_gamma_stack
             self._use_aniso_table = p.use_aniso_table
             self._use_aniso_stack = p.use_aniso_stack
+            self._use_aniso_gamma_stack = p.use_aniso_gamma_stack
             self.body_samples, self.table_theta, self.table_phi = p.body_samples, p.table_theta, p.table_phi
             self._table = None
             self._tables = None       # the BodyTableBasis (or AnisoTableBasis) that gives self._table
@@ -216,6 +220,8 @@ def _define_class():
                 self._table = self._tables.table(std_dist.sigma_u, std_dist.sigma_v, std_dist.gamma, self._ni)
             if self._use_aniso_stack and not self._kd_zero:
                 self._update_aniso_stack()
+            if self._use_aniso_gamma_stack and not self._kd_zero:
+                self._update_aniso_gamma_stack()
             # textured parameters of an isotropic STD: a stack of tables over their ranges (the
             # body's, when tabulated, and the compensation's; plugin_options checked the rest)
             per_lane = self._textured_parameter()
@@ -302,6 +308,19 @@ def _define_class():
             self._stack = None
             self._stack = BodyAnisoStack(*ranges, gamma, self._ni, self.gaf, self.body_samples,
                                          iso_theta=self.table_theta, iso_phi=self.table_phi)
+
+        def _update_aniso_gamma_stack(self):
+            """The 4-D tables at the γ nodes of a textured γ's range, for the uniform σu, σv:
+            while they cover the range, moved to the new σu, σv and ni (re-attached, projected
+            onto their stored tables, or built), else rebuilt."""
+            rng = self._gamma_texture_range()
+            sigmas = [dr.maximum(getattr(self, n), _SIGMA_MIN) for n in ("sigma_u", "sigma_v")]
+            if isinstance(self._stack, BodyAnisoGammaStack) and self._stack.covers(*rng):
+                self._stack.update(*sigmas, self._ni)
+                return
+            self._stack = None
+            self._stack = BodyAnisoGammaStack(*rng, *sigmas, self._ni, self.gaf, self.body_samples,
+                                              iso_theta=self.table_theta, iso_phi=self.table_phi)
 
         def _update_stack_2d(self, sigma_range, gamma_range):
             """The σ × γ stack over ``sigma_range`` × ``gamma_range``: while it covers them,
@@ -426,6 +445,8 @@ def _define_class():
                 return "anisotropic table"
             if isinstance(self._stack, BodyAnisoStack):
                 return "anisotropic stack"
+            if isinstance(self._stack, BodyAnisoGammaStack):
+                return "anisotropic γ stack"
             if self._table is not None:
                 return "table"
             for cls, kind in ((BodySigmaStack, "σ stack"), (BodyGammaStack, "γ stack"),
@@ -433,7 +454,8 @@ def _define_class():
                 if isinstance(self._stack, cls):
                     return kind
             tabulated = self._use_table or self._use_stack or self._use_gamma_stack or \
-                self._use_sigma_gamma_stack or self._use_aniso_table or self._use_aniso_stack
+                self._use_sigma_gamma_stack or self._use_aniso_table or self._use_aniso_stack or \
+                self._use_aniso_gamma_stack
             return "none: Kd = 0" if tabulated else "quadrature"
 
         def to_string(self):

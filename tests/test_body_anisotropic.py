@@ -338,9 +338,26 @@ def test_plugin_default_matches_reference():
     assert rel.max() <= TOLERANCE, _worst(p, got, want)
 
 
+def test_plugin_quadrature_holds_strong_anisotropy_at_grazing():
+    """The plugin's ``body='quadrature'`` at its default node count for anisotropic roughness
+    at 40 pairs with both θ in 80–87°, at the strongest anisotropy of the domain (ratio 8,
+    γ = 1.6), where the 480-node rule is 1 % off."""
+    rng = np.random.default_rng(2002)
+    th = np.radians(rng.uniform(80.0, 87.0, (40, 2)))
+    ph = rng.uniform(0, 2 * np.pi, (40, 2))
+    p = _config(0.05, 0.4, 1.6, 1.5, "smith", 2002)
+    p["wi"], p["wo"] = (np.stack([np.sin(th[:, j]) * np.cos(ph[:, j]), np.sin(th[:, j]) * np.sin(ph[:, j]),
+                                  np.cos(th[:, j])], -1) for j in (0, 1))
+    bodies = np.array([reference_body(p, k) for k in range(40)])
+    got, want = plugin_f(p, body="quadrature"), reference_f(p, bodies)
+    rel = np.abs(got / want - 1)
+    assert rel.max() <= TOLERANCE, _worst(p, got, want)
+
+
 @pytest.mark.parametrize(*tiered("n", [24, 60], fast=[24]))
 def test_plugin_quadrature_matches_reference(n):
-    """The plugin's ``body='quadrature'`` at its default node count (the 480-node rule) at
+    """The plugin's ``body='quadrature'`` at its default node count (the 960-node rule for
+    anisotropic roughness) at
     the first ``n`` of the 60 points of the kernel-level test (loading a plugin takes ~0.4 s:
     one per point)."""
     points, bodies = reference_bodies(20, 60)

@@ -25,7 +25,9 @@ The model and the evaluation of its body integral are kept apart:
     fixed sample directions;
   - ``_body_stack.py``: ``BodySigmaStack``, tables at σ nodes for a per-lane σ;
   - ``_body_aniso_stack.py``: ``BodyAnisoStack``, for a per-lane anisotropic σu, σv: a σ
-    stack plus a few 4-D tables combined with per-lane coefficients.
+    stack plus a few 4-D tables combined with per-lane coefficients;
+  - ``_body_aniso_gamma.py``: ``BodyAnisoGammaStack``, for a uniform σu, σv with a
+    per-lane γ: a γ stack plus 4-D tables at its γ nodes.
 
   A new evaluator (e.g. a parametric fit of ``B``) goes into a new private module
   here and implements ``integral``; the model takes it as ``body=`` and nothing else
