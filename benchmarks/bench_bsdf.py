@@ -23,7 +23,7 @@ process, one after the other:
   σu = 0.2, σv = 0.45 (the 4-D anisotropic table); ``ilstd_aniso_quad``: the same at
   γ = 2 + 1 ulp with ``body='quadrature'`` (480 nodes per eval, a symbolic loop over the
   rings); ``ilstd_aniso_textured_gamma``: σu = 0.2, σv = 0.45 with γ from a bitmap of values
-  in 1.6–4 (the same per-eval quadrature: no table covers it); ``ilstd_aniso_textured``: σu
+  in 1.6–4 (4-D tables at the nodes of a γ stack); ``ilstd_aniso_textured``: σu
   and σv from two bitmaps of values in 0.1–0.6 (other patterns) at γ = 2 + 1 ulp (the
   anisotropic stack); ``ilstd_vcavity_std`` / ``ilstd_aniso_vcavity_std``:
   ``ilstd_default_std`` / ``ilstd_aniso_std`` with V-cavity masking;

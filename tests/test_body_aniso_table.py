@@ -195,10 +195,14 @@ def test_plugin_uses_the_aniso_table():
     rel = np.abs(got / ref - 1)
     assert rel.max() < 5e-3, (rel.max(), np.argmax(rel))
     # a textured σu: the anisotropic stack (tests/test_body_aniso_stack.py; not built while Kd ≡ 0),
-    # and with a textured γ too the per-eval quadrature
+    # and with a textured γ too the per-eval quadrature; a uniform σu, σv with a textured γ the
+    # anisotropic γ stack (tests/test_body_aniso_gamma.py)
     tex = {"type": "bitmap", "bitmap": mi.Bitmap(np.full((2, 2, 1), 0.2, np.float32)), "raw": True}
     textured = mi.load_dict({"type": "ilstd", "sigma_u": tex, "sigma_v": 0.3, "kd": 0.0})
     assert textured._use_aniso_stack and textured._stack is None and "none: Kd = 0" in str(textured)
     both = mi.load_dict({"type": "ilstd", "sigma_u": tex, "sigma_v": 0.3, "gamma": {**tex, "bitmap": mi.Bitmap(
         np.full((2, 2, 1), 2.5, np.float32))}, "kd": 0.5})
     assert "quadrature" in str(both)
+    gamma_only = mi.load_dict({"type": "ilstd", "sigma_u": 0.2, "sigma_v": 0.3, "gamma": {**tex, "bitmap": mi.Bitmap(
+        np.full((2, 2, 1), 2.5, np.float32))}, "kd": 0.0})
+    assert gamma_only._use_aniso_gamma_stack and gamma_only._stack is None and "none: Kd = 0" in str(gamma_only)
