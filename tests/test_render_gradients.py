@@ -19,8 +19,8 @@ The same measurement for Mitsuba's C++ ``roughplastic`` (GGX, d/dα) is recorded
 but not asserted: its AD drops the α-dependence of its transmittance tables
 (a known trap of Python BSDFs in Mitsuba 3), so it comes out several times too small.
 
-The same comparison runs for an anisotropic σu, σv with ``body='quadrature'``: the per-eval
-rule, a symbolic loop over its rings inside the render, whose derivatives in σu, σv, γ and
+The same comparison runs for an anisotropic σu, σv with ``body='quadrature'`` (480 nodes): the
+per-eval rule, a symbolic loop over its rings inside the render, whose derivatives in σu, σv, γ and
 ni are attached to its result (docs/theory/interfaced-lambertian.md#polar-quadrature).
 
 Run as a script for the table: ``python tests/test_render_gradients.py``.
@@ -52,8 +52,10 @@ KD = (0.6, 0.45, 0.3)
 
 ILSTD = {"type": "ilstd", "sigma": 0.3, "gamma": 1.8, "ni": 1.5,
          "kd": {"type": "rgb", "value": list(KD)}}
+#: The per-eval rule at 480 nodes: AD and finite differences of the same rule are compared,
+#: and the plugin's default for anisotropic roughness (960 nodes) doubles every render.
 ANISO_QUADRATURE = {"type": "ilstd", "sigma_u": 0.2, "sigma_v": 0.45, "gamma": 1.8, "ni": 1.5,
-                    "body": "quadrature", "kd": {"type": "rgb", "value": list(KD)}}
+                    "body": "quadrature", "body_samples": 480, "kd": {"type": "rgb", "value": list(KD)}}
 ANISO_KEYS = ("mat.sigma_u", "mat.sigma_v", "mat.gamma", "mat.ni")
 ROUGHPLASTIC = {"type": "roughplastic", "distribution": "ggx", "alpha": 0.3, "int_ior": 1.5,
                 "diffuse_reflectance": {"type": "rgb", "value": list(KD)}}
