@@ -38,6 +38,8 @@ process, one after the other:
   before each pass (an optimiser step: the body table is rebuilt with its Jacobian);
   with ``--prb-textured``, the textured-σ scene ``ilstd_textured_std`` instead, with a γ or
   ni step (the σ stack's slices projected onto their stored tables, or built); with
+  ``--prb-aniso-textured-gamma`` for ``ilstd_aniso_textured_gamma_narrow`` (γ textured over
+  2.2–2.8 with σu = 0.2, σv = 0.45) with a σu or ni step; with
   ``--prb-textured-aniso`` the same for ``ilstd_aniso_textured_narrow`` (σu, σv textured over
   0.2–0.25 and 0.3–0.36: the anisotropic stack's tables projected, or built); with
   ``--prb-textured-both`` for ``ilstd_textured_both`` (σ and γ textured: the σ × γ stack),
@@ -127,6 +129,9 @@ def materials():
                              "body": "quadrature"},
         "ilstd_aniso_textured_gamma": {**aniso, "gamma": sigma_texture(lo=1.6, hi=4.0, seed=4),
                                        "kd": {"type": "rgb", "value": KD}},
+        # a narrower γ texture (2.2–2.8: 5 nodes) for the PRB steps of that stack
+        "ilstd_aniso_textured_gamma_narrow": {**aniso, "gamma": sigma_texture(lo=2.2, hi=2.8, seed=4),
+                                              "kd": {"type": "rgb", "value": KD}},
         "roughplastic": {"type": "roughplastic", "distribution": "ggx", "alpha": 0.3, "int_ior": 1.5,
                          "diffuse_reflectance": {"type": "rgb", "value": KD}},
         "ilstd_kd0": {**base, "kd": {"type": "rgb", "value": 0.0}},
@@ -338,6 +343,9 @@ def main(argv=None):
     ap.add_argument("--prb-textured-aniso", action="store_true",
                     help="prb passes of a textured σu, σv (ilstd_aniso_textured_narrow: d/dγ, ni, Kd), without "
                          "and with a γ or ni step, instead of the uniform ones")
+    ap.add_argument("--prb-aniso-textured-gamma", action="store_true",
+                    help="prb passes of a uniform σu, σv with a textured γ (ilstd_aniso_textured_gamma_narrow: "
+                         "d/dσu, σv, ni, Kd), without and with a σu or ni step, instead of the uniform ones")
     ap.add_argument("--prb-textured-both", action="store_true",
                     help="prb passes of a textured σ and γ (ilstd_textured_both: d/dni, Kd), without and with "
                          "an ni step, instead of the uniform ones")
@@ -422,6 +430,12 @@ def main(argv=None):
             rows += [(tex, tex, gamma_keys, None),
                      (f"{tex}, σ {step} before each pass", tex, gamma_keys, "mat.sigma"),
                      (f"{tex}, ni {step} before each pass", tex, gamma_keys, "mat.ni")]
+        elif args.prb_aniso_textured_gamma:
+            keys = ("mat.sigma_u", "mat.sigma_v", "mat.ni", "mat.kd.value")
+            tex = "ilstd_aniso_textured_gamma_narrow"
+            rows += [(tex, tex, keys, None),
+                     (f"{tex}, σu {step} before each pass", tex, keys, "mat.sigma_u"),
+                     (f"{tex}, ni {step} before each pass", tex, keys, "mat.ni")]
         elif args.prb_textured or args.prb_textured_aniso:
             tex_keys = ("mat.gamma", "mat.ni", "mat.kd.value")
             tex = "ilstd_textured_std" if args.prb_textured else "ilstd_aniso_textured_narrow"
