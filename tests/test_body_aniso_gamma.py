@@ -11,6 +11,7 @@ from drjit.llvm.ad import Float
 
 from ilstd.il._body_aniso import BodyAnisoTable
 from ilstd.il._body_aniso_gamma import BodyAnisoGammaStack
+from test_body_aniso_stack import _tex
 from test_body_anisotropic import TOLERANCE, _derivative_mismatches, _vec, _worst, plugin_f, reference_body, reference_f
 from test_body_stack import _directions
 
@@ -24,11 +25,6 @@ GAMMA_RANGE = (2.2, 2.8)
 
 def _o(x):
     return dr.opaque(Float, x)
-
-
-def _tex(values):
-    values = np.asarray(values, np.float32)
-    return {"type": "bitmap", "bitmap": mi.Bitmap(values[..., None]), "raw": True, "filter_type": "nearest"}
 
 
 def _points(seed, n, gaf, gamma_range=GAMMA_RANGE):
@@ -65,7 +61,7 @@ def test_nodes_are_the_uniform_tables_and_lookups_are_reciprocal(small_stack):
     np.testing.assert_array_equal(a, stack.eval(_vec(wo), _vec(wi), g).numpy())
 
 
-def test_a_step_matches_a_fresh_stack(small_stack):
+def test_a_step_matches_a_fresh_stack():
     """A 1 % step in σu and in ni (the tables re-attached, projected or built) gives the
     stack built afresh at the new values, within 0.1 %."""
     stack = BodyAnisoGammaStack(1.8, 3.0, _o(SIGMA_U), _o(SIGMA_V), _o(NI), "smith", **SMALL)
@@ -76,6 +72,13 @@ def test_a_step_matches_a_fresh_stack(small_stack):
     g = Float(rng.uniform(1.8, 3.0, 600))
     got, want = stack.eval(_vec(wi), _vec(wo), g).numpy(), fresh.eval(_vec(wi), _vec(wo), g).numpy()
     assert np.abs(got / want - 1).max() <= 1e-3
+
+
+def test_bad_ranges_are_rejected():
+    with pytest.raises(ValueError, match="1.5 < min <= max"):
+        BodyAnisoGammaStack(1.4, 2.0, _o(SIGMA_U), _o(SIGMA_V), _o(NI), "smith", **SMALL)
+    with pytest.raises(ValueError, match="min <= max"):
+        BodyAnisoGammaStack(3.0, 2.0, _o(SIGMA_U), _o(SIGMA_V), _o(NI), "smith", **SMALL)
 
 
 @pytest.fixture(scope="module")

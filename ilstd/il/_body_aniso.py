@@ -220,8 +220,9 @@ class BodyAnisoTable:
     **Derivatives.**  As for the isotropic table: the rule's exact forward-mode Jacobian
     columns ``∂ log R/∂p``, computed on a grid of half the θ and Δ nodes (the table's grid
     for V-cavity masking), at most :data:`JACOBIAN_MAX_NODES` of each, and attached as
-    ``log R + Σ_p ∂ log R/∂p (p − detach p)``; the isotropic table carries its own.  What is interpolated onto the table's nodes is the
-    column of ``C``, which varies less across the directions than that of ``log R``.
+    ``log R + Σ_p ∂ log R/∂p (p − detach p)``; the isotropic table carries its own.  What is
+    interpolated onto the table's nodes is the column of ``C``, which varies less across the
+    directions than that of ``log R``.
     :meth:`rebind` re-attaches a stored table to new AD variables of the same values.
     """
 

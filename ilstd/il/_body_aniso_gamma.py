@@ -28,8 +28,8 @@ table (:class:`~ilstd.il._body_aniso.BodyAnisoTable`), at the mean roughness
 from __future__ import annotations
 
 import drjit as dr
-import numpy as np
 
+from .._numerics.arrays import interleaved
 from ._body_aniso import DEFAULT_ANISO_SAMPLES, BodyAnisoTable
 from ._body_basis import AnisoTableBasis
 from ._body_stack import DEFAULT_LOG_GAMMA_STEP, STACK_JACOBIAN_TOL, STACK_SNAPSHOTS, BodyGammaStack
@@ -84,10 +84,7 @@ class BodyAnisoGammaStack:
             table._nodes = self.tables[0]._nodes      # every table has the same nodes: keep one copy
         self.grid = self.tables[0].grid
         self.ni = ni
-        t, k, size = type(ni), len(self.tables), self.grid.size
-        j = np.arange(k * size, dtype=np.uint32)
-        perm = dr.uint32_array_t(t)((j % k) * np.uint32(size) + j // k)
-        self.values = dr.gather(t, dr.concat([tb.values for tb in self.tables]), perm)
+        self.values = interleaved([tb.values for tb in self.tables])
         dr.make_opaque(self.values)
 
     def update(self, sigma_u, sigma_v, ni):
